@@ -1,0 +1,278 @@
+//! One decision round of coalition formation and position allocation (Algorithm 4, lines
+//! 3–11) for a whole swarm in the in-process driver.
+
+use std::time::Instant;
+
+use protocol::{AgentId, RoundTag};
+use serde::Serialize;
+
+use crate::coalition::{self, CoalitionAgent, Decision};
+use crate::geometry::{ObstacleMap, PathError};
+use crate::mission::costs::{abstract_row, centers, AgentState};
+use crate::mission::{Instance, Scenario};
+use crate::partition::{slot_task, Partition};
+use crate::position::{self, Member, Method, TaskAllocation};
+use crate::sim::{self, Network, Topology};
+
+/// How to run a round.
+#[derive(Debug, Clone)]
+pub struct Options {
+    pub cfg: coalition::Config,
+    pub net: Network,
+    /// Complete graph, or by the scenario's R_comm when it has one.
+    pub use_r_comm: bool,
+    pub method: Method,
+    /// Simulated-time limit, µs.
+    pub limit_us: u64,
+    pub max_events: u64,
+}
+
+impl Options {
+    /// The paper's settings for a scenario: its ε_CF and λ, synchronous ideal delivery.
+    pub fn for_scenario(s: &Scenario) -> Options {
+        Options {
+            cfg: coalition::Config::paper(s.algorithm.eps_cf, s.algorithm.lambda),
+            net: Network::ideal(s.mission_id(), s.seed),
+            use_r_comm: true,
+            method: Method::Auto,
+            limit_us: 3_600_000_000,
+            max_events: 2_000_000_000,
+        }
+    }
+}
+
+/// Why a round could not produce an allocation.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum AllocError {
+    #[error("agent {agent}: {source}")]
+    Path { agent: AgentId, source: PathError },
+    #[error(
+        "the communication graph by R_comm = {r_comm} m is not strongly connected (Assumption 4)"
+    )]
+    Disconnected { r_comm: f64 },
+    #[error("coalition formation did not finish: {done} of {n} agents decided within the limits")]
+    Unfinished { done: usize, n: usize },
+    #[error("agents disagree on the partition (agent {a} vs agent {b})")]
+    Disagreement { a: AgentId, b: AgentId },
+    #[error("task {task}: {agents} agents for {positions} positions")]
+    TooFewPositions {
+        task: usize,
+        agents: usize,
+        positions: usize,
+    },
+    #[error("{0}")]
+    Setup(String),
+}
+
+/// Position of one member.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Placement {
+    pub task: usize,
+    /// Index into the task's work positions.
+    pub index: usize,
+    pub position: [f64; 2],
+    pub eta: f64,
+    /// The weight position allocation maximised for this member (see [`TaskAllocation`]).
+    pub weight: f64,
+}
+
+/// Result of one round.
+#[derive(Debug, Clone)]
+pub struct Round {
+    /// Member ids, sorted (the order of every vector below).
+    pub members: Vec<AgentId>,
+    /// Shortest-path distances d̄_ij.
+    pub d: Vec<Vec<f64>>,
+    pub instance: Instance,
+    pub decision: Decision,
+    pub rsi: Vec<f64>,
+    pub min_rsi: f64,
+    pub lhr: f64,
+    pub placements: Vec<Option<Placement>>,
+    pub allocations: Vec<Option<TaskAllocation>>,
+    pub sim: sim::Report,
+    pub stats: Vec<coalition::Stats>,
+    /// CPU time per agent for its own row of abstracted costs (Alg. 4, line 4), ns.
+    pub costs_ns: Vec<u64>,
+    /// CPU time per agent of position allocation for its coalition, ns.
+    pub position_ns: Vec<u64>,
+}
+
+/// Runs coalition formation and position allocation for `members` (scenario agent indices)
+/// in states `states` (aligned with `members`).
+pub fn run_round(
+    s: &Scenario,
+    members: &[usize],
+    states: &[AgentState],
+    tag: RoundTag,
+    initial: Option<Partition>,
+    opts: &Options,
+) -> Result<Round, AllocError> {
+    let map = ObstacleMap::new(&s.circles());
+    let cs = centers(s);
+    // Sorted by id, as the state machines order members.
+    let mut order: Vec<usize> = (0..members.len()).collect();
+    order.sort_by_key(|&k| s.agents[members[k]].id);
+    let ids: Vec<AgentId> = order.iter().map(|&k| s.agents[members[k]].id).collect();
+    let st: Vec<AgentState> = order.iter().map(|&k| states[k]).collect();
+    let n = ids.len();
+
+    let topo = match (opts.use_r_comm, s.algorithm.r_comm) {
+        (true, Some(r)) => {
+            let pts: Vec<[f64; 2]> = st.iter().map(|x| x.position).collect();
+            let t = Topology::by_radius(&pts, r);
+            if !t.strongly_connected(n) {
+                return Err(AllocError::Disconnected { r_comm: r });
+            }
+            t
+        }
+        _ => Topology::Complete,
+    };
+
+    let req = s.requirements();
+    let mut nodes = Vec::with_capacity(n);
+    let mut rows = Vec::with_capacity(n);
+    let mut costs_ns = Vec::with_capacity(n);
+    for (k, &id) in ids.iter().enumerate() {
+        let t0 = Instant::now();
+        let row = abstract_row(&s.model, &map, &cs, &st[k]).map_err(|e| AllocError::Path {
+            agent: id,
+            source: e,
+        })?;
+        costs_ns.push(t0.elapsed().as_nanos() as u64);
+        let seed = crate::coalition::mutex::mix(
+            s.seed ^ (u64::from(id) << 20) ^ u64::from(tag.round) << 40 ^ u64::from(tag.epoch),
+        );
+        let node = CoalitionAgent::new(
+            opts.cfg,
+            opts.net.mission,
+            tag,
+            id,
+            &ids,
+            topo.out_degree(n, k) + 1 == n,
+            row.w.clone(),
+            row.c.clone(),
+            req.clone(),
+            initial.clone(),
+            seed,
+        )
+        .map_err(AllocError::Setup)?;
+        nodes.push(node);
+        rows.push(row);
+    }
+    let report = sim::run(&mut nodes, &topo, &opts.net, opts.limit_us, opts.max_events);
+    let done = nodes.iter().filter(|x| x.decision().is_some()).count();
+    if done < n {
+        return Err(AllocError::Unfinished { done, n });
+    }
+    let decision = nodes[0]
+        .decision()
+        .cloned()
+        .ok_or(AllocError::Unfinished { done, n })?;
+    for x in &nodes[1..] {
+        if x.decision().map(|d| &d.partition) != Some(&decision.partition) {
+            return Err(AllocError::Disagreement {
+                a: ids[0],
+                b: x.id(),
+            });
+        }
+    }
+    let instance = nodes[0]
+        .instance()
+        .cloned()
+        .ok_or_else(|| AllocError::Setup("no instance".into()))?;
+    let stats = nodes.iter().map(|x| x.stats()).collect();
+    let rsi = instance.rsi(&decision.partition);
+    let min_rsi = rsi.iter().copied().fold(f64::INFINITY, f64::min);
+    let lhr = instance.lhr();
+
+    // Position allocation: every member of a coalition computes the same pure function; we
+    // compute it once per task and charge its time to each member.
+    let mut placements = vec![None; n];
+    let mut allocations = Vec::with_capacity(s.tasks.len());
+    let mut position_ns = vec![0u64; n];
+    for j in 0..s.tasks.len() {
+        allocations.push(None);
+        let ks: Vec<usize> = (0..n)
+            .filter(|&k| slot_task(decision.partition[k]) == Some(j))
+            .collect();
+        if ks.is_empty() {
+            continue;
+        }
+        let positions = s.positions(j);
+        if positions.len() < ks.len() {
+            return Err(AllocError::TooFewPositions {
+                task: j,
+                agents: ks.len(),
+                positions: positions.len(),
+            });
+        }
+        let t0 = Instant::now();
+        let ms: Vec<Member> = ks
+            .iter()
+            .map(|&k| Member {
+                key: k,
+                position: st[k].position,
+                w_bar: instance.w(k, j),
+                w0: s.model.initial_resource(st[k].k_a),
+            })
+            .collect();
+        let alloc = position::allocate_task(
+            opts.method,
+            &s.model,
+            &map,
+            s.tasks[j].center,
+            &positions,
+            &ms,
+        )
+        .map_err(|e| AllocError::Path {
+            agent: ids[ks[0]],
+            source: e,
+        })?;
+        let ns = t0.elapsed().as_nanos() as u64;
+        for (q, &k) in ks.iter().enumerate() {
+            position_ns[k] = ns;
+            let m = alloc.positions[q];
+            let p = positions[m];
+            placements[k] = Some(Placement {
+                task: j,
+                index: m,
+                position: p,
+                eta: s
+                    .model
+                    .efficiency(crate::geometry::dist(p, s.tasks[j].center)),
+                weight: alloc.weights[q],
+            });
+        }
+        allocations[j] = Some(alloc);
+    }
+    Ok(Round {
+        members: ids,
+        d: rows.iter().map(|r| r.d.clone()).collect(),
+        instance,
+        decision,
+        rsi,
+        min_rsi,
+        lhr,
+        placements,
+        allocations,
+        sim: report,
+        stats,
+        costs_ns,
+        position_ns,
+    })
+}
+
+/// The round at t = 0 for every agent of the scenario.
+pub fn run_start(s: &Scenario, opts: &Options) -> Result<Round, AllocError> {
+    let members: Vec<usize> = (0..s.agents.len()).collect();
+    let states = crate::mission::costs::start_states(s);
+    run_round(
+        s,
+        &members,
+        &states,
+        RoundTag { round: 0, epoch: 0 },
+        None,
+        opts,
+    )
+}

@@ -1,0 +1,261 @@
+//! One agent's decision in MinGAP-MR (Algorithm 2, lines 4–18): the expenses of Eq. 33 with
+//! MinGreedy eligibility, the best response, and the tabu learning of Eq. 34.
+//!
+//! MinGreedy scans items by cost/value. Every other agent enters the eligibility test with
+//! its true cost c̄_kj, so their order per task is fixed for the whole round: [`Orders`]
+//! sorts it once, and each test is a single merge-scan that slots the deciding agent in at
+//! the place of its learnt cost (ties by member index) — no sorting or allocation per test.
+
+use crate::mission::Instance;
+use crate::partition::{task_slot, Partition, Slot, VOID};
+
+/// Per task, the members with w̄_kj > 0 sorted by c̄_kj / w̄_kj (ties by index).
+#[derive(Debug, Clone)]
+pub struct Orders {
+    per_task: Vec<Vec<u32>>,
+}
+
+impl Orders {
+    pub fn new(inst: &Instance) -> Orders {
+        let per_task = (0..inst.n_tasks)
+            .map(|j| {
+                let mut o: Vec<u32> = (0..inst.n_agents as u32)
+                    .filter(|&k| inst.w(k as usize, j) > 0.0)
+                    .collect();
+                o.sort_by(|&a, &b| {
+                    let (a, b) = (a as usize, b as usize);
+                    (inst.c(a, j) * inst.w(b, j))
+                        .total_cmp(&(inst.c(b, j) * inst.w(a, j)))
+                        .then(a.cmp(&b))
+                });
+                o
+            })
+            .collect();
+        Orders { per_task }
+    }
+}
+
+/// Whether `me` (value `vm`, learnt cost `cm`) is selected by MinGreedy over S_j ∪ {me}
+/// with requirement `req` (Eq. 33's eligibility). `others_total` is Σ w̄_kj over S_j \ {me}.
+#[allow(clippy::too_many_arguments)]
+fn eligible(
+    inst: &Instance,
+    order: &[u32],
+    p: &Partition,
+    slot: Slot,
+    j: usize,
+    me: usize,
+    vm: f64,
+    cm: f64,
+    req: f64,
+    others_total: f64,
+) -> bool {
+    if req <= 0.0 {
+        return false;
+    }
+    if others_total + vm < req {
+        // The items cannot cover the requirement: every item is needed (Remark 1).
+        return true;
+    }
+    let (mut sum_v, mut sum_c) = (0.0, 0.0);
+    let mut me_added = false;
+    let mut best: Option<(f64, bool)> = None;
+    let mut step = |v: f64, c: f64, is_me: bool, me_added: &mut bool| {
+        if sum_v + v >= req {
+            let cand = sum_c + c;
+            if best.is_none_or(|(b, _)| cand < b) {
+                best = Some((cand, *me_added || is_me));
+            }
+        } else {
+            sum_v += v;
+            sum_c += c;
+            if is_me {
+                *me_added = true;
+            }
+        }
+    };
+    let mut placed = false;
+    for &k in order {
+        let k = k as usize;
+        if k == me || p[k] != slot {
+            continue;
+        }
+        let (wk, ck) = (inst.w(k, j), inst.c(k, j));
+        if !placed {
+            let before = match (cm * wk).total_cmp(&(ck * vm)) {
+                std::cmp::Ordering::Less => true,
+                std::cmp::Ordering::Equal => me < k,
+                std::cmp::Ordering::Greater => false,
+            };
+            if before {
+                step(vm, cm, true, &mut me_added);
+                placed = true;
+            }
+        }
+        step(wk, ck, false, &mut me_added);
+    }
+    if !placed {
+        step(vm, cm, true, &mut me_added);
+    }
+    best.is_some_and(|(_, has)| has)
+}
+
+/// e_ij of Eq. 33 for every task: the learnt cost c̄_ij+ if agent `me` is eligible for
+/// S_j (selected by MinGreedy over S_j ∪ {me} with requirement `nominal`·R_j, where the
+/// others count with c̄_kj and `me` with its learnt cost), infinity otherwise.
+pub fn expenses(
+    inst: &Instance,
+    orders: &Orders,
+    p: &Partition,
+    me: usize,
+    learnt: &[f64],
+    nominal: f64,
+) -> Vec<f64> {
+    let t = inst.n_tasks;
+    let mut totals = vec![0.0; t];
+    for (k, &s) in p.iter().enumerate() {
+        if s != VOID && k != me {
+            let j = s as usize - 1;
+            let w = inst.w(k, j);
+            if w > 0.0 {
+                totals[j] += w;
+            }
+        }
+    }
+    (0..t)
+        .map(|j| {
+            let vm = inst.w(me, j);
+            if vm > 0.0
+                && eligible(
+                    inst,
+                    &orders.per_task[j],
+                    p,
+                    task_slot(j),
+                    j,
+                    me,
+                    vm,
+                    learnt[j],
+                    nominal * inst.r[j],
+                    totals[j],
+                )
+            {
+                learnt[j]
+            } else {
+                f64::INFINITY
+            }
+        })
+        .collect()
+}
+
+/// Lines 5–9: the preferred coalition j* (the void one when no task is eligible). Ties keep
+/// the current coalition, then the lower task index.
+pub fn best_response(
+    inst: &Instance,
+    orders: &Orders,
+    p: &Partition,
+    me: usize,
+    learnt: &[f64],
+    nominal: f64,
+) -> Slot {
+    let e = expenses(inst, orders, p, me, learnt, nominal);
+    let cur = p[me];
+    let mut best: Option<(f64, Slot)> = None;
+    for (j, &x) in e.iter().enumerate() {
+        if !x.is_finite() {
+            continue;
+        }
+        let s = task_slot(j);
+        let better = match best {
+            None => true,
+            Some((b, bs)) => x < b || (x == b && s == cur && bs != cur),
+        };
+        if better {
+            best = Some((x, s));
+        }
+    }
+    best.map_or(VOID, |(_, s)| s)
+}
+
+/// Eq. 34 for the coalition the agent left (NOTES.md: the text, not line 12, is followed):
+/// c̄_ij+ ← c̄_ij+ + λ·c̄_ij. Leaving the void coalition costs nothing. An agent with a zero
+/// cost (standing on the task) is penalised by λ·10⁻³·w̄_ij instead, so that the learnt cost
+/// still grows and the tabu argument for termination holds.
+pub fn penalise(inst: &Instance, learnt: &mut [f64], me: usize, left: Slot, lambda: f64) {
+    if left != VOID {
+        let j = left as usize - 1;
+        let c = inst.c(me, j);
+        let base = if c > 0.0 {
+            c
+        } else {
+            1e-3 * inst.w(me, j).abs()
+        };
+        learnt[j] += lambda * base;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::minkp::{min_greedy, Item};
+
+    /// The merge-scan agrees with MinGreedy over explicitly built items.
+    #[test]
+    fn eligibility_matches_min_greedy() {
+        let mut x: u64 = 12345;
+        let mut rnd = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x % 10_000) as f64 / 10_000.0
+        };
+        for _case in 0..300 {
+            let (n, t) = (9, 3);
+            let mut w = Vec::new();
+            let mut c = Vec::new();
+            for _ in 0..n * t {
+                w.push(rnd() * 2.0 - 0.2);
+                c.push(rnd());
+            }
+            let inst = Instance {
+                n_agents: n,
+                n_tasks: t,
+                w,
+                c,
+                r: vec![1.0, 1.5, 0.7],
+            };
+            let orders = Orders::new(&inst);
+            let p: Partition = (0..n).map(|_| (rnd() * 4.0) as u16).collect();
+            let nominal = rnd() * 2.0;
+            for me in 0..n {
+                let learnt: Vec<f64> = (0..t).map(|j| inst.c(me, j) * (1.0 + rnd())).collect();
+                let e = expenses(&inst, &orders, &p, me, &learnt, nominal);
+                for j in 0..t {
+                    let mut items = Vec::new();
+                    let mut who = Vec::new();
+                    for (k, &pk) in p.iter().enumerate() {
+                        if k != me && pk == task_slot(j) {
+                            items.push(Item {
+                                value: inst.w(k, j),
+                                cost: inst.c(k, j),
+                            });
+                            who.push(k);
+                        }
+                    }
+                    // Insert `me` among items in index order so MinGreedy's index tie-break
+                    // matches the member-index tie-break of the merge-scan.
+                    let pos = who.iter().position(|&k| k > me).unwrap_or(who.len());
+                    items.insert(
+                        pos,
+                        Item {
+                            value: inst.w(me, j),
+                            cost: learnt[j],
+                        },
+                    );
+                    let sel = min_greedy(&items, nominal * inst.r[j]);
+                    let want = inst.w(me, j) > 0.0 && sel.items.contains(&pos);
+                    assert_eq!(e[j].is_finite(), want, "me {me} task {j}");
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,635 @@
+//! Coalition formation (Sec. 4) as one agent's sans-IO state machine.
+//!
+//! [`CoalitionAgent`] runs Algorithm 1 (binary search, [`binary_search`]) around Algorithm 2
+//! (MinGAP-MR with tabu learning, [`game`]) with the distributed mutex of Algorithm 5
+//! ([`mutex`]), followed by the max-min improvement phase ([`improve`]). It consumes
+//! messages ([`CoalitionAgent::handle_message`], [`CoalitionAgent::handle_bytes`]) and the
+//! mission clock ([`CoalitionAgent::handle_timeout`]), and produces messages to broadcast
+//! to its neighbours ([`CoalitionAgent::poll_transmit`]) and, at the end, a [`Decision`]. It
+//! never touches a socket or a clock, and its only randomness is a seeded generator.
+//!
+//! Protocol, per decision round (tagged by [`RoundTag`]):
+//! 1. Each agent broadcasts its [`Profile`] (its row w̄_i·, c̄_i·: Assumption 5). Profiles of
+//!    agents that do not reach every member directly are relayed by whoever learns them.
+//! 2. Once an agent knows every member's profile it builds the [`Instance`] and starts from
+//!    the agreed initial state: r = 0, Algorithm 1's first nominal value J_LHR (Eq. 32),
+//!    and the round's initial partition (the previous round's, or all void).
+//! 3. Algorithm 2: an agent whose `satisfied` bit is clear computes its best response; if it
+//!    differs it evolves the state (r + 1, fresh s, penalises the coalition it left), else it
+//!    sets its bit. Every change is broadcast; received states are merged by D-MUTEX.
+//! 4. When an agent holds a state with every bit set (a Nash-stable partition that is now
+//!    the system-wide maximum, see [`mutex`]), it applies Algorithm 1's Table 2 and starts the
+//!    next iteration from that partition. The transition is a pure function of the state,
+//!    with a derived time stamp, so every agent derives the identical next state.
+//!    Remark 2: an agent whose best response is the void coalition ends the iteration at
+//!    once with "Condition 1 failed".
+//! 5. After Algorithm 1 ends (or its guard fires), the improvement phase runs the same way;
+//!    every bit set there is the decision.
+
+pub mod binary_search;
+pub mod game;
+pub mod improve;
+pub mod mutex;
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use protocol::{
+    bits, AgentId, Body, Coalition, MissionId, Profile, ProfileRequest, RoundTag, SearchState,
+    Stage,
+};
+
+use crate::mission::Instance;
+use crate::partition::{Partition, Slot, VOID};
+
+/// Tunables of coalition formation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Config {
+    /// ε_CF of Algorithm 1.
+    pub eps_cf: f64,
+    /// Learning rate λ (Eq. 34).
+    pub lambda: f64,
+    /// Remark 2: end an iteration as soon as some agent prefers the void coalition.
+    pub remark2: bool,
+    /// Run the max-min improvement phase after Algorithm 1.
+    pub improve: bool,
+    /// Re-broadcast the current state this often (µs of mission time) when nothing else
+    /// was sent; needed only on lossy links. `None`: never.
+    pub retransmit_us: Option<u64>,
+}
+
+impl Config {
+    pub fn paper(eps_cf: f64, lambda: f64) -> Config {
+        Config {
+            eps_cf,
+            lambda,
+            remark2: true,
+            improve: true,
+            retransmit_us: None,
+        }
+    }
+}
+
+/// The agreed outcome of coalition formation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decision {
+    /// Coalition of every member (members sorted by id).
+    pub partition: Partition,
+    /// Iterations of Algorithm 1.
+    pub iterations: u32,
+    /// Whether Algorithm 1's termination guard fired.
+    pub guard: bool,
+    /// Evolution counter r of the final state (evolutions plus stage transitions).
+    pub r: u32,
+}
+
+/// Counters of one agent, for benchmarks and logs.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Stats {
+    /// Evolutions this agent proposed (moves in Algorithm 2 or the improvement phase).
+    pub evolutions: u64,
+    /// Messages this agent broadcast.
+    pub sent: u64,
+    /// Received states that dominated ours and were adopted.
+    pub adopted: u64,
+    /// Frames dropped: undecodable, another mission or version, a non-member sender, or
+    /// contents that do not fit the round.
+    pub dropped: u64,
+    /// Frames of another round (stale or early).
+    pub other_round: u64,
+}
+
+/// One agent's coalition-formation state machine for one decision round.
+pub struct CoalitionAgent {
+    cfg: Config,
+    mission: MissionId,
+    tag: RoundTag,
+    me: usize,
+    members: Vec<AgentId>,
+    n_tasks: usize,
+    requirements: Vec<f64>,
+    profiles: Vec<Option<(Vec<f64>, Vec<f64>)>>,
+    /// Members known to reach every member directly (their bits need no relaying).
+    direct: Vec<bool>,
+    n_profiles: usize,
+    own: Profile,
+    initial: Partition,
+    inst: Option<Instance>,
+    orders: Option<game::Orders>,
+    state: Option<Arc<Coalition>>,
+    /// Dominant state received before the instance was complete.
+    early: Option<Arc<Coalition>>,
+    learnt: Vec<f64>,
+    learnt_iter: Option<u32>,
+    rng: ChaCha8Rng,
+    out: VecDeque<Body>,
+    /// The state changed in a way neighbours must hear about.
+    changed: bool,
+    /// The state changed: the decision logic must run.
+    dirty: bool,
+    started: bool,
+    decision: Option<Decision>,
+    next_retransmit: Option<u64>,
+    stats: Stats,
+}
+
+impl CoalitionAgent {
+    /// Creates the state machine of agent `me` for round `tag`.
+    ///
+    /// `members` are the live agents of the round (any order; sorted here), `own` this
+    /// agent's profile row, `requirements` R_j, `initial` the agreed starting partition
+    /// aligned with the sorted members (`None`: all void), `seed` the agent's own seed.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        cfg: Config,
+        mission: MissionId,
+        tag: RoundTag,
+        me: AgentId,
+        members: &[AgentId],
+        reaches_all: bool,
+        own_w: Vec<f64>,
+        own_c: Vec<f64>,
+        requirements: Vec<f64>,
+        initial: Option<Partition>,
+        seed: u64,
+    ) -> Result<CoalitionAgent, String> {
+        let mut members = members.to_vec();
+        members.sort_unstable();
+        members.dedup();
+        let my = members
+            .binary_search(&me)
+            .map_err(|_| format!("agent {me} is not a member of the round"))?;
+        let n_tasks = requirements.len();
+        if own_w.len() != n_tasks || own_c.len() != n_tasks {
+            return Err(format!(
+                "profile of agent {me} has {} / {} entries for {n_tasks} tasks",
+                own_w.len(),
+                own_c.len()
+            ));
+        }
+        let initial = initial.unwrap_or_else(|| vec![VOID; members.len()]);
+        if initial.len() != members.len() || initial.iter().any(|&s| s as usize > n_tasks) {
+            return Err("initial partition does not fit the members and tasks".into());
+        }
+        let own = Profile {
+            tag,
+            owner: me,
+            reaches_all,
+            w: own_w.clone(),
+            c: own_c.clone(),
+        };
+        let mut profiles = vec![None; members.len()];
+        profiles[my] = Some((own_w, own_c));
+        let mut direct = vec![false; members.len()];
+        direct[my] = reaches_all;
+        let mut agent = CoalitionAgent {
+            cfg,
+            mission,
+            tag,
+            me: my,
+            members,
+            n_tasks,
+            requirements,
+            profiles,
+            direct,
+            n_profiles: 1,
+            own,
+            initial,
+            inst: None,
+            orders: None,
+            state: None,
+            early: None,
+            learnt: Vec::new(),
+            learnt_iter: None,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            out: VecDeque::new(),
+            changed: false,
+            dirty: false,
+            started: false,
+            decision: None,
+            next_retransmit: None,
+            stats: Stats::default(),
+        };
+        agent.try_build_instance();
+        Ok(agent)
+    }
+
+    pub fn id(&self) -> AgentId {
+        self.members[self.me]
+    }
+    pub fn members(&self) -> &[AgentId] {
+        &self.members
+    }
+    pub fn tag(&self) -> RoundTag {
+        self.tag
+    }
+    pub fn decision(&self) -> Option<&Decision> {
+        self.decision.as_ref()
+    }
+    pub fn instance(&self) -> Option<&Instance> {
+        self.inst.as_ref()
+    }
+    pub fn stats(&self) -> Stats {
+        self.stats
+    }
+    /// The current state (for observers and tests).
+    pub fn state(&self) -> Option<&Coalition> {
+        self.state.as_deref()
+    }
+
+    /// Decodes a frame and handles it; undecodable frames and frames of another mission or
+    /// version are counted and dropped.
+    pub fn handle_bytes(&mut self, now: u64, bytes: &[u8]) {
+        match protocol::decode(bytes, self.mission) {
+            Ok(f) => self.handle_message(now, f.from, &f.body),
+            Err(_) => self.stats.dropped += 1,
+        }
+    }
+
+    fn member_index(&self, id: AgentId) -> Option<usize> {
+        self.members.binary_search(&id).ok()
+    }
+
+    /// Handles a message received from `from`.
+    pub fn handle_message(&mut self, _now: u64, from: AgentId, body: &Body) {
+        if self.member_index(from).is_none() {
+            self.stats.dropped += 1;
+            return;
+        }
+        match body {
+            Body::Profile(p) => self.on_profile(p),
+            Body::ProfileRequest(r) => self.on_request(r),
+            Body::Coalition(c) => self.on_coalition(c),
+        }
+    }
+
+    /// Advances the retransmission timer.
+    pub fn handle_timeout(&mut self, now: u64) {
+        let Some(period) = self.cfg.retransmit_us else {
+            return;
+        };
+        if self.next_retransmit.is_some_and(|t| now >= t) {
+            if let Some(s) = &self.state {
+                self.out.push_back(Body::Coalition(s.clone()));
+            }
+            if self.n_profiles < self.members.len() {
+                let mut missing = vec![0u64; bits::words(self.members.len())];
+                for (k, p) in self.profiles.iter().enumerate() {
+                    if p.is_none() {
+                        bits::set(&mut missing, k);
+                    }
+                }
+                self.out.push_back(Body::ProfileRequest(ProfileRequest {
+                    tag: self.tag,
+                    missing,
+                }));
+                self.out.push_back(Body::Profile(self.own.clone()));
+            }
+            self.next_retransmit = Some(now + period);
+        }
+    }
+
+    /// When [`handle_timeout`](Self::handle_timeout) next wants to run.
+    pub fn poll_timeout(&self) -> Option<u64> {
+        self.next_retransmit
+    }
+
+    /// Runs pending work and returns the next message to broadcast to the neighbours.
+    pub fn poll_transmit(&mut self, now: u64) -> Option<Body> {
+        if !self.started {
+            self.started = true;
+            self.out.push_front(Body::Profile(self.own.clone()));
+            if let Some(p) = self.cfg.retransmit_us {
+                self.next_retransmit = Some(now + p);
+            }
+        }
+        self.process();
+        let b = self.out.pop_front();
+        if b.is_some() {
+            self.stats.sent += 1;
+            if let Some(p) = self.cfg.retransmit_us {
+                self.next_retransmit = Some(now + p);
+            }
+        }
+        b
+    }
+
+    fn valid_rows(&self, w: &[f64], c: &[f64]) -> bool {
+        w.len() == self.n_tasks
+            && c.len() == self.n_tasks
+            && w.iter().chain(c).all(|x| x.is_finite())
+    }
+
+    fn on_profile(&mut self, p: &Profile) {
+        if p.tag != self.tag {
+            self.stats.other_round += 1;
+            return;
+        }
+        let Some(k) = self.member_index(p.owner) else {
+            self.stats.dropped += 1;
+            return;
+        };
+        if !self.valid_rows(&p.w, &p.c) {
+            self.stats.dropped += 1;
+            return;
+        }
+        if self.profiles[k].is_none() {
+            self.profiles[k] = Some((p.w.clone(), p.c.clone()));
+            self.direct[k] = p.reaches_all;
+            self.n_profiles += 1;
+            if !p.reaches_all {
+                self.out.push_back(Body::Profile(p.clone()));
+            }
+            self.try_build_instance();
+        }
+    }
+
+    fn on_request(&mut self, r: &ProfileRequest) {
+        if r.tag != self.tag {
+            self.stats.other_round += 1;
+            return;
+        }
+        for (k, p) in self.profiles.iter().enumerate() {
+            if let (true, Some((w, c))) = (bits::get(&r.missing, k), p) {
+                self.out.push_back(Body::Profile(Profile {
+                    tag: self.tag,
+                    owner: self.members[k],
+                    reaches_all: false,
+                    w: w.clone(),
+                    c: c.clone(),
+                }));
+            }
+        }
+    }
+
+    fn valid_state(&self, c: &Coalition) -> bool {
+        let n = self.members.len();
+        let ok_part = |p: &[Slot]| p.len() == n && p.iter().all(|&s| s as usize <= self.n_tasks);
+        ok_part(&c.partition)
+            && c.satisfied.len() == bits::words(n)
+            && c.search.nominal.is_finite()
+            && c.search.beta.is_finite()
+            && c.search.beta > 0.0
+            && c.search
+                .best
+                .as_ref()
+                .is_none_or(|b| ok_part(&b.partition) && b.min_rsi.is_finite())
+    }
+
+    fn on_coalition(&mut self, c: &Arc<Coalition>) {
+        if c.tag != self.tag {
+            self.stats.other_round += 1;
+            return;
+        }
+        let slot = if self.state.is_some() {
+            &self.state
+        } else {
+            &self.early
+        };
+        let order = slot.as_ref().map(|cur| mutex::compare(c, cur));
+        if order == Some(std::cmp::Ordering::Less) {
+            return;
+        }
+        // An equal key only contributes its satisfied bits; anything else is validated whole.
+        let fits = if order == Some(std::cmp::Ordering::Equal) {
+            c.satisfied.len() == bits::words(self.members.len())
+        } else {
+            self.valid_state(c)
+        };
+        if !fits {
+            self.stats.dropped += 1;
+            return;
+        }
+        let slot = if self.state.is_some() {
+            &mut self.state
+        } else {
+            &mut self.early
+        };
+        match (order, slot) {
+            (Some(std::cmp::Ordering::Equal), Some(cur)) => {
+                // D-MUTEX, equal keys: the same state; merge the satisfied bits. Bits of
+                // members that reach everyone directly need no relaying by us.
+                let mut gained = false;
+                let mut relay = false;
+                for (w, (a, b)) in cur.satisfied.iter().zip(&c.satisfied).enumerate() {
+                    let new = b & !a;
+                    if new != 0 {
+                        gained = true;
+                        relay |= (0..64).any(|bit| {
+                            new >> bit & 1 == 1
+                                && !self.direct.get(w * 64 + bit).copied().unwrap_or(false)
+                        });
+                    }
+                }
+                if gained {
+                    let s = Arc::make_mut(cur);
+                    mutex::merge_satisfied(&mut s.satisfied, &c.satisfied);
+                    self.dirty = true;
+                    self.changed |= relay;
+                }
+            }
+            (_, slot) => {
+                *slot = Some(c.clone());
+                self.stats.adopted += 1;
+                self.dirty = true;
+                self.changed = true;
+            }
+        }
+    }
+
+    fn try_build_instance(&mut self) {
+        if self.inst.is_some() || self.n_profiles < self.members.len() {
+            return;
+        }
+        let rows: Vec<(Vec<f64>, Vec<f64>)> = self
+            .profiles
+            .iter()
+            .map(|p| p.clone().unwrap_or_default())
+            .collect();
+        let inst = Instance::from_rows(&rows, self.requirements.clone());
+        let n = self.members.len();
+        let initial = Arc::new(Coalition {
+            tag: self.tag,
+            r: 0,
+            s: 0,
+            proposer: 0,
+            stage: Stage::Game { iter: 0 },
+            search: binary_search::start(inst.lhr()),
+            partition: self.initial.clone(),
+            satisfied: vec![0; bits::words(n)],
+        });
+        let state = match self.early.take() {
+            Some(e) if mutex::compare(&e, &initial) != std::cmp::Ordering::Less => e,
+            _ => initial,
+        };
+        self.state = Some(state);
+        self.orders = Some(game::Orders::new(&inst));
+        self.inst = Some(inst);
+        self.changed = true;
+        self.dirty = true;
+    }
+
+    /// Runs the decision logic until the state needs input from others.
+    fn process(&mut self) {
+        if !self.dirty && !self.changed {
+            return;
+        }
+        self.dirty = false;
+        let (Some(inst), Some(orders)) = (self.inst.take(), self.orders.take()) else {
+            return;
+        };
+        let n = self.members.len();
+        // Each pass either changes the state or stops; bound the passes defensively.
+        for _ in 0..(4 * n + 64) {
+            if self.decision.is_some() {
+                break;
+            }
+            let Some(st) = self.state.clone() else { break };
+            if bits::all(&st.satisfied, n) {
+                match st.stage {
+                    Stage::Game { iter } => {
+                        let next = binary_search::conclude(
+                            &inst,
+                            &st.search,
+                            &st.partition,
+                            false,
+                            self.cfg.eps_cf,
+                        );
+                        self.state = Some(Arc::new(self.transition(&st, iter, next)));
+                        self.changed = true;
+                        continue;
+                    }
+                    Stage::Improve { iterations, guard } => {
+                        self.decision = Some(Decision {
+                            partition: st.partition.clone(),
+                            iterations,
+                            guard,
+                            r: st.r,
+                        });
+                        break;
+                    }
+                }
+            }
+            if bits::get(&st.satisfied, self.me) {
+                break;
+            }
+            // This agent's own decision on the current state.
+            let proposal: Option<(Partition, bool)> = match st.stage {
+                Stage::Game { iter } => {
+                    if self.learnt_iter != Some(iter) {
+                        self.learnt = (0..self.n_tasks).map(|j| inst.c(self.me, j)).collect();
+                        self.learnt_iter = Some(iter);
+                    }
+                    let j_star = game::best_response(
+                        &inst,
+                        &orders,
+                        &st.partition,
+                        self.me,
+                        &self.learnt,
+                        st.search.nominal,
+                    );
+                    let notice = self.cfg.remark2 && j_star == VOID && inst.useful(self.me);
+                    if j_star != st.partition[self.me] || notice {
+                        let mut p = st.partition.clone();
+                        p[self.me] = j_star;
+                        Some((p, notice))
+                    } else {
+                        None
+                    }
+                }
+                Stage::Improve { .. } => {
+                    if self.cfg.improve {
+                        improve::best_move(&inst, &st.partition, self.me).map(|p| (p, false))
+                    } else {
+                        None
+                    }
+                }
+            };
+            match proposal {
+                None => {
+                    let s = Arc::make_mut(self.state.as_mut().expect("state present"));
+                    bits::set(&mut s.satisfied, self.me);
+                    self.changed = true;
+                }
+                Some((p, notice)) => {
+                    if let Stage::Game { .. } = st.stage {
+                        let left = st.partition[self.me];
+                        if left != p[self.me] {
+                            game::penalise(&inst, &mut self.learnt, self.me, left, self.cfg.lambda);
+                        }
+                    }
+                    let mut satisfied = vec![0u64; bits::words(n)];
+                    bits::set(&mut satisfied, self.me);
+                    let evolved = Coalition {
+                        tag: self.tag,
+                        r: st.r + 1,
+                        s: self.rng.random::<u64>(),
+                        proposer: self.members[self.me],
+                        stage: st.stage,
+                        search: st.search.clone(),
+                        partition: p,
+                        satisfied,
+                    };
+                    self.stats.evolutions += 1;
+                    let next = match (notice, st.stage) {
+                        (true, Stage::Game { iter }) => {
+                            let next = binary_search::conclude(
+                                &inst,
+                                &evolved.search,
+                                &evolved.partition,
+                                true,
+                                self.cfg.eps_cf,
+                            );
+                            self.transition(&evolved, iter, next)
+                        }
+                        _ => evolved,
+                    };
+                    self.state = Some(Arc::new(next));
+                    self.changed = true;
+                }
+            }
+        }
+        self.inst = Some(inst);
+        self.orders = Some(orders);
+        if self.changed {
+            self.changed = false;
+            if let Some(s) = &self.state {
+                self.out.push_back(Body::Coalition(s.clone()));
+            }
+        }
+    }
+
+    /// The state after Algorithm 1 concluded on `from` (a pure function of `from`).
+    fn transition(&self, from: &Coalition, iter: u32, next: binary_search::Next) -> Coalition {
+        let n = self.members.len();
+        let (stage, search, partition) = match next {
+            binary_search::Next::Iterate(s) => {
+                (Stage::Game { iter: iter + 1 }, s, from.partition.clone())
+            }
+            binary_search::Next::Done { partition, guard } => (
+                Stage::Improve {
+                    iterations: iter + 1,
+                    guard,
+                },
+                SearchState {
+                    best: None,
+                    ..from.search.clone()
+                },
+                partition,
+            ),
+        };
+        Coalition {
+            tag: self.tag,
+            r: from.r + 1,
+            s: mutex::mix(from.s ^ u64::from(from.r).rotate_left(32) ^ u64::from(from.proposer)),
+            proposer: AgentId::MAX,
+            stage,
+            search,
+            partition,
+            satisfied: vec![0; bits::words(n)],
+        }
+    }
+}

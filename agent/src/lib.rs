@@ -1,0 +1,26 @@
+//! swarm-decide's agent cores: deterministic, sans-IO implementations of the paper's
+//! algorithms, plus the in-process driver that runs them as one distributed system.
+//!
+//! | module | what it implements |
+//! |---|---|
+//! | [`mission`] | scenario schema and validation, the jamming model (Eq. 40–45), abstracted costs (Eq. 17), LHR (Eq. 32), Proposition 6 |
+//! | [`geometry`] | exact shortest paths around circular obstacles (Assumption 2) |
+//! | [`minkp`] | MinKP and MinGreedy (Appendix 10.2) |
+//! | [`coalition`] | Algorithms 1, 2 and 5 and the max-min improvement phase, as one state machine |
+//! | [`position`] | position allocation (Sec. 5, Proposition 4, and the exact assignment) |
+//! | [`sim`] | the in-process driver with seeded message delivery |
+//! | [`allocate`] | one decision round (Alg. 4, lines 3–11) over the whole swarm |
+//! | `exact`, `milp` (features) | exact reference solvers for tests and benchmarks |
+
+pub mod allocate;
+pub mod coalition;
+#[cfg(feature = "exact")]
+pub mod exact;
+pub mod geometry;
+#[cfg(feature = "milp")]
+pub mod milp;
+pub mod minkp;
+pub mod mission;
+pub mod partition;
+pub mod position;
+pub mod sim;

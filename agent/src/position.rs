@@ -1,0 +1,195 @@
+//! Position allocation (Sec. 5, Problem 3): which member of a coalition stands on which work
+//! position of its task.
+//!
+//! - [`by_sorting`]: Proposition 4. Under Assumptions 6–7, w̃_im ≈ η_m·w̄_ij (Eq. 35), and
+//!   giving higher-resource agents higher-efficiency positions is optimal.
+//! - [`exact`]: the linear assignment problem itself (Kuhn–Munkres through `pathfinding`),
+//!   for when Assumption 6 fails — e.g. after a replan, when agents are already near their
+//!   task and the distance to each position matters. Then the weights are the true
+//!   w_im = η_m (w_i0 − f_c(d_im)) of Eq. 1 with d_im the shortest path to the position.
+//!
+//! [`allocate_task`] picks between them ([`Method::Auto`]): sorting when every member is at
+//! least [`ASSUMPTION6_RATIO`] times farther from the radar than the farthest position,
+//! the exact assignment otherwise. Every member of a coalition computes the same pure
+//! function, so they agree without messages.
+
+use pathfinding::prelude::{kuhn_munkres, Matrix};
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::{dist, ObstacleMap, PathError, Vec2};
+use crate::mission::JammingModel;
+
+/// Assumption 6 is taken to hold when d̄_ij ≥ this × r_pj for every member.
+pub const ASSUMPTION6_RATIO: f64 = 10.0;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    Sort,
+    Exact,
+    Auto,
+}
+
+/// Proposition 4: `agents` are (key, w̄_ij) pairs, `eta` the efficiencies of the positions.
+/// Returns, per agent in input order, the index of its position. Ties: lower key first,
+/// lower position index first. Needs `eta.len() >= agents.len()`.
+pub fn by_sorting(agents: &[(usize, f64)], eta: &[f64]) -> Vec<usize> {
+    let mut a: Vec<usize> = (0..agents.len()).collect();
+    a.sort_by(|&x, &y| {
+        agents[y]
+            .1
+            .total_cmp(&agents[x].1)
+            .then(agents[x].0.cmp(&agents[y].0))
+    });
+    let mut p: Vec<usize> = (0..eta.len()).collect();
+    p.sort_by(|&x, &y| eta[y].total_cmp(&eta[x]).then(x.cmp(&y)));
+    let mut out = vec![usize::MAX; agents.len()];
+    for (rank, &ai) in a.iter().enumerate() {
+        out[ai] = p[rank];
+    }
+    out
+}
+
+/// Maximum-weight assignment of rows (agents) to distinct columns (positions).
+/// `weights[i][m]`; needs every row as long as the number of columns ≥ rows.
+pub fn exact(weights: &[Vec<f64>]) -> Vec<usize> {
+    if weights.is_empty() {
+        return Vec::new();
+    }
+    let scale = weights
+        .iter()
+        .flatten()
+        .map(|x| x.abs())
+        .fold(0.0, f64::max)
+        .max(f64::MIN_POSITIVE);
+    // Kuhn–Munkres needs an ordered weight type: scale to integers with 1e-12 relative
+    // resolution (sums of up to 1e6 rows stay far below i64::MAX).
+    let rows: Vec<Vec<i64>> = weights
+        .iter()
+        .map(|r| {
+            r.iter()
+                .map(|x| (x / scale * 1e12).round() as i64)
+                .collect()
+        })
+        .collect();
+    let m = Matrix::from_rows(rows).expect("rows of equal length");
+    kuhn_munkres(&m).1
+}
+
+/// Total of `weights[i][assignment[i]]`.
+pub fn total(weights: &[Vec<f64>], assignment: &[usize]) -> f64 {
+    assignment
+        .iter()
+        .enumerate()
+        .map(|(i, &m)| weights[i][m])
+        .sum()
+}
+
+/// A member of a coalition, as position allocation sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Member {
+    /// Caller's key (member index).
+    pub key: usize,
+    pub position: Vec2,
+    /// w̄_ij for the task.
+    pub w_bar: f64,
+    /// w_i0 (current initial resource).
+    pub w0: f64,
+}
+
+/// The allocation of one coalition.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TaskAllocation {
+    /// Method actually used.
+    pub method: Method,
+    /// Position index per member, in the order given.
+    pub positions: Vec<usize>,
+    /// The weight the method maximised, per member (η_m w̄_ij for sorting; w_im for exact).
+    pub weights: Vec<f64>,
+}
+
+/// Allocates the members of one task's coalition to its positions.
+pub fn allocate_task(
+    method: Method,
+    model: &JammingModel,
+    map: &ObstacleMap,
+    center: Vec2,
+    positions: &[Vec2],
+    members: &[Member],
+) -> Result<TaskAllocation, PathError> {
+    let eta: Vec<f64> = positions
+        .iter()
+        .map(|p| model.efficiency(dist(*p, center)))
+        .collect();
+    let r_p = positions
+        .iter()
+        .map(|p| dist(*p, center))
+        .fold(0.0, f64::max);
+    let method = match method {
+        Method::Auto => {
+            let far = members
+                .iter()
+                .all(|m| dist(m.position, center) >= ASSUMPTION6_RATIO * r_p);
+            if far {
+                Method::Sort
+            } else {
+                Method::Exact
+            }
+        }
+        m => m,
+    };
+    match method {
+        Method::Sort | Method::Auto => {
+            let keyed: Vec<(usize, f64)> = members.iter().map(|m| (m.key, m.w_bar)).collect();
+            let pos = by_sorting(&keyed, &eta);
+            let weights = members
+                .iter()
+                .zip(&pos)
+                .map(|(m, &p)| eta[p] * m.w_bar)
+                .collect();
+            Ok(TaskAllocation {
+                method: Method::Sort,
+                positions: pos,
+                weights,
+            })
+        }
+        Method::Exact => {
+            let mut w = Vec::with_capacity(members.len());
+            for m in members {
+                let mut row = Vec::with_capacity(positions.len());
+                for (k, p) in positions.iter().enumerate() {
+                    let d = map.path_length(m.position, *p)?;
+                    row.push(eta[k] * (m.w0 - model.cost(d)));
+                }
+                w.push(row);
+            }
+            let pos = exact(&w);
+            let weights = pos.iter().enumerate().map(|(i, &p)| w[i][p]).collect();
+            Ok(TaskAllocation {
+                method: Method::Exact,
+                positions: pos,
+                weights,
+            })
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sorting_pairs_largest_with_most_efficient() {
+        let agents = [(0, 1.0), (1, 3.0), (2, 2.0)];
+        let eta = [0.5, 0.9, 0.7, 0.1];
+        // a1 (3.0) gets position 1 (0.9), a2 (2.0) position 2 (0.7), a0 (1.0) position 0 (0.5).
+        assert_eq!(by_sorting(&agents, &eta), vec![0, 1, 2]);
+    }
+
+    #[test]
+    fn exact_beats_or_ties_any_assignment() {
+        let w = vec![vec![3.0, 1.0, 0.0], vec![2.0, 2.5, 1.0]];
+        let a = exact(&w);
+        assert!((total(&w, &a) - 5.5).abs() < 1e-9);
+    }
+}

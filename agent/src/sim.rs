@@ -1,0 +1,431 @@
+//! The in-process driver: every agent's state machine in one process, with seeded message
+//! delivery (delay, hence order; loss), a communication graph, simulated time, and
+//! optional encoding of every message through the wire codec.
+//!
+//! This is one of the two thin drivers of the sans-IO cores (the other is the Zenoh process
+//! runtime). It owns the clock: the cores only see the `now` it passes them. It measures the
+//! CPU time spent inside each node (the cores never read a clock themselves).
+
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+use std::time::Instant;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use protocol::{AgentId, Body, MissionId};
+
+/// What the driver needs of a sans-IO node.
+pub trait Node {
+    fn id(&self) -> AgentId;
+    fn handle_message(&mut self, now: u64, from: AgentId, msg: &Body);
+    fn handle_bytes(&mut self, now: u64, bytes: &[u8]);
+    fn handle_timeout(&mut self, now: u64);
+    /// Next message to broadcast to the node's out-neighbours.
+    fn poll_transmit(&mut self, now: u64) -> Option<Body>;
+    fn poll_timeout(&self) -> Option<u64>;
+    fn is_done(&self) -> bool;
+}
+
+impl Node for crate::coalition::CoalitionAgent {
+    fn id(&self) -> AgentId {
+        crate::coalition::CoalitionAgent::id(self)
+    }
+    fn handle_message(&mut self, now: u64, from: AgentId, msg: &Body) {
+        crate::coalition::CoalitionAgent::handle_message(self, now, from, msg)
+    }
+    fn handle_bytes(&mut self, now: u64, bytes: &[u8]) {
+        crate::coalition::CoalitionAgent::handle_bytes(self, now, bytes)
+    }
+    fn handle_timeout(&mut self, now: u64) {
+        crate::coalition::CoalitionAgent::handle_timeout(self, now)
+    }
+    fn poll_transmit(&mut self, now: u64) -> Option<Body> {
+        crate::coalition::CoalitionAgent::poll_transmit(self, now)
+    }
+    fn poll_timeout(&self) -> Option<u64> {
+        crate::coalition::CoalitionAgent::poll_timeout(self)
+    }
+    fn is_done(&self) -> bool {
+        self.decision().is_some()
+    }
+}
+
+/// Who hears whom: `Complete`, or directed out-neighbour lists (by node index).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Topology {
+    Complete,
+    Directed(Vec<Vec<usize>>),
+}
+
+impl Topology {
+    /// Undirected graph of nodes within `radius` of each other.
+    pub fn by_radius(points: &[[f64; 2]], radius: f64) -> Topology {
+        let n = points.len();
+        let mut out = vec![Vec::new(); n];
+        for i in 0..n {
+            for j in 0..n {
+                if i != j && crate::geometry::dist(points[i], points[j]) <= radius {
+                    out[i].push(j);
+                }
+            }
+        }
+        Topology::Directed(out)
+    }
+
+    pub fn out_degree(&self, n: usize, i: usize) -> usize {
+        match self {
+            Topology::Complete => n.saturating_sub(1),
+            Topology::Directed(o) => o[i].len(),
+        }
+    }
+
+    /// True when every node reaches every other one along directed edges.
+    pub fn strongly_connected(&self, n: usize) -> bool {
+        let Topology::Directed(out) = self else {
+            return true;
+        };
+        if n == 0 {
+            return true;
+        }
+        let reach = |adj: &Vec<Vec<usize>>| {
+            let mut seen = vec![false; n];
+            let mut stack = vec![0];
+            seen[0] = true;
+            while let Some(u) = stack.pop() {
+                for &v in &adj[u] {
+                    if !seen[v] {
+                        seen[v] = true;
+                        stack.push(v);
+                    }
+                }
+            }
+            seen.iter().all(|&s| s)
+        };
+        let mut rev = vec![Vec::new(); n];
+        for (u, vs) in out.iter().enumerate() {
+            for &v in vs {
+                rev[v].push(u);
+            }
+        }
+        reach(out) && reach(&rev)
+    }
+}
+
+/// Seeded message delivery.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Network {
+    /// Delay of each delivery, drawn uniformly from this inclusive range (µs). A range of
+    /// width zero with no loss and no codec delivers a broadcast to all neighbours at once.
+    pub delay_us: (u64, u64),
+    /// Probability that one delivery is lost.
+    pub loss: f64,
+    pub seed: u64,
+    /// Encode every message with the wire codec and decode it at each receiver.
+    pub codec: bool,
+    pub mission: MissionId,
+    /// Probability, per broadcast, that a foreign garbage frame is delivered to a random
+    /// node as well (random bytes, another mission or version, a non-member sender). Drawn
+    /// from its own generator so that the rest of the run is unchanged.
+    pub garbage: f64,
+}
+
+impl Network {
+    /// Fixed 1 ms delay, no loss: synchronous rounds.
+    pub fn ideal(mission: MissionId, seed: u64) -> Network {
+        Network {
+            delay_us: (1000, 1000),
+            loss: 0.0,
+            seed,
+            codec: false,
+            mission,
+            garbage: 0.0,
+        }
+    }
+}
+
+/// What a run did.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Report {
+    /// Simulated time at the end, µs.
+    pub end_us: u64,
+    pub broadcasts: u64,
+    pub deliveries: u64,
+    pub lost: u64,
+    /// Encoded bytes sent (only with `codec`).
+    pub bytes: u64,
+    pub garbage: u64,
+    /// CPU time spent inside each node, ns.
+    pub compute_ns: Vec<u64>,
+    /// Every node reported done before the limits.
+    pub finished: bool,
+    pub events: u64,
+}
+
+enum Payload {
+    One {
+        to: usize,
+        from: usize,
+        msg: Body,
+    },
+    Bytes {
+        to: usize,
+        bytes: std::sync::Arc<Vec<u8>>,
+    },
+    All {
+        from: usize,
+        msg: Body,
+    },
+    Timer {
+        node: usize,
+    },
+}
+
+/// Runs the nodes until all are done, or simulated time passes `limit_us`, or
+/// `max_events` events were processed.
+pub fn run<N: Node>(
+    nodes: &mut [N],
+    topo: &Topology,
+    net: &Network,
+    limit_us: u64,
+    max_events: u64,
+) -> Report {
+    let n = nodes.len();
+    let ids: Vec<AgentId> = nodes.iter().map(|x| x.id()).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(net.seed);
+    let mut junk_rng = ChaCha8Rng::seed_from_u64(net.seed ^ 0x6a09_e667_f3bc_c909);
+    let mut heap: BinaryHeap<Reverse<(u64, u64)>> = BinaryHeap::new();
+    let mut payloads: std::collections::HashMap<u64, Payload> = std::collections::HashMap::new();
+    let mut seq = 0u64;
+    let mut timer_at: Vec<Option<u64>> = vec![None; n];
+    let mut report = Report {
+        compute_ns: vec![0; n],
+        ..Report::default()
+    };
+    let batch = net.delay_us.0 == net.delay_us.1 && net.loss == 0.0 && !net.codec;
+    let mut done = vec![false; n];
+    let mut n_done = 0usize;
+    let mut touched: Vec<usize> = Vec::new();
+    let mut mark = vec![false; n];
+
+    let mut push = |heap: &mut BinaryHeap<Reverse<(u64, u64)>>,
+                    payloads: &mut std::collections::HashMap<u64, Payload>,
+                    at: u64,
+                    p: Payload| {
+        seq += 1;
+        heap.push(Reverse((at, seq)));
+        payloads.insert(seq, p);
+    };
+
+    // Sends everything node `i` has to send, and (re)arms its timer.
+    macro_rules! flush {
+        ($i:expr, $now:expr) => {{
+            let i = $i;
+            let now = $now;
+            let t0 = Instant::now();
+            while let Some(msg) = nodes[i].poll_transmit(now) {
+                report.broadcasts += 1;
+                if net.garbage > 0.0 && junk_rng.random::<f64>() < net.garbage {
+                    let to = junk_rng.random_range(0..n);
+                    let bytes = garbage_frame(&mut junk_rng, net.mission, &msg);
+                    report.garbage += 1;
+                    push(
+                        &mut heap,
+                        &mut payloads,
+                        now + net.delay_us.0,
+                        Payload::Bytes {
+                            to,
+                            bytes: std::sync::Arc::new(bytes),
+                        },
+                    );
+                }
+                if batch {
+                    report.deliveries += topo.out_degree(n, i) as u64;
+                    push(
+                        &mut heap,
+                        &mut payloads,
+                        now + net.delay_us.0,
+                        Payload::All { from: i, msg },
+                    );
+                    continue;
+                }
+                let bytes = net
+                    .codec
+                    .then(|| std::sync::Arc::new(protocol::encode(net.mission, ids[i], &msg)));
+                let targets: Vec<usize> = match topo {
+                    Topology::Complete => (0..n).filter(|&j| j != i).collect(),
+                    Topology::Directed(o) => o[i].clone(),
+                };
+                for j in targets {
+                    if net.loss > 0.0 && rng.random::<f64>() < net.loss {
+                        report.lost += 1;
+                        continue;
+                    }
+                    let d = if net.delay_us.0 == net.delay_us.1 {
+                        net.delay_us.0
+                    } else {
+                        rng.random_range(net.delay_us.0..=net.delay_us.1)
+                    };
+                    report.deliveries += 1;
+                    match &bytes {
+                        Some(b) => {
+                            report.bytes += b.len() as u64;
+                            push(
+                                &mut heap,
+                                &mut payloads,
+                                now + d,
+                                Payload::Bytes {
+                                    to: j,
+                                    bytes: b.clone(),
+                                },
+                            );
+                        }
+                        None => push(
+                            &mut heap,
+                            &mut payloads,
+                            now + d,
+                            Payload::One {
+                                to: j,
+                                from: i,
+                                msg: msg.clone(),
+                            },
+                        ),
+                    }
+                }
+            }
+            let t = nodes[i].poll_timeout();
+            if t != timer_at[i] {
+                timer_at[i] = t;
+                if let Some(t) = t {
+                    push(
+                        &mut heap,
+                        &mut payloads,
+                        t.max(now),
+                        Payload::Timer { node: i },
+                    );
+                }
+            }
+            report.compute_ns[i] += t0.elapsed().as_nanos() as u64;
+            if !done[i] && nodes[i].is_done() {
+                done[i] = true;
+                n_done += 1;
+            }
+        }};
+    }
+
+    for i in 0..n {
+        flush!(i, 0);
+    }
+    let mut now = 0;
+    while n_done < n {
+        let Some(Reverse((at, first))) = heap.pop() else {
+            break;
+        };
+        if at > limit_us || report.events >= max_events {
+            break;
+        }
+        now = at;
+        let mut next = Some(first);
+        while let Some(s) = next {
+            report.events += 1;
+            if let Some(p) = payloads.remove(&s) {
+                let mut touch = |i: usize, mark: &mut Vec<bool>| {
+                    if !mark[i] {
+                        mark[i] = true;
+                        touched.push(i);
+                    }
+                };
+                match p {
+                    Payload::One { to, from, msg } => {
+                        let t0 = Instant::now();
+                        nodes[to].handle_message(now, ids[from], &msg);
+                        report.compute_ns[to] += t0.elapsed().as_nanos() as u64;
+                        touch(to, &mut mark);
+                    }
+                    Payload::Bytes { to, bytes } => {
+                        let t0 = Instant::now();
+                        nodes[to].handle_bytes(now, &bytes);
+                        report.compute_ns[to] += t0.elapsed().as_nanos() as u64;
+                        touch(to, &mut mark);
+                    }
+                    Payload::All { from, msg } => {
+                        // One clock read per batch; its time is split evenly among the
+                        // receivers (each does the same O(1) merge work).
+                        let t0 = Instant::now();
+                        let mut count = 0u64;
+                        match topo {
+                            Topology::Complete => {
+                                for j in (0..n).filter(|&j| j != from) {
+                                    nodes[j].handle_message(now, ids[from], &msg);
+                                    touch(j, &mut mark);
+                                    count += 1;
+                                }
+                            }
+                            Topology::Directed(o) => {
+                                for &j in &o[from] {
+                                    nodes[j].handle_message(now, ids[from], &msg);
+                                    touch(j, &mut mark);
+                                    count += 1;
+                                }
+                            }
+                        }
+                        let share = t0.elapsed().as_nanos() as u64 / count.max(1);
+                        let targets: Box<dyn Iterator<Item = usize>> = match topo {
+                            Topology::Complete => Box::new((0..n).filter(move |&j| j != from)),
+                            Topology::Directed(o) => Box::new(o[from].iter().copied()),
+                        };
+                        for j in targets {
+                            report.compute_ns[j] += share;
+                        }
+                    }
+                    Payload::Timer { node } => {
+                        if timer_at[node] == Some(at) || timer_at[node].is_some_and(|t| t <= now) {
+                            timer_at[node] = None;
+                            let t0 = Instant::now();
+                            nodes[node].handle_timeout(now);
+                            report.compute_ns[node] += t0.elapsed().as_nanos() as u64;
+                            touch(node, &mut mark);
+                        }
+                    }
+                }
+            }
+            next = match heap.peek() {
+                Some(Reverse((t, s))) if *t == now => {
+                    let s = *s;
+                    heap.pop();
+                    Some(s)
+                }
+                _ => None,
+            };
+        }
+        touched.sort_unstable();
+        let batch_nodes = std::mem::take(&mut touched);
+        for &i in &batch_nodes {
+            mark[i] = false;
+            flush!(i, now);
+        }
+        touched = batch_nodes;
+        touched.clear();
+    }
+    report.end_us = now;
+    report.finished = n_done == n;
+    report
+}
+
+/// A frame no honest member sent: random bytes, a copy of `template` claiming another
+/// mission, another version, or a sender that is not a member.
+fn garbage_frame(rng: &mut ChaCha8Rng, mission: MissionId, template: &Body) -> Vec<u8> {
+    match rng.random_range(0..4) {
+        0 => {
+            let len = rng.random_range(0..96);
+            (0..len).map(|_| rng.random::<u8>()).collect()
+        }
+        1 => protocol::encode(mission ^ 0xffff, 0, template),
+        2 => {
+            let mut b = protocol::encode(mission, 0, template);
+            b[0] ^= 0x5a;
+            b
+        }
+        _ => protocol::encode(mission, AgentId::MAX - 1, template),
+    }
+}

@@ -1,0 +1,296 @@
+//! `orchestrator bench`: printed benchmark tables (never timed assertions).
+//!
+//! - `quality`: ratio of the minimum RSI found to the exact optimum of Problem 2 (MILP,
+//!   HiGHS; needs the `milp` feature) over a seeded random suite, with and without the
+//!   max-min improvement phase.
+//! - `speed`: coalition formation + position allocation on a scenario (default: the paper's)
+//!   repeated, medians; and how time, evolutions and messages grow with agents and tasks.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use agent::allocate::{run_start, Options, Round};
+use agent::mission::generate::{family, FamilyParams};
+
+use agent::mission::Scenario;
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    what: What,
+}
+
+#[derive(clap::Subcommand)]
+enum What {
+    /// Answer quality against the exact optimum (build with `--features milp`).
+    Quality {
+        /// Number of random instances (30–60 agents, 3–5 tasks).
+        #[arg(long, default_value_t = 20)]
+        instances: u64,
+        /// First seed of the suite.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Time limit of the MILP per instance, s. When it is hit, the ratio is taken
+        /// against HiGHS's proven upper bound (so it is a lower bound on the true ratio).
+        #[arg(long, default_value_t = 120.0)]
+        time_limit: f64,
+    },
+    /// Speed of coalition formation + position allocation, and its growth with size.
+    Speed {
+        /// Scenario of the headline figure (default: scenarios/jamming-50.toml).
+        #[arg(long, default_value = "scenarios/jamming-50.toml")]
+        scenario: PathBuf,
+        /// Repetitions of the headline scenario (medians are reported).
+        #[arg(long, default_value_t = 21)]
+        repeat: usize,
+        /// Agent counts of the growth table.
+        #[arg(long, value_delimiter = ',', default_value = "50,100,200,500,1000")]
+        agents: Vec<usize>,
+        /// Task counts of the growth table.
+        #[arg(long, value_delimiter = ',', default_value = "3,10")]
+        tasks: Vec<usize>,
+    },
+}
+
+pub fn run(a: Args) -> Result<(), String> {
+    match a.what {
+        What::Quality {
+            instances,
+            seed,
+            time_limit,
+        } => quality(instances, seed, time_limit),
+        What::Speed {
+            scenario,
+            repeat,
+            agents,
+            tasks,
+        } => speed(&scenario, repeat, &agents, &tasks),
+    }
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        f64::NAN
+    } else {
+        v[v.len() / 2]
+    }
+}
+
+#[cfg(feature = "milp")]
+/// The suite: instance k has 30 + (k·7 mod 31) agents and 3 + (k mod 3) tasks.
+fn suite_params(k: u64, seed: u64) -> FamilyParams {
+    FamilyParams {
+        agents: 30 + ((k * 7) % 31) as usize,
+        tasks: 3 + (k % 3) as usize,
+        obstacles: 2,
+        seed: seed + k,
+        r_comm: None,
+        failure: false,
+    }
+}
+
+#[cfg(feature = "milp")]
+fn quality(instances: u64, seed: u64, time_limit: f64) -> Result<(), String> {
+    println!("Answer quality: minimum RSI found / exact optimum of Problem 2 (HiGHS MILP, time limit {time_limit} s)");
+    println!(
+        "{:>4} {:>6} {:>5} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8}",
+        "#", "agents", "tasks", "optimum", "proven", "paper", "ratio", "improved", "ratio"
+    );
+    let (mut r_paper, mut r_imp) = (Vec::new(), Vec::new());
+    let mut unproven = 0;
+    for k in 0..instances {
+        let s = family(suite_params(k, seed));
+        let mut opts = Options::for_scenario(&s);
+        opts.use_r_comm = false;
+        opts.cfg.improve = false;
+        let paper = run_start(&s, &opts).map_err(|e| format!("instance {k}: {e}"))?;
+        opts.cfg.improve = true;
+        let imp = run_start(&s, &opts).map_err(|e| format!("instance {k}: {e}"))?;
+        let ans = agent::milp::solve_problem2(&imp.instance, time_limit)
+            .ok_or(format!("instance {k}: the MILP failed"))?;
+        // Reference: the proven optimum, or the proven upper bound when not proven.
+        let reference = if ans.optimal {
+            ans.value.max(imp.min_rsi).max(paper.min_rsi)
+        } else {
+            ans.bound
+        };
+        if !ans.optimal {
+            unproven += 1;
+        }
+        let (a, b) = (paper.min_rsi / reference, imp.min_rsi / reference);
+        r_paper.push(a);
+        r_imp.push(b);
+        println!(
+            "{:>4} {:>6} {:>5} {:>9.5} {:>9} {:>9.5} {:>9.5} {:>9.5} {:>8.5}",
+            k,
+            s.agents.len(),
+            s.tasks.len(),
+            reference,
+            if ans.optimal { "yes" } else { "bound" },
+            paper.min_rsi,
+            a,
+            imp.min_rsi,
+            b
+        );
+    }
+    let stats = |v: &[f64]| {
+        (
+            v.iter().sum::<f64>() / v.len() as f64,
+            v.iter().copied().fold(f64::INFINITY, f64::min),
+        )
+    };
+    let (pm, pw) = stats(&r_paper);
+    let (im, iw) = stats(&r_imp);
+    println!();
+    println!("paper's algorithm (Alg. 1 + 2 + 5): mean ratio {pm:.5}, worst {pw:.5}");
+    println!("with the max-min improvement phase: mean ratio {im:.5}, worst {iw:.5}");
+    if unproven > 0 {
+        println!("({unproven} instance(s) not proven optimal in the time limit: their ratios are against the upper bound, i.e. lower bounds)");
+    }
+    Ok(())
+}
+
+#[cfg(not(feature = "milp"))]
+fn quality(_: u64, _: u64, _: f64) -> Result<(), String> {
+    Err("bench quality needs the exact MILP: run `cargo run --release -p orchestrator --features milp -- bench quality` (needs cmake and libclang)".into())
+}
+
+struct Row {
+    wall_ms: f64,
+    cf_total_ms: f64,
+    cf_max_agent_ms: f64,
+    cf_median_agent_ms: f64,
+    pa_median_agent_ms: f64,
+    r: u32,
+    proposals: u64,
+    broadcasts: u64,
+    deliveries: u64,
+    iterations: u32,
+    min_rsi: f64,
+    lhr: f64,
+}
+
+fn measure(s: &Scenario, opts: &Options) -> Result<Row, String> {
+    let t0 = Instant::now();
+    let r: Round = run_start(s, opts).map_err(|e| e.to_string())?;
+    let wall_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let mut per: Vec<f64> = r
+        .sim
+        .compute_ns
+        .iter()
+        .zip(&r.costs_ns)
+        .map(|(a, b)| (a + b) as f64 / 1e6)
+        .collect();
+    let total = per.iter().sum();
+    let max = per.iter().copied().fold(0.0, f64::max);
+    let mut pa: Vec<f64> = r.position_ns.iter().map(|&x| x as f64 / 1e6).collect();
+    Ok(Row {
+        wall_ms,
+        cf_total_ms: total,
+        cf_max_agent_ms: max,
+        cf_median_agent_ms: median(&mut per),
+        pa_median_agent_ms: median(&mut pa),
+        r: r.decision.r,
+        proposals: r.stats.iter().map(|x| x.evolutions).sum(),
+        broadcasts: r.sim.broadcasts,
+        deliveries: r.sim.deliveries,
+        iterations: r.decision.iterations,
+        min_rsi: r.min_rsi,
+        lhr: r.lhr,
+    })
+}
+
+fn speed(
+    path: &std::path::Path,
+    repeat: usize,
+    agents: &[usize],
+    tasks: &[usize],
+) -> Result<(), String> {
+    let s = Scenario::load(path).map_err(|e| e.to_string())?;
+    let opts = Options::for_scenario(&s);
+    let mut rows = Vec::new();
+    for _ in 0..repeat.max(1) {
+        rows.push(measure(&s, &opts)?);
+    }
+    let med = |f: &dyn Fn(&Row) -> f64| median(&mut rows.iter().map(f).collect::<Vec<_>>());
+    println!(
+        "Coalition formation + position allocation, {} ({} agents, {} tasks), {} runs, medians:",
+        s.name,
+        s.agents.len(),
+        s.tasks.len(),
+        rows.len()
+    );
+    println!(
+        "  wall time of the in-process round          {:>9.3} ms",
+        med(&|r| r.wall_ms)
+    );
+    println!(
+        "  compute, whole swarm (coalition formation) {:>9.3} ms   (paper, MATLAB: 101 ms)",
+        med(&|r| r.cf_total_ms)
+    );
+    println!(
+        "  compute per agent, median / max            {:>9.3} / {:.3} ms",
+        med(&|r| r.cf_median_agent_ms),
+        med(&|r| r.cf_max_agent_ms)
+    );
+    println!(
+        "  position allocation per agent, median      {:>9.4} ms   (paper, MATLAB: 45 ms)",
+        med(&|r| r.pa_median_agent_ms)
+    );
+    println!(
+        "  min RSI {:.4} of J_LHR {:.4}; {} Alg. 1 iterations; r = {}",
+        rows[0].min_rsi, rows[0].lhr, rows[0].iterations, rows[0].r
+    );
+    println!();
+    println!("Growth with agents and tasks (generated family, complete graph, one run each):");
+    println!(
+        "{:>6} {:>5} {:>10} {:>11} {:>10} {:>10} {:>5} {:>8} {:>9} {:>10} {:>12} {:>8}",
+        "agents",
+        "tasks",
+        "wall ms",
+        "swarm ms",
+        "agent max",
+        "agent med",
+        "iter",
+        "r",
+        "proposed",
+        "broadcasts",
+        "deliveries",
+        "min/LHR"
+    );
+    for &t in tasks {
+        for &n in agents {
+            if n <= t {
+                continue;
+            }
+            let s = family(FamilyParams {
+                agents: n,
+                tasks: t,
+                obstacles: 2,
+                seed: 1,
+                r_comm: None,
+                failure: false,
+            });
+            let mut o = Options::for_scenario(&s);
+            o.use_r_comm = false;
+            let r = measure(&s, &o)?;
+            println!(
+                "{:>6} {:>5} {:>10.1} {:>11.1} {:>10.3} {:>10.3} {:>5} {:>8} {:>9} {:>10} {:>12} {:>8.4}",
+                n,
+                t,
+                r.wall_ms,
+                r.cf_total_ms,
+                r.cf_max_agent_ms,
+                r.cf_median_agent_ms,
+                r.iterations,
+                r.r,
+                r.proposals,
+                r.broadcasts,
+                r.deliveries,
+                r.min_rsi / r.lhr
+            );
+        }
+    }
+    Ok(())
+}

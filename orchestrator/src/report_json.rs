@@ -1,0 +1,71 @@
+//! The allocation JSON (schema `swarm-decide/allocation/v1`, documented in the README).
+
+use agent::allocate::{Options, Round};
+use agent::mission::Scenario;
+use agent::partition::slot_task;
+use serde_json::{json, Value};
+
+pub fn allocation(s: &Scenario, r: &Round, opts: &Options, exact: Option<f64>) -> Value {
+    let n = r.members.len();
+    let t = r.instance.n_tasks;
+    let rows = |f: &dyn Fn(usize, usize) -> f64| -> Vec<Vec<f64>> {
+        (0..n).map(|i| (0..t).map(|j| f(i, j)).collect()).collect()
+    };
+    let agents: Vec<Value> = (0..n)
+        .map(|k| {
+            let id = r.members[k];
+            let p = &r.placements[k];
+            json!({
+                "id": id,
+                "task": slot_task(r.decision.partition[k]),
+                "position_index": p.as_ref().map(|p| p.index),
+                "position": p.as_ref().map(|p| p.position),
+                "eta": p.as_ref().map(|p| p.eta),
+                "weight": p.as_ref().map(|p| p.weight),
+                "evolutions": r.stats[k].evolutions,
+                "sent": r.stats[k].sent,
+                "compute_ns": r.sim.compute_ns[k] + r.costs_ns[k],
+                "position_ns": r.position_ns[k],
+            })
+        })
+        .collect();
+    json!({
+        "schema": "swarm-decide/allocation/v1",
+        "scenario": s.name,
+        "mission_id": format!("{:016x}", s.mission_id()),
+        "seed": s.seed,
+        "members": r.members,
+        "tasks": s.tasks.iter().map(|t| t.name.clone()).collect::<Vec<_>>(),
+        "instance": {
+            "d_bar": r.d,
+            "w_bar": rows(&|i, j| r.instance.w(i, j)),
+            "c_bar": rows(&|i, j| r.instance.c(i, j)),
+            "requirements": r.instance.r,
+        },
+        "partition": (0..n).map(|k| slot_task(r.decision.partition[k])).collect::<Vec<_>>(),
+        "rsi": r.rsi,
+        "min_rsi": r.min_rsi,
+        "lhr_bound": r.lhr,
+        "exact_optimum": exact,
+        "algorithm1": {
+            "iterations": r.decision.iterations,
+            "guard_fired": r.decision.guard,
+            "final_r": r.decision.r,
+            "improvement_phase": opts.cfg.improve,
+            "remark2": opts.cfg.remark2,
+            "eps_cf": opts.cfg.eps_cf,
+            "lambda": opts.cfg.lambda,
+        },
+        "position_allocation": r.allocations.iter().map(|a| a.as_ref().map(|a| a.method)).collect::<Vec<_>>(),
+        "agents": agents,
+        "network": {
+            "delay_us": [opts.net.delay_us.0, opts.net.delay_us.1],
+            "loss": opts.net.loss,
+            "seed": opts.net.seed,
+            "broadcasts": r.sim.broadcasts,
+            "deliveries": r.sim.deliveries,
+            "lost": r.sim.lost,
+            "simulated_us": r.sim.end_us,
+        },
+    })
+}
