@@ -29,13 +29,13 @@ pub fn solve_problem2(inst: &Instance, time_limit_s: f64) -> Option<MilpAnswer> 
     let ub = inst.lhr().max(0.0) * 1.000001 + 1e-9;
     pb.add_column(1.0, 0.0..=ub, task_rows.iter().map(|&r| (r, -1.0)));
     let mut cols = Vec::with_capacity(n * t);
-    for i in 0..n {
-        for j in 0..t {
+    for (i, &ar) in agent_rows.iter().enumerate() {
+        for (j, &tr) in task_rows.iter().enumerate() {
             let a = inst.w(i, j) / inst.r[j];
             let factors = if a > 0.0 {
-                vec![(agent_rows[i], 1.0), (task_rows[j], a)]
+                vec![(ar, 1.0), (tr, a)]
             } else {
-                vec![(agent_rows[i], 1.0)]
+                vec![(ar, 1.0)]
             };
             cols.push((i, j));
             pb.add_integer_column(0.0, 0.0..=1.0, factors);
