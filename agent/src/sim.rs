@@ -154,6 +154,7 @@ pub struct Report {
     pub lost: u64,
     /// Encoded bytes sent (only with `codec`).
     pub bytes: u64,
+    /// Garbage frames delivered.
     pub garbage: u64,
     /// CPU time spent inside each node, ns.
     pub compute_ns: Vec<u64>,
@@ -171,6 +172,8 @@ enum Payload {
     Bytes {
         to: usize,
         bytes: std::sync::Arc<Vec<u8>>,
+        /// A garbage frame of the test harness.
+        junk: bool,
     },
     All {
         from: usize,
@@ -228,7 +231,6 @@ pub fn run<N: Node>(
                 if net.garbage > 0.0 && junk_rng.random::<f64>() < net.garbage {
                     let to = junk_rng.random_range(0..n);
                     let bytes = garbage_frame(&mut junk_rng, net.mission, &msg);
-                    report.garbage += 1;
                     push(
                         &mut heap,
                         &mut payloads,
@@ -236,6 +238,7 @@ pub fn run<N: Node>(
                         Payload::Bytes {
                             to,
                             bytes: std::sync::Arc::new(bytes),
+                            junk: true,
                         },
                     );
                 }
@@ -277,6 +280,7 @@ pub fn run<N: Node>(
                                 Payload::Bytes {
                                     to: j,
                                     bytes: b.clone(),
+                                    junk: false,
                                 },
                             );
                         }
@@ -342,7 +346,8 @@ pub fn run<N: Node>(
                         report.compute_ns[to] += t0.elapsed().as_nanos() as u64;
                         touch(to, &mut mark);
                     }
-                    Payload::Bytes { to, bytes } => {
+                    Payload::Bytes { to, bytes, junk } => {
+                        report.garbage += u64::from(junk);
                         let t0 = Instant::now();
                         nodes[to].handle_bytes(now, &bytes);
                         report.compute_ns[to] += t0.elapsed().as_nanos() as u64;

@@ -131,6 +131,8 @@ pub struct CoalitionAgent {
     /// The state changed: the decision logic must run.
     dirty: bool,
     started: bool,
+    /// A profile request was relayed in the current retransmission period.
+    request_relayed: bool,
     decision: Option<Decision>,
     next_retransmit: Option<u64>,
     stats: Stats,
@@ -209,6 +211,7 @@ impl CoalitionAgent {
             changed: false,
             dirty: false,
             started: false,
+            request_relayed: false,
             decision: None,
             next_retransmit: None,
             stats: Stats::default(),
@@ -288,6 +291,7 @@ impl CoalitionAgent {
                 }));
                 self.out.push_back(Body::Profile(self.own.clone()));
             }
+            self.request_relayed = false;
             self.next_retransmit = Some(now + period);
         }
     }
@@ -351,6 +355,16 @@ impl CoalitionAgent {
         if r.tag != self.tag {
             self.stats.other_round += 1;
             return;
+        }
+        if r.missing.len() != bits::words(self.members.len()) {
+            self.stats.dropped += 1;
+            return;
+        }
+        // Relay the request once per retransmission period: on a directed graph the agents
+        // that can answer need not hear the requester directly.
+        if !self.request_relayed {
+            self.request_relayed = true;
+            self.out.push_back(Body::ProfileRequest(r.clone()));
         }
         for (k, p) in self.profiles.iter().enumerate() {
             if let (true, Some((w, c))) = (bits::get(&r.missing, k), p) {

@@ -1,0 +1,147 @@
+//! The command line, run as a user would.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_orchestrator"))
+}
+
+fn repo(p: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(p)
+}
+
+#[test]
+fn allocate_json_is_complete_and_consistent() {
+    let out = bin()
+        .args(["allocate", "--json"])
+        .arg(repo("scenarios/small-8.toml"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
+    assert_eq!(v["schema"], "swarm-decide/allocation/v1");
+    let w = v["instance"]["w_bar"].as_array().unwrap();
+    let req: Vec<f64> = v["instance"]["requirements"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let part = v["partition"].as_array().unwrap();
+    assert_eq!(w.len(), 8);
+    assert_eq!(part.len(), 8);
+    // Recompute every RSI from the file alone.
+    let mut sums = vec![0.0; req.len()];
+    for (i, p) in part.iter().enumerate() {
+        if let Some(j) = p.as_u64() {
+            sums[j as usize] += w[i][j as usize].as_f64().unwrap();
+        }
+    }
+    let rsi: Vec<f64> = v["rsi"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    for j in 0..req.len() {
+        assert!((sums[j] / req[j] - rsi[j]).abs() < 1e-9, "task {j}");
+        assert!(rsi[j] >= 1.0);
+    }
+    let min = v["min_rsi"].as_f64().unwrap();
+    assert!(v["lhr_bound"].as_f64().unwrap() >= min);
+    // Positions: every member placed on a distinct position of its task.
+    let mut seen = std::collections::HashSet::new();
+    for a in v["agents"].as_array().unwrap() {
+        let key = (
+            a["task"].as_u64().unwrap(),
+            a["position_index"].as_u64().unwrap(),
+        );
+        assert!(seen.insert(key), "position {key:?} used twice");
+    }
+}
+
+#[test]
+fn allocate_prints_tables() {
+    let out = bin()
+        .arg("allocate")
+        .arg(repo("scenarios/small-4.toml"))
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("Min RSI") && text.contains("radar-1") && text.contains("J_LHR"),
+        "{text}"
+    );
+}
+
+#[test]
+fn a_bad_scenario_names_the_field() {
+    let dir = std::env::temp_dir().join(format!("swarm-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("bad.toml");
+    let text = std::fs::read_to_string(repo("scenarios/small-4.toml"))
+        .unwrap()
+        .replacen("radius = 60.0", "radius = -1.0", 1);
+    std::fs::write(&bad, text).unwrap();
+    let out = bin().arg("allocate").arg(&bad).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("obstacles[0].radius") && err.contains("positive"),
+        "{err}"
+    );
+    let out = bin()
+        .arg("check")
+        .arg(dir.join("missing.toml"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot read"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn generate_writes_a_valid_scenario() {
+    let out = bin()
+        .args([
+            "generate",
+            "--agents",
+            "20",
+            "--tasks",
+            "3",
+            "--obstacles",
+            "2",
+            "--seed",
+            "4",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let s = agent::mission::Scenario::from_toml(&text, "generated").expect("valid");
+    assert_eq!(s.agents.len(), 20);
+    let out = bin()
+        .args(["generate", "--agents", "2", "--tasks", "3"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+}
+
+#[test]
+fn help_explains() {
+    let out = bin().arg("--help").output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    for cmd in ["allocate", "generate", "check", "bench", "RUST_LOG"] {
+        assert!(text.contains(cmd), "--help lacks {cmd}:\n{text}");
+    }
+}

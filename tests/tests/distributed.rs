@@ -1,0 +1,179 @@
+//! The coalition-formation state machines as one distributed system, in the in-process
+//! driver.
+//!
+//! What is guaranteed (and tested here):
+//! - Agreement: on any strongly connected graph, with any delays (hence any delivery order)
+//!   and with losses repaired by retransmission, every agent ends with the same partition.
+//! - Termination: Algorithm 1 with its guard ends on every instance.
+//! - Soundness of the answer: Conditions 1 and 2 hold at the end (no useful agent is void;
+//!   every RSI is at least the final nominal value), the improved answer is a local leximin
+//!   optimum, and garbage on the network changes nothing.
+//! - Determinism: the same seeds give the same partition.
+//!
+//! What is not guaranteed: that different delivery orders give the same partition. Which
+//!   evolution wins each mutex contest depends on arrival order, and the game has many
+//!   Nash-stable partitions; the paper's algorithm allows any of them.
+
+use agent::coalition::improve::best_move;
+use agent::partition::VOID;
+use agent::sim::{Network, Topology};
+use rand::Rng;
+use swarm_tests::*;
+
+fn jittery(seed: u64) -> Network {
+    Network {
+        delay_us: (200, 5000),
+        loss: 0.0,
+        seed,
+        codec: false,
+        mission: MISSION,
+        garbage: 0.0,
+    }
+}
+
+#[test]
+fn agreement_on_random_graphs_with_random_delivery() {
+    let mut r = rng(10);
+    for case in 0..40 {
+        let n = r.random_range(5..=14);
+        let t = r.random_range(2..=4);
+        let inst = random_instance(&mut r, n, t);
+        let p = r.random_range(0.0..0.4);
+        let topo = random_strongly_connected(&mut r, n, p);
+        assert!(topo.strongly_connected(n));
+        let out = run_instance(&inst, config(true), &topo, &jittery(case), case);
+        assert!(out.report.finished, "case {case}: not finished");
+        let d = out
+            .agreed()
+            .unwrap_or_else(|| panic!("case {case}: agents disagree"));
+        for i in 0..n {
+            assert!(
+                d.partition[i] != VOID || !inst.useful(i),
+                "case {case}: useful agent {i} left void"
+            );
+            assert!(
+                best_move(&inst, &d.partition, i).is_none(),
+                "case {case}: agent {i} can still improve"
+            );
+        }
+    }
+}
+
+#[test]
+fn agreement_with_message_loss_and_retransmission() {
+    let mut r = rng(11);
+    for case in 0..15 {
+        let n = r.random_range(5..=10);
+        let t = r.random_range(2..=3);
+        let inst = random_instance(&mut r, n, t);
+        let topo = random_strongly_connected(&mut r, n, 0.3);
+        let mut cfg = config(true);
+        cfg.retransmit_us = Some(20_000);
+        let net = Network {
+            loss: 0.2,
+            ..jittery(case)
+        };
+        let out = run_instance(&inst, cfg, &topo, &net, case);
+        assert!(out.report.lost > 0, "case {case}: the test lost nothing");
+        assert!(
+            out.report.finished,
+            "case {case}: not finished under loss; states: {:#?}",
+            out.states
+        );
+        assert!(
+            out.agreed().is_some(),
+            "case {case}: agents disagree under loss"
+        );
+    }
+}
+
+/// Algorithm 1 ends on every seed of a large suite, and the suite does exercise the guard
+/// (NOTES.md: about 1 instance in 10 never ends without it).
+#[test]
+fn algorithm1_ends_on_every_seed_and_the_guard_is_exercised() {
+    let mut r = rng(12);
+    let (mut guards, cases) = (0, 400);
+    for case in 0..cases {
+        let n = r.random_range(6..=15);
+        let t = r.random_range(2..=3);
+        let inst = random_instance(&mut r, n, t);
+        let out = run_instance(
+            &inst,
+            config(false),
+            &Topology::Complete,
+            &Network::ideal(MISSION, case),
+            case,
+        );
+        assert!(out.report.finished, "case {case}: Algorithm 1 did not end");
+        let d = out
+            .agreed()
+            .unwrap_or_else(|| panic!("case {case}: disagreement"));
+        if d.guard {
+            guards += 1;
+        }
+        // Conditions 1 and 2 at the end.
+        for i in 0..n {
+            assert!(
+                d.partition[i] != VOID || !inst.useful(i),
+                "case {case}: C1 fails at the end"
+            );
+        }
+        assert!(
+            inst.min_rsi(&d.partition) > 0.0,
+            "case {case}: a task got nothing"
+        );
+    }
+    println!("guard fired on {guards} of {cases} instances");
+    assert!(guards > 0, "the suite never exercised the guard");
+    assert!(
+        guards < cases / 2,
+        "the guard fired on {guards} of {cases}: Algorithm 1 itself rarely ends"
+    );
+}
+
+#[test]
+fn same_seed_same_partition() {
+    let mut r = rng(13);
+    for case in 0..10 {
+        let inst = random_instance(&mut r, 12, 3);
+        let topo = random_strongly_connected(&mut r, 12, 0.2);
+        let a = run_instance(&inst, config(true), &topo, &jittery(case), case);
+        let b = run_instance(&inst, config(true), &topo, &jittery(case), case);
+        assert_eq!(
+            a.agreed().map(|d| d.partition.clone()),
+            b.agreed().map(|d| d.partition.clone())
+        );
+        assert_eq!(a.report.deliveries, b.report.deliveries);
+    }
+}
+
+/// Every message through the wire codec gives the same run as in-memory delivery, and
+/// foreign garbage (random bytes, other mission, other version, non-members) is dropped
+/// without changing anything.
+#[test]
+fn codec_and_garbage_do_not_change_the_outcome() {
+    let mut r = rng(14);
+    for case in 0..10 {
+        let inst = random_instance(&mut r, 10, 3);
+        let topo = random_strongly_connected(&mut r, 10, 0.3);
+        let plain = run_instance(&inst, config(true), &topo, &jittery(case), case);
+        let net = Network {
+            codec: true,
+            garbage: 0.5,
+            ..jittery(case)
+        };
+        let coded = run_instance(&inst, config(true), &topo, &net, case);
+        assert!(coded.report.garbage > 0);
+        assert!(coded.report.bytes > 0);
+        let dropped: u64 = coded.stats.iter().map(|s| s.dropped).sum();
+        assert_eq!(
+            dropped, coded.report.garbage,
+            "case {case}: every garbage frame is dropped, nothing else"
+        );
+        assert_eq!(
+            plain.agreed().map(|d| d.partition.clone()),
+            coded.agreed().map(|d| d.partition.clone()),
+            "case {case}"
+        );
+    }
+}
