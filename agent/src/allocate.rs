@@ -30,9 +30,13 @@ pub struct Options {
 impl Options {
     /// The paper's settings for a scenario: its ε_CF and λ, synchronous ideal delivery.
     pub fn for_scenario(s: &Scenario) -> Options {
+        let net = Network::ideal(s.mission_id(), s.seed);
+        let mut cfg = coalition::Config::paper(s.algorithm.eps_cf, s.algorithm.lambda);
+        // Back-off slot of one message delay (see `coalition::Config::slot_us`).
+        cfg.slot_us = net.delay_us.1;
         Options {
-            cfg: coalition::Config::paper(s.algorithm.eps_cf, s.algorithm.lambda),
-            net: Network::ideal(s.mission_id(), s.seed),
+            cfg,
+            net,
             use_r_comm: true,
             method: Method::Auto,
             limit_us: 3_600_000_000,

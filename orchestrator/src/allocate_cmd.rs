@@ -40,6 +40,9 @@ pub struct Args {
     /// Re-broadcast the current state every this many ms of simulated time.
     #[arg(long)]
     retransmit_ms: Option<u64>,
+    /// Back-off slot in µs (0: every agent acts at once; default: the largest delay).
+    #[arg(long)]
+    slot_us: Option<u64>,
     /// Delivery seed (default: the scenario's seed).
     #[arg(long)]
     net_seed: Option<u64>,
@@ -77,6 +80,7 @@ pub fn run(a: Args) -> Result<(), String> {
         MethodArg::Auto => Method::Auto,
     };
     opts.net.delay_us = (a.delay_min_us, a.delay_max_us);
+    opts.cfg.slot_us = a.slot_us.unwrap_or(a.delay_max_us);
     opts.net.loss = a.loss;
     if let Some(seed) = a.net_seed {
         opts.net.seed = seed;

@@ -147,6 +147,7 @@ pub fn config(improve: bool) -> Config {
         remark2: true,
         improve,
         retransmit_us: None,
+        slot_us: 0,
     }
 }
 

@@ -41,7 +41,10 @@ fn agreement_on_random_graphs_with_random_delivery() {
         let p = r.random_range(0.0..0.4);
         let topo = random_strongly_connected(&mut r, n, p);
         assert!(topo.strongly_connected(n));
-        let out = run_instance(&inst, config(true), &topo, &jittery(case), case);
+        // Odd cases use the back-off slots of `Config::slot_us`, even ones act at once.
+        let mut cfg = config(true);
+        cfg.slot_us = if case % 2 == 1 { 3000 } else { 0 };
+        let out = run_instance(&inst, cfg, &topo, &jittery(case), case);
         assert!(out.report.finished, "case {case}: not finished");
         let d = out
             .agreed()
@@ -69,6 +72,7 @@ fn agreement_with_message_loss_and_retransmission() {
         let topo = random_strongly_connected(&mut r, n, 0.3);
         let mut cfg = config(true);
         cfg.retransmit_us = Some(20_000);
+        cfg.slot_us = if case % 2 == 1 { 3000 } else { 0 };
         let net = Network {
             loss: 0.2,
             ..jittery(case)
@@ -156,13 +160,15 @@ fn codec_and_garbage_do_not_change_the_outcome() {
     for case in 0..10 {
         let inst = random_instance(&mut r, 10, 3);
         let topo = random_strongly_connected(&mut r, 10, 0.3);
-        let plain = run_instance(&inst, config(true), &topo, &jittery(case), case);
+        let mut cfg = config(true);
+        cfg.slot_us = if case % 2 == 1 { 3000 } else { 0 };
+        let plain = run_instance(&inst, cfg, &topo, &jittery(case), case);
         let net = Network {
             codec: true,
             garbage: 0.5,
             ..jittery(case)
         };
-        let coded = run_instance(&inst, config(true), &topo, &net, case);
+        let coded = run_instance(&inst, cfg, &topo, &net, case);
         assert!(coded.report.garbage > 0);
         assert!(coded.report.bytes > 0);
         let dropped: u64 = coded.stats.iter().map(|s| s.dropped).sum();

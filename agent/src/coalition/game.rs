@@ -9,10 +9,12 @@
 use crate::mission::Instance;
 use crate::partition::{task_slot, Partition, Slot, VOID};
 
-/// Per task, the members with w̄_kj > 0 sorted by c̄_kj / w̄_kj (ties by index).
+/// Per task, the members with w̄_kj > 0 sorted by c̄_kj / w̄_kj (ties by index), and each
+/// member's rank in that order (`u32::MAX` when w̄_kj ≤ 0).
 #[derive(Debug, Clone)]
 pub struct Orders {
     per_task: Vec<Vec<u32>>,
+    rank: Vec<Vec<u32>>,
 }
 
 impl Orders {
@@ -30,9 +32,218 @@ impl Orders {
                 });
                 o
             })
+            .collect::<Vec<Vec<u32>>>();
+        let rank = per_task
+            .iter()
+            .map(|o| {
+                let mut r = vec![u32::MAX; inst.n_agents];
+                for (pos, &k) in o.iter().enumerate() {
+                    r[k as usize] = pos as u32;
+                }
+                r
+            })
             .collect();
-        Orders { per_task }
+        Orders { per_task, rank }
     }
+}
+
+/// One agent's incremental evaluator of Eq. 33: it keeps every task's members in MinGreedy
+/// order and the eligibility results of the last partition it saw, and on a new partition
+/// updates only what changed (usually one agent's move, so two tasks).
+#[derive(Debug, Clone)]
+pub struct Evaluator {
+    me: usize,
+    lists: Vec<Vec<u32>>,
+    partition: Option<Partition>,
+    eligible: Vec<Option<bool>>,
+    nominal: f64,
+    learnt: Vec<f64>,
+}
+
+impl Evaluator {
+    pub fn new(inst: &Instance, me: usize) -> Evaluator {
+        Evaluator {
+            me,
+            lists: vec![Vec::new(); inst.n_tasks],
+            partition: None,
+            eligible: vec![None; inst.n_tasks],
+            nominal: f64::NAN,
+            learnt: vec![f64::NAN; inst.n_tasks],
+        }
+    }
+
+    fn sync(&mut self, orders: &Orders, p: &Partition) {
+        let Some(old) = self.partition.as_mut().filter(|o| o.len() == p.len()) else {
+            for (j, o) in orders.per_task.iter().enumerate() {
+                let slot = task_slot(j);
+                self.lists[j] = o
+                    .iter()
+                    .copied()
+                    .filter(|&k| p[k as usize] == slot)
+                    .collect();
+                self.eligible[j] = None;
+            }
+            self.partition = Some(p.clone());
+            return;
+        };
+        // Compare in chunks (memcmp) and look closer only where a chunk differs.
+        const CHUNK: usize = 32;
+        for (c, (oc, pc)) in old.chunks(CHUNK).zip(p.chunks(CHUNK)).enumerate() {
+            if oc == pc {
+                continue;
+            }
+            for (d, (&a, &b)) in oc.iter().zip(pc).enumerate() {
+                if a == b {
+                    continue;
+                }
+                let k = c * CHUNK + d;
+                if a != VOID {
+                    let j = a as usize - 1;
+                    let r = orders.rank[j][k];
+                    if r != u32::MAX {
+                        if let Ok(pos) =
+                            self.lists[j].binary_search_by_key(&r, |&x| orders.rank[j][x as usize])
+                        {
+                            self.lists[j].remove(pos);
+                        }
+                    }
+                    self.eligible[j] = None;
+                }
+                if b != VOID {
+                    let j = b as usize - 1;
+                    let r = orders.rank[j][k];
+                    if r != u32::MAX {
+                        if let Err(pos) =
+                            self.lists[j].binary_search_by_key(&r, |&x| orders.rank[j][x as usize])
+                        {
+                            self.lists[j].insert(pos, k as u32);
+                        }
+                    }
+                    self.eligible[j] = None;
+                }
+            }
+        }
+        old.copy_from_slice(p);
+    }
+
+    /// Lines 5–9 of Algorithm 2 on partition `p`: the preferred coalition j* (void when no
+    /// task is eligible). Ties keep the current coalition, then the lower task index.
+    pub fn best_response(
+        &mut self,
+        inst: &Instance,
+        orders: &Orders,
+        p: &Partition,
+        learnt: &[f64],
+        nominal: f64,
+    ) -> Slot {
+        self.sync(orders, p);
+        if nominal != self.nominal {
+            self.nominal = nominal;
+            self.eligible.iter_mut().for_each(|e| *e = None);
+        }
+        let me = self.me;
+        let mut best: Option<(f64, Slot)> = None;
+        let cur = p[me];
+        for (j, &lj) in learnt.iter().enumerate().take(inst.n_tasks) {
+            if lj != self.learnt[j] {
+                self.learnt[j] = lj;
+                self.eligible[j] = None;
+            }
+            let ok = match self.eligible[j] {
+                Some(e) => e,
+                None => {
+                    let vm = inst.w(me, j);
+                    let e = vm > 0.0
+                        && eligible_in(
+                            inst,
+                            &self.lists[j],
+                            j,
+                            me,
+                            vm,
+                            learnt[j],
+                            nominal * inst.r[j],
+                        );
+                    self.eligible[j] = Some(e);
+                    e
+                }
+            };
+            if !ok {
+                continue;
+            }
+            let (x, s) = (learnt[j], task_slot(j));
+            let better = match best {
+                None => true,
+                Some((b, bs)) => x < b || (x == b && s == cur && bs != cur),
+            };
+            if better {
+                best = Some((x, s));
+            }
+        }
+        best.map_or(VOID, |(_, s)| s)
+    }
+}
+
+/// MinGreedy eligibility of `me` over `list` (the members of S_j in MinGreedy order, maybe
+/// including `me`, who is skipped and slotted in at its learnt cost).
+fn eligible_in(
+    inst: &Instance,
+    list: &[u32],
+    j: usize,
+    me: usize,
+    vm: f64,
+    cm: f64,
+    req: f64,
+) -> bool {
+    if req <= 0.0 {
+        return false;
+    }
+    let others: f64 = list
+        .iter()
+        .filter(|&&k| k as usize != me)
+        .map(|&k| inst.w(k as usize, j))
+        .sum();
+    if others + vm < req {
+        return true;
+    }
+    let (mut sum_v, mut sum_c) = (0.0, 0.0);
+    let mut me_added = false;
+    let mut best: Option<(f64, bool)> = None;
+    let mut step = |v: f64, c: f64, is_me: bool| {
+        if sum_v + v >= req {
+            let cand = sum_c + c;
+            if best.is_none_or(|(b, _)| cand < b) {
+                best = Some((cand, me_added || is_me));
+            }
+        } else {
+            sum_v += v;
+            sum_c += c;
+            me_added |= is_me;
+        }
+    };
+    let mut placed = false;
+    for &k in list {
+        let k = k as usize;
+        if k == me {
+            continue;
+        }
+        let (wk, ck) = (inst.w(k, j), inst.c(k, j));
+        if !placed {
+            let before = match (cm * wk).total_cmp(&(ck * vm)) {
+                std::cmp::Ordering::Less => true,
+                std::cmp::Ordering::Equal => me < k,
+                std::cmp::Ordering::Greater => false,
+            };
+            if before {
+                step(vm, cm, true);
+                placed = true;
+            }
+        }
+        step(wk, ck, false);
+    }
+    if !placed {
+        step(vm, cm, true);
+    }
+    best.is_some_and(|(_, has)| has)
 }
 
 /// Whether `me` (value `vm`, learnt cost `cm`) is selected by MinGreedy over S_j ∪ {me}
@@ -148,7 +359,8 @@ pub fn expenses(
 }
 
 /// Lines 5–9: the preferred coalition j* (the void one when no task is eligible). Ties keep
-/// the current coalition, then the lower task index.
+/// the current coalition, then the lower task index. The direct, non-incremental form of
+/// [`Evaluator::best_response`] (which the state machine uses); kept as its reference.
 pub fn best_response(
     inst: &Instance,
     orders: &Orders,
@@ -229,6 +441,14 @@ mod tests {
             for me in 0..n {
                 let learnt: Vec<f64> = (0..t).map(|j| inst.c(me, j) * (1.0 + rnd())).collect();
                 let e = expenses(&inst, &orders, &p, me, &learnt, nominal);
+                // The incremental evaluator agrees, fresh and after moving from another partition.
+                let mut ev = Evaluator::new(&inst, me);
+                let other: Partition = (0..n).map(|_| (rnd() * 4.0) as u16).collect();
+                ev.best_response(&inst, &orders, &other, &learnt, nominal);
+                assert_eq!(
+                    ev.best_response(&inst, &orders, &p, &learnt, nominal),
+                    best_response(&inst, &orders, &p, me, &learnt, nominal)
+                );
                 for j in 0..t {
                     let mut items = Vec::new();
                     let mut who = Vec::new();

@@ -28,10 +28,48 @@ pub fn leximin_cmp(a: &[f64], b: &[f64]) -> Ordering {
     Ordering::Equal
 }
 
-/// The best improving move or swap involving agent `me`, as the new partition.
+/// Whether replacing the values `x` of some coordinates by `y` raises the leximin order
+/// (leximin is separable: the unchanged coordinates do not matter), beyond the tolerance.
+fn improves(x: &[f64], y: &[f64]) -> bool {
+    let sorted = |v: &[f64]| -> [f64; 2] {
+        match v {
+            [a, b] if b < a => [*b, *a],
+            [a, b] => [*a, *b],
+            [a] => [*a, f64::INFINITY],
+            _ => [f64::INFINITY; 2],
+        }
+    };
+    let (xs, ys) = (sorted(x), sorted(y));
+    for (u, v) in ys.iter().zip(&xs).take(x.len().max(y.len())) {
+        if (u - v).abs() > TOL * u.abs().max(v.abs()).max(1.0) {
+            return u > v;
+        }
+    }
+    false
+}
+
+/// The best improving move or swap involving agent `me`, as the new partition. A move or
+/// swap changes at most two RSIs, so each candidate is judged in O(1) (separability of
+/// leximin); among improving candidates the one with the highest resulting minimum RSI
+/// wins (then the higher of its changed RSIs, then the first found).
 pub fn best_move(inst: &Instance, p: &Partition, me: usize) -> Option<Partition> {
     let t = inst.n_tasks;
     let base = inst.rsi(p);
+    // The three smallest RSIs, to know the minimum over the coordinates a candidate keeps.
+    let mut smallest: Vec<(f64, usize)> = base
+        .iter()
+        .copied()
+        .enumerate()
+        .map(|(j, v)| (v, j))
+        .collect();
+    smallest.sort_by(|a, b| a.0.total_cmp(&b.0));
+    smallest.truncate(3);
+    let min_except = |c0: Option<usize>, c1: Option<usize>| -> f64 {
+        smallest
+            .iter()
+            .find(|(_, j)| Some(*j) != c0 && Some(*j) != c1)
+            .map_or(f64::INFINITY, |(v, _)| *v)
+    };
     let gain = |i: usize, s: u16| -> f64 {
         if s == VOID {
             0.0
@@ -41,44 +79,49 @@ pub fn best_move(inst: &Instance, p: &Partition, me: usize) -> Option<Partition>
         }
     };
     let a = p[me];
-    // (new RSI vector, destination of `me`, swap partner)
-    let mut best: Option<(Vec<f64>, u16, Option<usize>)> = None;
-    let mut rsi = base.clone();
-    let mut try_candidate = |b: u16, partner: Option<usize>| {
-        rsi.copy_from_slice(&base);
-        if a != VOID {
-            rsi[a as usize - 1] -= gain(me, a);
+    let ta = (a != VOID).then(|| a as usize - 1);
+    // (score, destination of `me`, swap partner)
+    let mut best: Option<((f64, f64), u16, Option<usize>)> = None;
+    let mut consider = |b: u16, partner: Option<usize>| {
+        let tb = (b != VOID).then(|| b as usize - 1);
+        let (mut x, mut y, mut m) = ([0.0; 2], [0.0; 2], 0);
+        if let Some(ja) = ta {
+            let back = partner.map_or(0.0, |k| gain(k, a));
+            x[m] = base[ja];
+            y[m] = base[ja] - gain(me, a) + back;
+            m += 1;
         }
-        if b != VOID {
-            rsi[b as usize - 1] += gain(me, b);
+        if let Some(jb) = tb {
+            let out = partner.map_or(0.0, |k| gain(k, b));
+            x[m] = base[jb];
+            y[m] = base[jb] + gain(me, b) - out;
+            m += 1;
         }
-        if let Some(k) = partner {
-            if b != VOID {
-                rsi[b as usize - 1] -= gain(k, b);
-            }
-            if a != VOID {
-                rsi[a as usize - 1] += gain(k, a);
-            }
+        let (x, y) = (&x[..m], &y[..m]);
+        if !improves(x, y) {
+            return;
         }
-        if leximin_cmp(&rsi, &base) == Ordering::Greater
-            && best
-                .as_ref()
-                .is_none_or(|(r, _, _)| leximin_cmp(&rsi, r) == Ordering::Greater)
+        let low = y.iter().copied().fold(f64::INFINITY, f64::min);
+        let high = y.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let score = (low.min(min_except(ta, tb)), high);
+        if best
+            .as_ref()
+            .is_none_or(|(s, _, _)| score.0 > s.0 || (score.0 == s.0 && score.1 > s.1))
         {
-            best = Some((rsi.clone(), b, partner));
+            best = Some((score, b, partner));
         }
     };
     // Single moves of `me`.
     for j in 0..t {
         let b = task_slot(j);
         if b != a {
-            try_candidate(b, None);
+            consider(b, None);
         }
     }
     // Swaps of `me` with an agent of another coalition.
     for (k, &b) in p.iter().enumerate() {
         if b != a && k != me {
-            try_candidate(b, Some(k));
+            consider(b, Some(k));
         }
     }
     best.map(|(_, b, partner)| {

@@ -59,6 +59,13 @@ pub struct Config {
     /// Re-broadcast the current state this often (µs of mission time) when nothing else
     /// was sent; needed only on lossy links. `None`: never.
     pub retransmit_us: Option<u64>,
+    /// Back-off slot (µs). 0: every agent acts at once, as Algorithm 2 reads. Otherwise an
+    /// agent that wants to move waits a pseudo-random whole number of slots in [0, n) and
+    /// drops its proposal if another evolution arrives first, and a satisfied agent holds
+    /// its bit back for n + 2 slots. With a slot of about one message delay most
+    /// evolutions cost one broadcast instead of one per agent; the outcome is still a run of
+    /// Algorithm 2 (it is asynchronous), only the timing changes.
+    pub slot_us: u64,
 }
 
 impl Config {
@@ -69,6 +76,7 @@ impl Config {
             remark2: true,
             improve: true,
             retransmit_us: None,
+            slot_us: 0,
         }
     }
 }
@@ -130,6 +138,18 @@ pub struct CoalitionAgent {
     changed: bool,
     /// The state changed: the decision logic must run.
     dirty: bool,
+    /// Bits were merged that neighbours may not have heard from their owners.
+    relay: bool,
+    /// Every member reaches every other one directly (no relaying needed).
+    all_direct: bool,
+    /// A proposal waiting for its back-off: (key of the state it evolves, partition,
+    /// Remark 2 notice, when).
+    pending_proposal: Option<(mutex::Key, Partition, bool, u64)>,
+    /// A proposal whose back-off expired, to apply at the next processing.
+    fire: Option<(mutex::Key, Partition, bool)>,
+    /// When the held-back broadcast of the current state goes out.
+    pending_send: Option<u64>,
+    evaluator: Option<game::Evaluator>,
     started: bool,
     /// A profile request was relayed in the current retransmission period.
     request_relayed: bool,
@@ -210,6 +230,12 @@ impl CoalitionAgent {
             out: VecDeque::new(),
             changed: false,
             dirty: false,
+            relay: false,
+            all_direct: false,
+            pending_proposal: None,
+            fire: None,
+            pending_send: None,
+            evaluator: None,
             started: false,
             request_relayed: false,
             decision: None,
@@ -269,8 +295,17 @@ impl CoalitionAgent {
         }
     }
 
-    /// Advances the retransmission timer.
+    /// Advances the timers: proposal back-off, held-back broadcasts, retransmission.
     pub fn handle_timeout(&mut self, now: u64) {
+        if self.pending_proposal.as_ref().is_some_and(|x| now >= x.3) {
+            if let Some((key, p, notice, _)) = self.pending_proposal.take() {
+                self.fire = Some((key, p, notice));
+            }
+        }
+        if self.pending_send.is_some_and(|t| now >= t) {
+            self.pending_send = None;
+            self.changed = true;
+        }
         let Some(period) = self.cfg.retransmit_us else {
             return;
         };
@@ -298,7 +333,14 @@ impl CoalitionAgent {
 
     /// When [`handle_timeout`](Self::handle_timeout) next wants to run.
     pub fn poll_timeout(&self) -> Option<u64> {
-        self.next_retransmit
+        [
+            self.next_retransmit,
+            self.pending_send,
+            self.pending_proposal.as_ref().map(|x| x.3),
+        ]
+        .into_iter()
+        .flatten()
+        .min()
     }
 
     /// Runs pending work and returns the next message to broadcast to the neighbours.
@@ -310,7 +352,7 @@ impl CoalitionAgent {
                 self.next_retransmit = Some(now + p);
             }
         }
-        self.process();
+        self.process(now);
         let b = self.out.pop_front();
         if b.is_some() {
             self.stats.sent += 1;
@@ -381,7 +423,11 @@ impl CoalitionAgent {
 
     fn valid_state(&self, c: &Coalition) -> bool {
         let n = self.members.len();
-        let ok_part = |p: &[Slot]| p.len() == n && p.iter().all(|&s| s as usize <= self.n_tasks);
+        // A max-reduction (vectorises) rather than an early-exit scan: this runs on every
+        // adopted state.
+        let ok_part = |p: &[Slot]| {
+            p.len() == n && p.iter().fold(0, |m, &s| m.max(s)) as usize <= self.n_tasks
+        };
         ok_part(&c.partition)
             && c.satisfied.len() == bits::words(n)
             && c.search.nominal.is_finite()
@@ -432,24 +478,29 @@ impl CoalitionAgent {
                     let new = b & !a;
                     if new != 0 {
                         gained = true;
-                        relay |= (0..64).any(|bit| {
-                            new >> bit & 1 == 1
-                                && !self.direct.get(w * 64 + bit).copied().unwrap_or(false)
-                        });
+                        relay |= !self.all_direct
+                            && (0..64).any(|bit| {
+                                new >> bit & 1 == 1
+                                    && !self.direct.get(w * 64 + bit).copied().unwrap_or(false)
+                            });
                     }
                 }
                 if gained {
                     let s = Arc::make_mut(cur);
                     mutex::merge_satisfied(&mut s.satisfied, &c.satisfied);
                     self.dirty = true;
-                    self.changed |= relay;
+                    self.relay |= relay;
                 }
             }
             (_, slot) => {
                 *slot = Some(c.clone());
                 self.stats.adopted += 1;
                 self.dirty = true;
-                self.changed = true;
+                // What we planned for the old state is moot.
+                self.pending_proposal = None;
+                self.pending_send = None;
+                // Forward it unless its maker reached everyone directly.
+                self.changed |= !self.all_direct;
             }
         }
     }
@@ -482,13 +533,111 @@ impl CoalitionAgent {
         self.state = Some(state);
         self.orders = Some(game::Orders::new(&inst));
         self.inst = Some(inst);
-        self.changed = true;
+        self.all_direct = self.direct.iter().all(|&d| d);
+        self.changed = !self.all_direct;
         self.dirty = true;
     }
 
-    /// Runs the decision logic until the state needs input from others.
-    fn process(&mut self) {
-        if !self.dirty && !self.changed {
+    /// Pseudo-random proposal back-off of this agent on state `st`: a whole number of slots
+    /// in [0, n), derived from the state and the agent, so that of the agents that want to
+    /// move the one with the earliest slot usually proposes alone and the others see its
+    /// evolution before their own slot comes.
+    fn backoff(&self, st: &Coalition) -> u64 {
+        if self.cfg.slot_us == 0 {
+            return 0;
+        }
+        let h = mutex::mix(
+            st.s ^ u64::from(st.r).rotate_left(32)
+                ^ u64::from(self.members[self.me]).wrapping_mul(0x9e37_79b9_7f4a_7c15),
+        );
+        (h % self.members.len() as u64) * self.cfg.slot_us
+    }
+
+    /// How long a satisfied agent holds back the broadcast of its bit: longer than any
+    /// back-off, so the bit goes out only if nobody evolved the state meanwhile.
+    fn hold(&self) -> u64 {
+        self.cfg.slot_us * (self.members.len() as u64 + 2)
+    }
+
+    /// This agent's own decision on `st`: a new partition to propose (with Remark 2's
+    /// notice flag), or `None` when it is satisfied.
+    fn evaluate(
+        &mut self,
+        inst: &Instance,
+        orders: &game::Orders,
+        st: &Coalition,
+    ) -> Option<(Partition, bool)> {
+        match st.stage {
+            Stage::Game { iter } => {
+                if self.learnt_iter != Some(iter) {
+                    self.learnt = (0..self.n_tasks).map(|j| inst.c(self.me, j)).collect();
+                    self.learnt_iter = Some(iter);
+                }
+                let ev = self
+                    .evaluator
+                    .get_or_insert_with(|| game::Evaluator::new(inst, self.me));
+                let j_star =
+                    ev.best_response(inst, orders, &st.partition, &self.learnt, st.search.nominal);
+                let notice = self.cfg.remark2 && j_star == VOID && inst.useful(self.me);
+                if j_star != st.partition[self.me] || notice {
+                    let mut p = st.partition.clone();
+                    p[self.me] = j_star;
+                    Some((p, notice))
+                } else {
+                    None
+                }
+            }
+            Stage::Improve { .. } => {
+                if self.cfg.improve {
+                    improve::best_move(inst, &st.partition, self.me).map(|p| (p, false))
+                } else {
+                    None
+                }
+            }
+        }
+    }
+
+    /// Evolves `st` into the proposal (Alg. 2, lines 10–16), or for Remark 2's notice
+    /// straight into the next iteration.
+    fn evolve(&mut self, inst: &Instance, st: &Coalition, p: Partition, notice: bool) -> Coalition {
+        let n = self.members.len();
+        if let Stage::Game { .. } = st.stage {
+            let left = st.partition[self.me];
+            if left != p[self.me] {
+                game::penalise(inst, &mut self.learnt, self.me, left, self.cfg.lambda);
+            }
+        }
+        let mut satisfied = vec![0u64; bits::words(n)];
+        bits::set(&mut satisfied, self.me);
+        let evolved = Coalition {
+            tag: self.tag,
+            r: st.r + 1,
+            s: self.rng.random::<u64>(),
+            proposer: self.members[self.me],
+            stage: st.stage,
+            search: st.search.clone(),
+            partition: p,
+            satisfied,
+        };
+        self.stats.evolutions += 1;
+        match (notice, st.stage) {
+            (true, Stage::Game { iter }) => {
+                let next = binary_search::conclude(
+                    inst,
+                    &evolved.search,
+                    &evolved.partition,
+                    true,
+                    self.cfg.eps_cf,
+                );
+                self.transition(&evolved, iter, next)
+            }
+            _ => evolved,
+        }
+    }
+
+    /// Runs the decision logic until the state needs input from others or a timer.
+    fn process(&mut self, now: u64) {
+        if !self.dirty && !self.changed && self.fire.is_none() {
             return;
         }
         self.dirty = false;
@@ -496,6 +645,14 @@ impl CoalitionAgent {
             return;
         };
         let n = self.members.len();
+        let mut urgent = false;
+        if let Some((key, p, notice)) = self.fire.take() {
+            if let Some(st) = self.state.clone().filter(|st| mutex::key(st) == key) {
+                let next = self.evolve(&inst, &st, p, notice);
+                self.state = Some(Arc::new(next));
+                urgent = true;
+            }
+        }
         // Each pass either changes the state or stops; bound the passes defensively.
         for _ in 0..(4 * n + 64) {
             if self.decision.is_some() {
@@ -503,6 +660,8 @@ impl CoalitionAgent {
             }
             let Some(st) = self.state.clone() else { break };
             if bits::all(&st.satisfied, n) {
+                // Commit point (see `mutex`): every agent derives the same next state.
+                self.pending_proposal = None;
                 match st.stage {
                     Stage::Game { iter } => {
                         let next = binary_search::conclude(
@@ -513,7 +672,7 @@ impl CoalitionAgent {
                             self.cfg.eps_cf,
                         );
                         self.state = Some(Arc::new(self.transition(&st, iter, next)));
-                        self.changed = true;
+                        urgent = true;
                         continue;
                     }
                     Stage::Improve { iterations, guard } => {
@@ -523,6 +682,7 @@ impl CoalitionAgent {
                             guard,
                             r: st.r,
                         });
+                        urgent = true;
                         break;
                     }
                 }
@@ -530,86 +690,51 @@ impl CoalitionAgent {
             if bits::get(&st.satisfied, self.me) {
                 break;
             }
-            // This agent's own decision on the current state.
-            let proposal: Option<(Partition, bool)> = match st.stage {
-                Stage::Game { iter } => {
-                    if self.learnt_iter != Some(iter) {
-                        self.learnt = (0..self.n_tasks).map(|j| inst.c(self.me, j)).collect();
-                        self.learnt_iter = Some(iter);
-                    }
-                    let j_star = game::best_response(
-                        &inst,
-                        &orders,
-                        &st.partition,
-                        self.me,
-                        &self.learnt,
-                        st.search.nominal,
-                    );
-                    let notice = self.cfg.remark2 && j_star == VOID && inst.useful(self.me);
-                    if j_star != st.partition[self.me] || notice {
-                        let mut p = st.partition.clone();
-                        p[self.me] = j_star;
-                        Some((p, notice))
-                    } else {
-                        None
-                    }
-                }
-                Stage::Improve { .. } => {
-                    if self.cfg.improve {
-                        improve::best_move(&inst, &st.partition, self.me).map(|p| (p, false))
-                    } else {
-                        None
-                    }
-                }
-            };
-            match proposal {
+            if self
+                .pending_proposal
+                .as_ref()
+                .is_some_and(|x| x.0 == mutex::key(&st))
+            {
+                break;
+            }
+            match self.evaluate(&inst, &orders, &st) {
                 None => {
                     let s = Arc::make_mut(self.state.as_mut().expect("state present"));
                     bits::set(&mut s.satisfied, self.me);
-                    self.changed = true;
+                    if self.cfg.slot_us == 0 {
+                        self.changed = true;
+                    } else {
+                        let at = now + self.hold();
+                        self.pending_send = Some(self.pending_send.map_or(at, |t| t.min(at)));
+                    }
                 }
                 Some((p, notice)) => {
-                    if let Stage::Game { .. } = st.stage {
-                        let left = st.partition[self.me];
-                        if left != p[self.me] {
-                            game::penalise(&inst, &mut self.learnt, self.me, left, self.cfg.lambda);
-                        }
+                    let delay = self.backoff(&st);
+                    if delay == 0 {
+                        let next = self.evolve(&inst, &st, p, notice);
+                        self.state = Some(Arc::new(next));
+                        urgent = true;
+                    } else {
+                        self.pending_proposal = Some((mutex::key(&st), p, notice, now + delay));
+                        break;
                     }
-                    let mut satisfied = vec![0u64; bits::words(n)];
-                    bits::set(&mut satisfied, self.me);
-                    let evolved = Coalition {
-                        tag: self.tag,
-                        r: st.r + 1,
-                        s: self.rng.random::<u64>(),
-                        proposer: self.members[self.me],
-                        stage: st.stage,
-                        search: st.search.clone(),
-                        partition: p,
-                        satisfied,
-                    };
-                    self.stats.evolutions += 1;
-                    let next = match (notice, st.stage) {
-                        (true, Stage::Game { iter }) => {
-                            let next = binary_search::conclude(
-                                &inst,
-                                &evolved.search,
-                                &evolved.partition,
-                                true,
-                                self.cfg.eps_cf,
-                            );
-                            self.transition(&evolved, iter, next)
-                        }
-                        _ => evolved,
-                    };
-                    self.state = Some(Arc::new(next));
-                    self.changed = true;
                 }
             }
         }
         self.inst = Some(inst);
         self.orders = Some(orders);
-        if self.changed {
+        if self.relay {
+            self.relay = false;
+            if self.cfg.slot_us == 0 {
+                self.changed = true;
+            } else {
+                let at = now + self.cfg.slot_us;
+                self.pending_send = Some(self.pending_send.map_or(at, |t| t.min(at)));
+            }
+        }
+        if urgent || self.changed {
             self.changed = false;
+            self.pending_send = None;
             if let Some(s) = &self.state {
                 self.out.push_back(Body::Coalition(s.clone()));
             }

@@ -18,7 +18,10 @@ use std::cmp::Ordering;
 use protocol::Coalition;
 
 /// The total order key (r, s, proposer) of Algorithm 5, line 3.
-pub fn key(c: &Coalition) -> (u32, u64, u32) {
+pub type Key = (u32, u64, u32);
+
+/// The key of a state.
+pub fn key(c: &Coalition) -> Key {
     (c.r, c.s, c.proposer)
 }
 

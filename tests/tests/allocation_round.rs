@@ -1,0 +1,113 @@
+//! A whole allocation round (coalition formation + position allocation) on scenarios.
+
+use std::path::PathBuf;
+
+use agent::allocate::{run_round, run_start, Options};
+use agent::geometry::ObstacleMap;
+use agent::mission::costs::AgentState;
+use agent::mission::Scenario;
+use agent::position::{allocate_task, total, Member, Method};
+use protocol::RoundTag;
+
+fn load(name: &str) -> Scenario {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../scenarios")
+        .join(name);
+    Scenario::load(&p).unwrap()
+}
+
+#[test]
+fn jamming50_round_meets_every_requirement_on_distinct_positions() {
+    let s = load("jamming-50.toml");
+    let opts = Options::for_scenario(&s);
+    let r = run_start(&s, &opts).unwrap();
+    assert!(r.min_rsi >= 1.0, "min RSI {}", r.min_rsi);
+    assert!(r.min_rsi <= r.lhr);
+    let mut used = std::collections::HashSet::new();
+    for p in r.placements.iter() {
+        let p = p.as_ref().expect("every agent is placed");
+        assert!(used.insert((p.task, p.index)), "position used twice");
+    }
+    // Same seed, same answer.
+    let again = run_start(&s, &opts).unwrap();
+    assert_eq!(again.decision.partition, r.decision.partition);
+    assert_eq!(again.placements, r.placements);
+}
+
+#[test]
+fn slots_or_not_the_round_agrees_and_is_sound() {
+    for f in ["small-4.toml", "small-8.toml", "small-12.toml"] {
+        let s = load(f);
+        for slot in [0, 1000] {
+            let mut opts = Options::for_scenario(&s);
+            opts.cfg.slot_us = slot;
+            let r = run_start(&s, &opts).unwrap_or_else(|e| panic!("{f}: {e}"));
+            assert!(r.min_rsi >= 1.0, "{f}");
+        }
+    }
+}
+
+/// Near the task (a replan), Assumption 6 fails: Auto switches to the exact assignment,
+/// which is at least as good as the sort on the true weights w_im.
+#[test]
+fn exact_assignment_when_agents_are_near_their_task() {
+    let s = load("jamming-50.toml");
+    let map = ObstacleMap::new(&s.circles());
+    let j = 0;
+    let c = s.tasks[j].center;
+    let positions = s.positions(j);
+    let members: Vec<Member> = (0..8)
+        .map(|k| {
+            let a = k as f64 * 0.7;
+            Member {
+                key: k,
+                position: [c[0] + 130.0 * a.cos(), c[1] + 130.0 * a.sin()],
+                w_bar: 1e-8 * (1.0 + 0.1 * k as f64),
+                w0: 1.1e-8 * (1.0 + 0.1 * k as f64),
+            }
+        })
+        .collect();
+    let auto = allocate_task(Method::Auto, &s.model, &map, c, &positions, &members).unwrap();
+    assert_eq!(auto.method, Method::Exact);
+    let sort = allocate_task(Method::Sort, &s.model, &map, c, &positions, &members).unwrap();
+    // True weights of both assignments.
+    let w: Vec<Vec<f64>> = members
+        .iter()
+        .map(|m| {
+            positions
+                .iter()
+                .map(|p| {
+                    let d = map.path_length(m.position, *p).unwrap();
+                    s.model.efficiency(agent::geometry::dist(*p, c)) * (m.w0 - s.model.cost(d))
+                })
+                .collect()
+        })
+        .collect();
+    assert!(total(&w, &auto.positions) >= total(&w, &sort.positions) - 1e-18);
+}
+
+#[test]
+fn a_later_round_warm_starts_from_the_previous_partition() {
+    let s = load("small-12.toml");
+    let opts = Options::for_scenario(&s);
+    let first = run_start(&s, &opts).unwrap();
+    let members: Vec<usize> = (0..s.agents.len()).collect();
+    let states: Vec<AgentState> = s
+        .agents
+        .iter()
+        .map(|a| AgentState {
+            position: [a.position[0] + 100.0, a.position[1]],
+            k_a: a.k_a - 0.0005,
+        })
+        .collect();
+    let second = run_round(
+        &s,
+        &members,
+        &states,
+        RoundTag { round: 1, epoch: 0 },
+        Some(first.decision.partition.clone()),
+        &opts,
+    )
+    .unwrap();
+    assert!(second.min_rsi >= 1.0);
+}
