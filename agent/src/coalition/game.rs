@@ -53,11 +53,22 @@ impl Orders {
 #[derive(Debug, Clone)]
 pub struct Evaluator {
     me: usize,
-    lists: Vec<Vec<u32>>,
+    /// Per task, its members in MinGreedy order with their values inline (the scan is
+    /// memory-bound; this keeps it sequential).
+    lists: Vec<Vec<Entry>>,
     partition: Option<Partition>,
     eligible: Vec<Option<bool>>,
     nominal: f64,
     learnt: Vec<f64>,
+}
+
+/// A member of a task's coalition as the eligibility scan reads it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Entry {
+    rank: u32,
+    k: u32,
+    w: f64,
+    c: f64,
 }
 
 impl Evaluator {
@@ -72,14 +83,21 @@ impl Evaluator {
         }
     }
 
-    fn sync(&mut self, orders: &Orders, p: &Partition) {
+    fn sync(&mut self, inst: &Instance, orders: &Orders, p: &Partition) {
+        let entry = |j: usize, k: usize, rank: u32| Entry {
+            rank,
+            k: k as u32,
+            w: inst.w(k, j),
+            c: inst.c(k, j),
+        };
         let Some(old) = self.partition.as_mut().filter(|o| o.len() == p.len()) else {
             for (j, o) in orders.per_task.iter().enumerate() {
                 let slot = task_slot(j);
                 self.lists[j] = o
                     .iter()
-                    .copied()
-                    .filter(|&k| p[k as usize] == slot)
+                    .enumerate()
+                    .filter(|(_, &k)| p[k as usize] == slot)
+                    .map(|(r, &k)| entry(j, k as usize, r as u32))
                     .collect();
                 self.eligible[j] = None;
             }
@@ -101,9 +119,7 @@ impl Evaluator {
                     let j = a as usize - 1;
                     let r = orders.rank[j][k];
                     if r != u32::MAX {
-                        if let Ok(pos) =
-                            self.lists[j].binary_search_by_key(&r, |&x| orders.rank[j][x as usize])
-                        {
+                        if let Ok(pos) = self.lists[j].binary_search_by_key(&r, |e| e.rank) {
                             self.lists[j].remove(pos);
                         }
                     }
@@ -113,10 +129,8 @@ impl Evaluator {
                     let j = b as usize - 1;
                     let r = orders.rank[j][k];
                     if r != u32::MAX {
-                        if let Err(pos) =
-                            self.lists[j].binary_search_by_key(&r, |&x| orders.rank[j][x as usize])
-                        {
-                            self.lists[j].insert(pos, k as u32);
+                        if let Err(pos) = self.lists[j].binary_search_by_key(&r, |e| e.rank) {
+                            self.lists[j].insert(pos, entry(j, k, r));
                         }
                     }
                     self.eligible[j] = None;
@@ -136,7 +150,7 @@ impl Evaluator {
         learnt: &[f64],
         nominal: f64,
     ) -> Slot {
-        self.sync(orders, p);
+        self.sync(inst, orders, p);
         if nominal != self.nominal {
             self.nominal = nominal;
             self.eligible.iter_mut().for_each(|e| *e = None);
@@ -154,15 +168,7 @@ impl Evaluator {
                 None => {
                     let vm = inst.w(me, j);
                     let e = vm > 0.0
-                        && eligible_in(
-                            inst,
-                            &self.lists[j],
-                            j,
-                            me,
-                            vm,
-                            learnt[j],
-                            nominal * inst.r[j],
-                        );
+                        && eligible_in(&self.lists[j], me, vm, learnt[j], nominal * inst.r[j]);
                     self.eligible[j] = Some(e);
                     e
                 }
@@ -184,28 +190,14 @@ impl Evaluator {
 }
 
 /// MinGreedy eligibility of `me` over `list` (the members of S_j in MinGreedy order, maybe
-/// including `me`, who is skipped and slotted in at its learnt cost).
-fn eligible_in(
-    inst: &Instance,
-    list: &[u32],
-    j: usize,
-    me: usize,
-    vm: f64,
-    cm: f64,
-    req: f64,
-) -> bool {
+/// including `me`, who is skipped and slotted in at its learnt cost). One pass: the scan
+/// does not depend on whether the items can cover the requirement, so the total is summed
+/// along and checked at the end.
+fn eligible_in(list: &[Entry], me: usize, vm: f64, cm: f64, req: f64) -> bool {
     if req <= 0.0 {
         return false;
     }
-    let others: f64 = list
-        .iter()
-        .filter(|&&k| k as usize != me)
-        .map(|&k| inst.w(k as usize, j))
-        .sum();
-    if others + vm < req {
-        return true;
-    }
-    let (mut sum_v, mut sum_c) = (0.0, 0.0);
+    let (mut sum_v, mut sum_c, mut total) = (0.0, 0.0, vm);
     let mut me_added = false;
     let mut best: Option<(f64, bool)> = None;
     let mut step = |v: f64, c: f64, is_me: bool| {
@@ -221,16 +213,15 @@ fn eligible_in(
         }
     };
     let mut placed = false;
-    for &k in list {
-        let k = k as usize;
-        if k == me {
+    for e in list {
+        if e.k as usize == me {
             continue;
         }
-        let (wk, ck) = (inst.w(k, j), inst.c(k, j));
+        total += e.w;
         if !placed {
-            let before = match (cm * wk).total_cmp(&(ck * vm)) {
+            let before = match (cm * e.w).total_cmp(&(e.c * vm)) {
                 std::cmp::Ordering::Less => true,
-                std::cmp::Ordering::Equal => me < k,
+                std::cmp::Ordering::Equal => me < e.k as usize,
                 std::cmp::Ordering::Greater => false,
             };
             if before {
@@ -238,12 +229,13 @@ fn eligible_in(
                 placed = true;
             }
         }
-        step(wk, ck, false);
+        step(e.w, e.c, false);
     }
     if !placed {
         step(vm, cm, true);
     }
-    best.is_some_and(|(_, has)| has)
+    // Items that cannot cover the requirement are all needed (Remark 1).
+    total < req || best.is_some_and(|(_, has)| has)
 }
 
 /// Whether `me` (value `vm`, learnt cost `cm`) is selected by MinGreedy over S_j ∪ {me}
