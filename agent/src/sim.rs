@@ -197,9 +197,11 @@ pub fn run<N: Node>(
     let ids: Vec<AgentId> = nodes.iter().map(|x| x.id()).collect();
     let mut rng = ChaCha8Rng::seed_from_u64(net.seed);
     let mut junk_rng = ChaCha8Rng::seed_from_u64(net.seed ^ 0x6a09_e667_f3bc_c909);
-    let mut heap: BinaryHeap<Reverse<(u64, u64)>> = BinaryHeap::new();
-    let mut payloads: std::collections::HashMap<u64, Payload> = std::collections::HashMap::new();
+    // Events ordered by (time, sequence); payloads live in a slab indexed by the third field.
+    let mut heap: BinaryHeap<Reverse<(u64, u64, usize)>> = BinaryHeap::new();
+    let mut payloads: Slab = Slab::default();
     let mut seq = 0u64;
+    // Time of each node's earliest timer event still in the heap.
     let mut timer_at: Vec<Option<u64>> = vec![None; n];
     let mut report = Report {
         compute_ns: vec![0; n],
@@ -211,13 +213,12 @@ pub fn run<N: Node>(
     let mut touched: Vec<usize> = Vec::new();
     let mut mark = vec![false; n];
 
-    let mut push = |heap: &mut BinaryHeap<Reverse<(u64, u64)>>,
-                    payloads: &mut std::collections::HashMap<u64, Payload>,
+    let mut push = |heap: &mut BinaryHeap<Reverse<(u64, u64, usize)>>,
+                    payloads: &mut Slab,
                     at: u64,
                     p: Payload| {
         seq += 1;
-        heap.push(Reverse((at, seq)));
-        payloads.insert(seq, p);
+        heap.push(Reverse((at, seq, payloads.insert(p))));
     };
 
     // Sends everything node `i` has to send, and (re)arms its timer.
@@ -297,16 +298,13 @@ pub fn run<N: Node>(
                     }
                 }
             }
-            let t = nodes[i].poll_timeout();
-            if t != timer_at[i] {
-                timer_at[i] = t;
-                if let Some(t) = t {
-                    push(
-                        &mut heap,
-                        &mut payloads,
-                        t.max(now),
-                        Payload::Timer { node: i },
-                    );
+            // One timer event per node at a time: a later deadline waits for the earlier
+            // event, which re-arms it.
+            if let Some(t) = nodes[i].poll_timeout() {
+                let t = t.max(now);
+                if timer_at[i].is_none_or(|s| t < s) {
+                    timer_at[i] = Some(t);
+                    push(&mut heap, &mut payloads, t, Payload::Timer { node: i });
                 }
             }
             report.compute_ns[i] += t0.elapsed().as_nanos() as u64;
@@ -322,7 +320,7 @@ pub fn run<N: Node>(
     }
     let mut now = 0;
     while n_done < n {
-        let Some(Reverse((at, first))) = heap.pop() else {
+        let Some(Reverse((at, _, first))) = heap.pop() else {
             break;
         };
         if at > limit_us || report.events >= max_events {
@@ -332,7 +330,7 @@ pub fn run<N: Node>(
         let mut next = Some(first);
         while let Some(s) = next {
             report.events += 1;
-            if let Some(p) = payloads.remove(&s) {
+            if let Some(p) = payloads.remove(s) {
                 let mut touch = |i: usize, mark: &mut Vec<bool>| {
                     if !mark[i] {
                         mark[i] = true;
@@ -384,18 +382,21 @@ pub fn run<N: Node>(
                         }
                     }
                     Payload::Timer { node } => {
-                        if timer_at[node] == Some(at) || timer_at[node].is_some_and(|t| t <= now) {
+                        if timer_at[node] == Some(at) {
                             timer_at[node] = None;
-                            let t0 = Instant::now();
-                            nodes[node].handle_timeout(now);
-                            report.compute_ns[node] += t0.elapsed().as_nanos() as u64;
+                            if nodes[node].poll_timeout().is_some_and(|t| t <= now) {
+                                let t0 = Instant::now();
+                                nodes[node].handle_timeout(now);
+                                report.compute_ns[node] += t0.elapsed().as_nanos() as u64;
+                            }
+                            // Flushing re-arms the timer for a later deadline.
                             touch(node, &mut mark);
                         }
                     }
                 }
             }
             next = match heap.peek() {
-                Some(Reverse((t, s))) if *t == now => {
+                Some(Reverse((t, _, s))) if *t == now => {
                     let s = *s;
                     heap.pop();
                     Some(s)
@@ -415,6 +416,35 @@ pub fn run<N: Node>(
     report.end_us = now;
     report.finished = n_done == n;
     report
+}
+
+/// Payload storage of the event queue.
+#[derive(Default)]
+struct Slab {
+    items: Vec<Option<Payload>>,
+    free: Vec<usize>,
+}
+
+impl Slab {
+    fn insert(&mut self, p: Payload) -> usize {
+        match self.free.pop() {
+            Some(k) => {
+                self.items[k] = Some(p);
+                k
+            }
+            None => {
+                self.items.push(Some(p));
+                self.items.len() - 1
+            }
+        }
+    }
+    fn remove(&mut self, k: usize) -> Option<Payload> {
+        let p = self.items.get_mut(k)?.take();
+        if p.is_some() {
+            self.free.push(k);
+        }
+        p
+    }
 }
 
 /// A frame no honest member sent: random bytes, a copy of `template` claiming another

@@ -74,7 +74,7 @@ pub struct SearchState {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BestSeen {
     pub min_rsi: f64,
-    pub partition: Vec<u16>,
+    pub partition: std::sync::Arc<Vec<u16>>,
 }
 
 /// The message of Algorithm 2, line 19: M^i = {r^i, s^i, Π^i, satisfied^i}, plus the
@@ -93,7 +93,9 @@ pub struct Coalition {
     pub proposer: AgentId,
     pub stage: Stage,
     pub search: SearchState,
-    pub partition: Vec<u16>,
+    /// Shared (`Arc`) so that merging `satisfied` bits into a received state does not copy
+    /// the partition.
+    pub partition: std::sync::Arc<Vec<u16>>,
     pub satisfied: Vec<u64>,
 }
 
@@ -239,10 +241,10 @@ mod tests {
                 beta: 0.25,
                 best: Some(BestSeen {
                     min_rsi: 1.2,
-                    partition: vec![1, 2, 0],
+                    partition: std::sync::Arc::new(vec![1, 2, 0]),
                 }),
             },
-            partition: vec![1, 2, 3],
+            partition: std::sync::Arc::new(vec![1, 2, 3]),
             satisfied: vec![0b101],
         }))
     }

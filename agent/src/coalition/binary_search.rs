@@ -79,7 +79,7 @@ pub fn conclude(
     if cond.c2 && best.as_ref().is_none_or(|b| cond.min_rsi > b.min_rsi) {
         best = Some(BestSeen {
             min_rsi: cond.min_rsi,
-            partition: p.clone(),
+            partition: std::sync::Arc::new(p.clone()),
         });
     }
     if cond.c1 && cond.c2 && s.beta <= eps_cf {
@@ -96,7 +96,7 @@ pub fn conclude(
     };
     let beta = s.beta / 2.0;
     if beta < eps_cf / f64::from(1u32 << GUARD_HALVINGS) {
-        let base = best.map_or_else(|| p.clone(), |b| b.partition);
+        let base = best.map_or_else(|| p.clone(), |b| b.partition.to_vec());
         return Next::Done {
             partition: fill_void(inst, &base),
             guard: true,

@@ -523,7 +523,7 @@ impl CoalitionAgent {
             proposer: 0,
             stage: Stage::Game { iter: 0 },
             search: binary_search::start(inst.lhr()),
-            partition: self.initial.clone(),
+            partition: Arc::new(self.initial.clone()),
             satisfied: vec![0; bits::words(n)],
         });
         let state = match self.early.take() {
@@ -580,7 +580,7 @@ impl CoalitionAgent {
                     ev.best_response(inst, orders, &st.partition, &self.learnt, st.search.nominal);
                 let notice = self.cfg.remark2 && j_star == VOID && inst.useful(self.me);
                 if j_star != st.partition[self.me] || notice {
-                    let mut p = st.partition.clone();
+                    let mut p = st.partition.to_vec();
                     p[self.me] = j_star;
                     Some((p, notice))
                 } else {
@@ -616,7 +616,7 @@ impl CoalitionAgent {
             proposer: self.members[self.me],
             stage: st.stage,
             search: st.search.clone(),
-            partition: p,
+            partition: Arc::new(p),
             satisfied,
         };
         self.stats.evolutions += 1;
@@ -677,7 +677,7 @@ impl CoalitionAgent {
                     }
                     Stage::Improve { iterations, guard } => {
                         self.decision = Some(Decision {
-                            partition: st.partition.clone(),
+                            partition: st.partition.to_vec(),
                             iterations,
                             guard,
                             r: st.r,
@@ -757,7 +757,7 @@ impl CoalitionAgent {
                     best: None,
                     ..from.search.clone()
                 },
-                partition,
+                Arc::new(partition),
             ),
         };
         Coalition {
