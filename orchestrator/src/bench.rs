@@ -34,6 +34,9 @@ enum What {
         /// against HiGHS's proven upper bound (so it is a lower bound on the true ratio).
         #[arg(long, default_value_t = 120.0)]
         time_limit: f64,
+        /// Skip the MILP: print only the minimum RSIs the suite reaches (no feature needed).
+        #[arg(long)]
+        values_only: bool,
     },
     /// Speed of coalition formation + position allocation, and its growth with size.
     Speed {
@@ -57,7 +60,14 @@ pub fn run(a: Args) -> Result<(), String> {
         What::Quality {
             instances,
             seed,
+            values_only: true,
+            ..
+        } => values(instances, seed),
+        What::Quality {
+            instances,
+            seed,
             time_limit,
+            ..
         } => quality(instances, seed, time_limit),
         What::Speed {
             scenario,
@@ -77,7 +87,6 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
-#[cfg(feature = "milp")]
 /// The suite: instance k has 30 + (k·7 mod 31) agents and 3 + (k mod 3) tasks.
 fn suite_params(k: u64, seed: u64) -> FamilyParams {
     FamilyParams {
@@ -90,6 +99,39 @@ fn suite_params(k: u64, seed: u64) -> FamilyParams {
     }
 }
 
+/// The minimum RSI of the paper's algorithm and of the improved one on each instance.
+fn values(instances: u64, seed: u64) -> Result<(), String> {
+    println!(
+        "{:>4} {:>6} {:>5} {:>9} {:>9} {:>9}",
+        "#", "agents", "tasks", "J_LHR", "paper", "improved"
+    );
+    for k in 0..instances {
+        let (s, paper, imp) = suite_runs(k, seed)?;
+        println!(
+            "{:>4} {:>6} {:>5} {:>9.5} {:>9.5} {:>9.5}",
+            k,
+            s.agents.len(),
+            s.tasks.len(),
+            imp.lhr,
+            paper.min_rsi,
+            imp.min_rsi
+        );
+    }
+    Ok(())
+}
+
+/// Instance k of the suite, run without and with the improvement phase.
+fn suite_runs(k: u64, seed: u64) -> Result<(Scenario, Round, Round), String> {
+    let s = family(suite_params(k, seed));
+    let mut opts = Options::for_scenario(&s);
+    opts.use_r_comm = false;
+    opts.cfg.improve = false;
+    let paper = run_start(&s, &opts).map_err(|e| format!("instance {k}: {e}"))?;
+    opts.cfg.improve = true;
+    let imp = run_start(&s, &opts).map_err(|e| format!("instance {k}: {e}"))?;
+    Ok((s, paper, imp))
+}
+
 #[cfg(feature = "milp")]
 fn quality(instances: u64, seed: u64, time_limit: f64) -> Result<(), String> {
     println!("Answer quality: minimum RSI found / exact optimum of Problem 2 (HiGHS MILP, time limit {time_limit} s)");
@@ -100,13 +142,7 @@ fn quality(instances: u64, seed: u64, time_limit: f64) -> Result<(), String> {
     let (mut r_paper, mut r_imp) = (Vec::new(), Vec::new());
     let mut unproven = 0;
     for k in 0..instances {
-        let s = family(suite_params(k, seed));
-        let mut opts = Options::for_scenario(&s);
-        opts.use_r_comm = false;
-        opts.cfg.improve = false;
-        let paper = run_start(&s, &opts).map_err(|e| format!("instance {k}: {e}"))?;
-        opts.cfg.improve = true;
-        let imp = run_start(&s, &opts).map_err(|e| format!("instance {k}: {e}"))?;
+        let (s, paper, imp) = suite_runs(k, seed)?;
         let ans = agent::milp::solve_problem2(&imp.instance, time_limit)
             .ok_or(format!("instance {k}: the MILP failed"))?;
         // Reference: the proven optimum, or the proven upper bound when not proven.

@@ -50,26 +50,11 @@ fn improves(x: &[f64], y: &[f64]) -> bool {
 
 /// The best improving move or swap involving agent `me`, as the new partition. A move or
 /// swap changes at most two RSIs, so each candidate is judged in O(1) (separability of
-/// leximin); among improving candidates the one with the highest resulting minimum RSI
-/// wins (then the higher of its changed RSIs, then the first found).
+/// leximin); among improving candidates the one whose resulting RSI vector is leximin-best
+/// wins (the first found on ties).
 pub fn best_move(inst: &Instance, p: &Partition, me: usize) -> Option<Partition> {
     let t = inst.n_tasks;
     let base = inst.rsi(p);
-    // The three smallest RSIs, to know the minimum over the coordinates a candidate keeps.
-    let mut smallest: Vec<(f64, usize)> = base
-        .iter()
-        .copied()
-        .enumerate()
-        .map(|(j, v)| (v, j))
-        .collect();
-    smallest.sort_by(|a, b| a.0.total_cmp(&b.0));
-    smallest.truncate(3);
-    let min_except = |c0: Option<usize>, c1: Option<usize>| -> f64 {
-        smallest
-            .iter()
-            .find(|(_, j)| Some(*j) != c0 && Some(*j) != c1)
-            .map_or(f64::INFINITY, |(v, _)| *v)
-    };
     let gain = |i: usize, s: u16| -> f64 {
         if s == VOID {
             0.0
@@ -80,8 +65,8 @@ pub fn best_move(inst: &Instance, p: &Partition, me: usize) -> Option<Partition>
     };
     let a = p[me];
     let ta = (a != VOID).then(|| a as usize - 1);
-    // (score, destination of `me`, swap partner)
-    let mut best: Option<((f64, f64), u16, Option<usize>)> = None;
+    // (resulting RSI vector, destination of `me`, swap partner)
+    let mut best: Option<(Vec<f64>, u16, Option<usize>)> = None;
     let mut consider = |b: u16, partner: Option<usize>| {
         let tb = (b != VOID).then(|| b as usize - 1);
         let (mut x, mut y, mut m) = ([0.0; 2], [0.0; 2], 0);
@@ -101,14 +86,22 @@ pub fn best_move(inst: &Instance, p: &Partition, me: usize) -> Option<Partition>
         if !improves(x, y) {
             return;
         }
-        let low = y.iter().copied().fold(f64::INFINITY, f64::min);
-        let high = y.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let score = (low.min(min_except(ta, tb)), high);
+        // Among improving candidates, the leximin-best resulting RSI vector wins (built
+        // only for the few that improve).
+        let mut full = base.clone();
+        let mut m = 0;
+        if let Some(ja) = ta {
+            full[ja] = y[m];
+            m += 1;
+        }
+        if let Some(jb) = tb {
+            full[jb] = y[m];
+        }
         if best
             .as_ref()
-            .is_none_or(|(s, _, _)| score.0 > s.0 || (score.0 == s.0 && score.1 > s.1))
+            .is_none_or(|(v, _, _)| leximin_cmp(&full, v) == Ordering::Greater)
         {
-            best = Some((score, b, partner));
+            best = Some((full, b, partner));
         }
     };
     // Single moves of `me`.
