@@ -134,6 +134,8 @@ pub fn run_round(
     };
 
     let req = s.requirements();
+    // All agents of this process derive equal tables: share them (memory only).
+    let cache = coalition::TableCache::default();
     let mut nodes = Vec::with_capacity(n);
     let mut rows = Vec::with_capacity(n);
     let mut costs_ns = Vec::with_capacity(n);
@@ -160,7 +162,8 @@ pub fn run_round(
             initial.clone(),
             seed,
         )
-        .map_err(AllocError::Setup)?;
+        .map_err(AllocError::Setup)?
+        .with_table_cache(cache.clone());
         nodes.push(node);
         rows.push(row);
     }

@@ -20,7 +20,12 @@ pub fn leximin_cmp(a: &[f64], b: &[f64]) -> Ordering {
     let mut y = b.to_vec();
     x.sort_by(f64::total_cmp);
     y.sort_by(f64::total_cmp);
-    for (u, v) in x.iter().zip(&y) {
+    sorted_cmp(&x, &y)
+}
+
+/// [`leximin_cmp`] of vectors already sorted ascending.
+fn sorted_cmp(x: &[f64], y: &[f64]) -> Ordering {
+    for (u, v) in x.iter().zip(y) {
         if (u - v).abs() > TOL * u.abs().max(v.abs()).max(1.0) {
             return u.total_cmp(v);
         }
@@ -53,6 +58,17 @@ fn improves(x: &[f64], y: &[f64]) -> bool {
 /// leximin); among improving candidates the one whose resulting RSI vector is leximin-best
 /// wins (the first found on ties).
 pub fn best_move(inst: &Instance, p: &Partition, me: usize) -> Option<Partition> {
+    best_move_among(inst, p, me, None)
+}
+
+/// [`best_move`] restricted to candidates whose destination coalition is flagged in
+/// `only` (indexed by slot), or all when `None`.
+fn best_move_among(
+    inst: &Instance,
+    p: &Partition,
+    me: usize,
+    only: Option<&[bool]>,
+) -> Option<Partition> {
     let t = inst.n_tasks;
     let base = inst.rsi(p);
     let gain = |i: usize, s: u16| -> f64 {
@@ -65,8 +81,20 @@ pub fn best_move(inst: &Instance, p: &Partition, me: usize) -> Option<Partition>
     };
     let a = p[me];
     let ta = (a != VOID).then(|| a as usize - 1);
-    // (resulting RSI vector, destination of `me`, swap partner)
-    let mut best: Option<(Vec<f64>, u16, Option<usize>)> = None;
+    // The current RSIs sorted once; a candidate's sorted vector is this with its (at most
+    // two) changed entries replaced, merged in O(n_t) without sorting.
+    let mut sorted_base: Vec<(f64, usize)> = base
+        .iter()
+        .copied()
+        .enumerate()
+        .map(|(j, v)| (v, j))
+        .collect();
+    sorted_base.sort_by(|x, y| x.0.total_cmp(&y.0));
+    let mut cand_buf: Vec<f64> = Vec::with_capacity(t);
+    let mut best_buf: Vec<f64> = Vec::with_capacity(t);
+    // (destination of `me`, swap partner) of the best candidate, whose sorted vector is
+    // in `best_buf`.
+    let mut best: Option<(u16, Option<usize>)> = None;
     let mut consider = |b: u16, partner: Option<usize>| {
         let tb = (b != VOID).then(|| b as usize - 1);
         let (mut x, mut y, mut m) = ([0.0; 2], [0.0; 2], 0);
@@ -82,42 +110,47 @@ pub fn best_move(inst: &Instance, p: &Partition, me: usize) -> Option<Partition>
             y[m] = base[jb] + gain(me, b) - out;
             m += 1;
         }
-        let (x, y) = (&x[..m], &y[..m]);
-        if !improves(x, y) {
+        if !improves(&x[..m], &y[..m]) {
             return;
         }
-        // Among improving candidates, the leximin-best resulting RSI vector wins (built
-        // only for the few that improve).
-        let mut full = base.clone();
-        let mut m = 0;
-        if let Some(ja) = ta {
-            full[ja] = y[m];
-            m += 1;
+        // Among improving candidates, the leximin-best resulting RSI vector wins.
+        let mut ins = y;
+        if m == 2 && ins[1] < ins[0] {
+            ins.swap(0, 1);
         }
-        if let Some(jb) = tb {
-            full[jb] = y[m];
+        cand_buf.clear();
+        let mut q = 0;
+        for &(v, j) in &sorted_base {
+            if Some(j) == ta || Some(j) == tb {
+                continue;
+            }
+            while q < m && ins[q] <= v {
+                cand_buf.push(ins[q]);
+                q += 1;
+            }
+            cand_buf.push(v);
         }
-        if best
-            .as_ref()
-            .is_none_or(|(v, _, _)| leximin_cmp(&full, v) == Ordering::Greater)
-        {
-            best = Some((full, b, partner));
+        cand_buf.extend_from_slice(&ins[q..m]);
+        if best.is_none() || sorted_cmp(&cand_buf, &best_buf) == Ordering::Greater {
+            std::mem::swap(&mut cand_buf, &mut best_buf);
+            best = Some((b, partner));
         }
     };
+    let wanted = |b: u16| only.is_none_or(|o| o[b as usize]);
     // Single moves of `me`.
     for j in 0..t {
         let b = task_slot(j);
-        if b != a {
+        if b != a && wanted(b) {
             consider(b, None);
         }
     }
     // Swaps of `me` with an agent of another coalition.
     for (k, &b) in p.iter().enumerate() {
-        if b != a && k != me {
+        if b != a && k != me && wanted(b) {
             consider(b, Some(k));
         }
     }
-    best.map(|(_, b, partner)| {
+    best.map(|(b, partner)| {
         let mut cand = p.clone();
         cand[me] = b;
         if let Some(k) = partner {
@@ -125,4 +158,37 @@ pub fn best_move(inst: &Instance, p: &Partition, me: usize) -> Option<Partition>
         }
         cand
     })
+}
+
+/// One agent's incremental search for improving moves. Whether a candidate improves depends
+/// only on the RSIs of the (at most two) coalitions it touches and on the agents' gains, so
+/// after a search that found nothing, a new partition that leaves this agent's coalition
+/// alone can only have created improving candidates into the coalitions that changed: only
+/// those are searched. The answer is the same as [`best_move`]'s.
+#[derive(Debug, Clone, Default)]
+pub struct Improver {
+    /// The last partition searched, when the search found no improving candidate.
+    settled: Option<Partition>,
+}
+
+impl Improver {
+    pub fn best_move(&mut self, inst: &Instance, p: &Partition, me: usize) -> Option<Partition> {
+        let mut only: Option<Vec<bool>> = None;
+        if let Some(old) = self.settled.as_ref().filter(|o| o.len() == p.len()) {
+            let mut changed = vec![false; inst.n_tasks + 1];
+            for (&x, &y) in old.iter().zip(p) {
+                if x != y {
+                    changed[x as usize] = true;
+                    changed[y as usize] = true;
+                }
+            }
+            // This agent's own coalition changed: every candidate may have changed.
+            if !changed[p[me] as usize] {
+                only = Some(changed);
+            }
+        }
+        let found = best_move_among(inst, p, me, only.as_deref());
+        self.settled = found.is_none().then(|| p.clone());
+        found
+    }
 }

@@ -45,6 +45,47 @@ use protocol::{
 use crate::mission::Instance;
 use crate::partition::{Partition, Slot, VOID};
 
+/// The immutable tables of a round, derived from the profiles.
+#[derive(Debug)]
+pub struct Tables {
+    pub inst: Instance,
+    pub orders: game::Orders,
+}
+
+impl Tables {
+    pub fn new(inst: Instance) -> Tables {
+        let orders = game::Orders::new(&inst);
+        Tables { inst, orders }
+    }
+}
+
+/// A process-wide store of [`Tables`], for drivers that run many agents in one process.
+#[derive(Debug, Clone, Default)]
+pub struct TableCache(Arc<std::sync::Mutex<Vec<Arc<Tables>>>>);
+
+impl TableCache {
+    /// The stored tables equal to `inst`'s, or new ones (then stored).
+    pub fn intern(&self, inst: Instance) -> Arc<Tables> {
+        let mut v = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(t) = v.iter().find(|t| t.inst == inst) {
+            return t.clone();
+        }
+        let t = Arc::new(Tables::new(inst));
+        v.push(t.clone());
+        t
+    }
+}
+
+fn cache_or(cache: &Option<TableCache>, t: Arc<Tables>) -> Arc<Tables> {
+    match cache {
+        Some(c) => match Arc::try_unwrap(t) {
+            Ok(t) => c.intern(t.inst),
+            Err(t) => t,
+        },
+        None => t,
+    }
+}
+
 /// Tunables of coalition formation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Config {
@@ -59,12 +100,14 @@ pub struct Config {
     /// Re-broadcast the current state this often (µs of mission time) when nothing else
     /// was sent; needed only on lossy links. `None`: never.
     pub retransmit_us: Option<u64>,
-    /// Back-off slot (µs). 0: every agent acts at once, as Algorithm 2 reads. Otherwise an
-    /// agent that wants to move waits a pseudo-random whole number of slots in [0, n) and
-    /// drops its proposal if another evolution arrives first, and a satisfied agent holds
-    /// its bit back for n + 2 slots. With a slot of about one message delay most
-    /// evolutions cost one broadcast instead of one per agent; the outcome is still a run of
-    /// Algorithm 2 (it is asynchronous), only the timing changes.
+    /// Back-off slot (µs). 0: every agent evaluates every state at once, as Algorithm 2
+    /// reads. Otherwise each agent evaluates a state only when its pseudo-random slot in
+    /// [0, n) comes, and only if nobody evolved the state before; if it wants to move it
+    /// evolves the state at once, else it sets its bit and holds the broadcast back until
+    /// n + 2 slots after the state arrived. With a slot of about one message delay, most
+    /// evolutions cost one broadcast and a few evaluations instead of one of each per agent;
+    /// the outcome is still a run of Algorithm 2 (which is asynchronous), only the timing
+    /// changes.
     pub slot_us: u64,
 }
 
@@ -125,8 +168,8 @@ pub struct CoalitionAgent {
     n_profiles: usize,
     own: Profile,
     initial: Partition,
-    inst: Option<Instance>,
-    orders: Option<game::Orders>,
+    tables: Option<Arc<Tables>>,
+    cache: Option<TableCache>,
     state: Option<Arc<Coalition>>,
     /// Dominant state received before the instance was complete.
     early: Option<Arc<Coalition>>,
@@ -142,14 +185,15 @@ pub struct CoalitionAgent {
     relay: bool,
     /// Every member reaches every other one directly (no relaying needed).
     all_direct: bool,
-    /// A proposal waiting for its back-off: (key of the state it evolves, partition,
-    /// Remark 2 notice, when).
-    pending_proposal: Option<(mutex::Key, Partition, bool, u64)>,
-    /// A proposal whose back-off expired, to apply at the next processing.
-    fire: Option<(mutex::Key, Partition, bool)>,
+    /// The evaluation waiting for this agent's slot: (key of the state, when, when the state
+    /// arrived).
+    pending_eval: Option<(mutex::Key, u64, u64)>,
+    /// The key whose evaluation slot has come.
+    fire: Option<mutex::Key>,
     /// When the held-back broadcast of the current state goes out.
     pending_send: Option<u64>,
     evaluator: Option<game::Evaluator>,
+    improver: improve::Improver,
     started: bool,
     /// A profile request was relayed in the current retransmission period.
     request_relayed: bool,
@@ -220,8 +264,8 @@ impl CoalitionAgent {
             n_profiles: 1,
             own,
             initial,
-            inst: None,
-            orders: None,
+            tables: None,
+            cache: None,
             state: None,
             early: None,
             learnt: Vec::new(),
@@ -232,10 +276,11 @@ impl CoalitionAgent {
             dirty: false,
             relay: false,
             all_direct: false,
-            pending_proposal: None,
+            pending_eval: None,
             fire: None,
             pending_send: None,
             evaluator: None,
+            improver: improve::Improver::default(),
             started: false,
             request_relayed: false,
             decision: None,
@@ -244,6 +289,17 @@ impl CoalitionAgent {
         };
         agent.try_build_instance();
         Ok(agent)
+    }
+
+    /// Shares the immutable tables (instance, MinGreedy orders) with other agents of the
+    /// same process that derive identical ones. Only an in-process driver needs this: it
+    /// changes no result (tables are shared only when equal), only memory and cache use.
+    pub fn with_table_cache(mut self, cache: TableCache) -> Self {
+        self.cache = Some(cache);
+        if let Some(t) = self.tables.take() {
+            self.tables = Some(cache_or(&self.cache, t));
+        }
+        self
     }
 
     pub fn id(&self) -> AgentId {
@@ -259,7 +315,7 @@ impl CoalitionAgent {
         self.decision.as_ref()
     }
     pub fn instance(&self) -> Option<&Instance> {
-        self.inst.as_ref()
+        self.tables.as_deref().map(|t| &t.inst)
     }
     pub fn stats(&self) -> Stats {
         self.stats
@@ -297,9 +353,9 @@ impl CoalitionAgent {
 
     /// Advances the timers: proposal back-off, held-back broadcasts, retransmission.
     pub fn handle_timeout(&mut self, now: u64) {
-        if self.pending_proposal.as_ref().is_some_and(|x| now >= x.3) {
-            if let Some((key, p, notice, _)) = self.pending_proposal.take() {
-                self.fire = Some((key, p, notice));
+        if let Some((key, at, _)) = self.pending_eval {
+            if now >= at {
+                self.fire = Some(key);
             }
         }
         if self.pending_send.is_some_and(|t| now >= t) {
@@ -336,7 +392,9 @@ impl CoalitionAgent {
         [
             self.next_retransmit,
             self.pending_send,
-            self.pending_proposal.as_ref().map(|x| x.3),
+            self.pending_eval
+                .filter(|_| self.fire.is_none())
+                .map(|x| x.1),
         ]
         .into_iter()
         .flatten()
@@ -382,7 +440,7 @@ impl CoalitionAgent {
             self.stats.dropped += 1;
             return;
         }
-        if self.profiles[k].is_none() {
+        if self.tables.is_none() && self.profiles[k].is_none() {
             self.profiles[k] = Some((p.w.clone(), p.c.clone()));
             self.direct[k] = p.reaches_all;
             self.n_profiles += 1;
@@ -408,14 +466,25 @@ impl CoalitionAgent {
             self.request_relayed = true;
             self.out.push_back(Body::ProfileRequest(r.clone()));
         }
-        for (k, p) in self.profiles.iter().enumerate() {
-            if let (true, Some((w, c))) = (bits::get(&r.missing, k), p) {
+        for k in 0..self.members.len() {
+            if !bits::get(&r.missing, k) {
+                continue;
+            }
+            let row = match (&self.tables, self.profiles.get(k)) {
+                (Some(t), _) => Some((
+                    (0..self.n_tasks).map(|j| t.inst.w(k, j)).collect(),
+                    (0..self.n_tasks).map(|j| t.inst.c(k, j)).collect(),
+                )),
+                (None, Some(Some((w, c)))) => Some((w.clone(), c.clone())),
+                _ => None,
+            };
+            if let Some((w, c)) = row {
                 self.out.push_back(Body::Profile(Profile {
                     tag: self.tag,
                     owner: self.members[k],
                     reaches_all: false,
-                    w: w.clone(),
-                    c: c.clone(),
+                    w,
+                    c,
                 }));
             }
         }
@@ -497,7 +566,8 @@ impl CoalitionAgent {
                 self.stats.adopted += 1;
                 self.dirty = true;
                 // What we planned for the old state is moot.
-                self.pending_proposal = None;
+                self.pending_eval = None;
+                self.fire = None;
                 self.pending_send = None;
                 // Forward it unless its maker reached everyone directly.
                 self.changed |= !self.all_direct;
@@ -506,13 +576,13 @@ impl CoalitionAgent {
     }
 
     fn try_build_instance(&mut self) {
-        if self.inst.is_some() || self.n_profiles < self.members.len() {
+        if self.tables.is_some() || self.n_profiles < self.members.len() {
             return;
         }
-        let rows: Vec<(Vec<f64>, Vec<f64>)> = self
-            .profiles
-            .iter()
-            .map(|p| p.clone().unwrap_or_default())
+        // The table moves into the instance; answers to profile requests read it from there.
+        let rows: Vec<(Vec<f64>, Vec<f64>)> = std::mem::take(&mut self.profiles)
+            .into_iter()
+            .map(Option::unwrap_or_default)
             .collect();
         let inst = Instance::from_rows(&rows, self.requirements.clone());
         let n = self.members.len();
@@ -531,17 +601,19 @@ impl CoalitionAgent {
             _ => initial,
         };
         self.state = Some(state);
-        self.orders = Some(game::Orders::new(&inst));
-        self.inst = Some(inst);
+        self.tables = Some(match &self.cache {
+            Some(c) => c.intern(inst),
+            None => Arc::new(Tables::new(inst)),
+        });
         self.all_direct = self.direct.iter().all(|&d| d);
         self.changed = !self.all_direct;
         self.dirty = true;
     }
 
-    /// Pseudo-random proposal back-off of this agent on state `st`: a whole number of slots
+    /// Pseudo-random evaluation slot of this agent on state `st`: a whole number of slots
     /// in [0, n), derived from the state and the agent, so that of the agents that want to
-    /// move the one with the earliest slot usually proposes alone and the others see its
-    /// evolution before their own slot comes.
+    /// move the one with the earliest slot usually evolves the state alone and the others
+    /// see its evolution before their own slot comes.
     fn backoff(&self, st: &Coalition) -> u64 {
         if self.cfg.slot_us == 0 {
             return 0;
@@ -589,7 +661,9 @@ impl CoalitionAgent {
             }
             Stage::Improve { .. } => {
                 if self.cfg.improve {
-                    improve::best_move(inst, &st.partition, self.me).map(|p| (p, false))
+                    self.improver
+                        .best_move(inst, &st.partition, self.me)
+                        .map(|p| (p, false))
                 } else {
                     None
                 }
@@ -640,19 +714,14 @@ impl CoalitionAgent {
         if !self.dirty && !self.changed && self.fire.is_none() {
             return;
         }
+        // A fired evaluation timer is handled by the loop below.
         self.dirty = false;
-        let (Some(inst), Some(orders)) = (self.inst.take(), self.orders.take()) else {
+        let Some(tables) = self.tables.clone() else {
             return;
         };
+        let (inst, orders) = (&tables.inst, &tables.orders);
         let n = self.members.len();
         let mut urgent = false;
-        if let Some((key, p, notice)) = self.fire.take() {
-            if let Some(st) = self.state.clone().filter(|st| mutex::key(st) == key) {
-                let next = self.evolve(&inst, &st, p, notice);
-                self.state = Some(Arc::new(next));
-                urgent = true;
-            }
-        }
         // Each pass either changes the state or stops; bound the passes defensively.
         for _ in 0..(4 * n + 64) {
             if self.decision.is_some() {
@@ -661,11 +730,12 @@ impl CoalitionAgent {
             let Some(st) = self.state.clone() else { break };
             if bits::all(&st.satisfied, n) {
                 // Commit point (see `mutex`): every agent derives the same next state.
-                self.pending_proposal = None;
+                self.pending_eval = None;
+                self.fire = None;
                 match st.stage {
                     Stage::Game { iter } => {
                         let next = binary_search::conclude(
-                            &inst,
+                            inst,
                             &st.search,
                             &st.partition,
                             false,
@@ -690,39 +760,38 @@ impl CoalitionAgent {
             if bits::get(&st.satisfied, self.me) {
                 break;
             }
-            if self
-                .pending_proposal
-                .as_ref()
-                .is_some_and(|x| x.0 == mutex::key(&st))
-            {
+            // With back-off slots the agent looks at a state only when its slot comes, and
+            // only if nobody evolved the state before: most agents never evaluate most
+            // states.
+            let key = mutex::key(&st);
+            let due = self.cfg.slot_us == 0 || self.fire == Some(key);
+            if !due {
+                if self.pending_eval.is_none_or(|x| x.0 != key) {
+                    self.pending_eval = Some((key, now + self.backoff(&st), now));
+                }
                 break;
             }
-            match self.evaluate(&inst, &orders, &st) {
+            self.fire = None;
+            let since = self.pending_eval.take().map_or(now, |x| x.2);
+            match self.evaluate(inst, orders, &st) {
                 None => {
                     let s = Arc::make_mut(self.state.as_mut().expect("state present"));
                     bits::set(&mut s.satisfied, self.me);
                     if self.cfg.slot_us == 0 {
                         self.changed = true;
                     } else {
-                        let at = now + self.hold();
+                        // Out once every slot of this state has passed with no evolution.
+                        let at = (since + self.hold()).max(now);
                         self.pending_send = Some(self.pending_send.map_or(at, |t| t.min(at)));
                     }
                 }
                 Some((p, notice)) => {
-                    let delay = self.backoff(&st);
-                    if delay == 0 {
-                        let next = self.evolve(&inst, &st, p, notice);
-                        self.state = Some(Arc::new(next));
-                        urgent = true;
-                    } else {
-                        self.pending_proposal = Some((mutex::key(&st), p, notice, now + delay));
-                        break;
-                    }
+                    let next = self.evolve(inst, &st, p, notice);
+                    self.state = Some(Arc::new(next));
+                    urgent = true;
                 }
             }
         }
-        self.inst = Some(inst);
-        self.orders = Some(orders);
         if self.relay {
             self.relay = false;
             if self.cfg.slot_us == 0 {
