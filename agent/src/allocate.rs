@@ -92,6 +92,8 @@ pub struct Round {
     pub rsi: Vec<f64>,
     pub min_rsi: f64,
     pub lhr: f64,
+    /// J*_LHR of Proposition 6 (the dummy problem's LHR value) for the round's states.
+    pub dummy_lhr: f64,
     pub placements: Vec<Option<Placement>>,
     pub allocations: Vec<Option<TaskAllocation>>,
     pub sim: sim::Report,
@@ -192,6 +194,11 @@ pub fn run_round(
     let rsi = instance.rsi(&decision.partition);
     let min_rsi = rsi.iter().copied().fold(f64::INFINITY, f64::min);
     let lhr = instance.lhr();
+    let dummy_lhr =
+        crate::mission::costs::dummy_lhr_members(s, &map, &st).map_err(|e| AllocError::Path {
+            agent: ids[0],
+            source: e,
+        })?;
 
     // Position allocation: every member of a coalition computes the same pure function; we
     // compute it once per task and charge its time to each member.
@@ -261,6 +268,7 @@ pub fn run_round(
         rsi,
         min_rsi,
         lhr,
+        dummy_lhr,
         placements,
         allocations,
         sim: report,

@@ -135,6 +135,10 @@ fn print_tables(s: &Scenario, r: &Round, exact: Option<f64>, wall: std::time::Du
             .unwrap_or_default()
     );
     println!(
+        "Proposition 6: J*_LHR of the dummy problem {:.4} (J_A / J*_LHR lower-bounds suboptimality once the mission has flown)",
+        r.dummy_lhr
+    );
+    println!(
         "Algorithm 1: {} iterations{}; final evolution counter r = {}",
         r.decision.iterations,
         if r.decision.guard {

@@ -46,6 +46,7 @@ pub fn allocation(s: &Scenario, r: &Round, opts: &Options, exact: Option<f64>) -
         "rsi": r.rsi,
         "min_rsi": r.min_rsi,
         "lhr_bound": r.lhr,
+        "dummy_lhr_bound": r.dummy_lhr,
         "exact_optimum": exact,
         "algorithm1": {
             "iterations": r.decision.iterations,

@@ -7,22 +7,25 @@ fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_orchestrator"))
 }
 
+/// Runs the binary and insists it succeeded.
+fn run_ok(args: &[&str]) -> std::process::Output {
+    let out = bin().args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 fn repo(p: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(p)
 }
 
 #[test]
 fn allocate_json_is_complete_and_consistent() {
-    let out = bin()
-        .args(["allocate", "--json"])
-        .arg(repo("scenarios/small-8.toml"))
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let path = repo("scenarios/small-8.toml");
+    let out = run_ok(&["allocate", "--json", path.to_str().unwrap()]);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
     assert_eq!(v["schema"], "swarm-decide/allocation/v1");
     let w = v["instance"]["w_bar"].as_array().unwrap();
@@ -67,12 +70,8 @@ fn allocate_json_is_complete_and_consistent() {
 
 #[test]
 fn allocate_prints_tables() {
-    let out = bin()
-        .arg("allocate")
-        .arg(repo("scenarios/small-4.toml"))
-        .output()
-        .unwrap();
-    assert!(out.status.success());
+    let path = repo("scenarios/small-4.toml");
+    let out = run_ok(&["allocate", path.to_str().unwrap()]);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(
         text.contains("Min RSI") && text.contains("radar-1") && text.contains("J_LHR"),
@@ -108,25 +107,17 @@ fn a_bad_scenario_names_the_field() {
 
 #[test]
 fn generate_writes_a_valid_scenario() {
-    let out = bin()
-        .args([
-            "generate",
-            "--agents",
-            "20",
-            "--tasks",
-            "3",
-            "--obstacles",
-            "2",
-            "--seed",
-            "4",
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = run_ok(&[
+        "generate",
+        "--agents",
+        "20",
+        "--tasks",
+        "3",
+        "--obstacles",
+        "2",
+        "--seed",
+        "4",
+    ]);
     let text = String::from_utf8(out.stdout).unwrap();
     let s = agent::mission::Scenario::from_toml(&text, "generated").expect("valid");
     assert_eq!(s.agents.len(), 20);

@@ -23,6 +23,8 @@ fn jamming50_round_meets_every_requirement_on_distinct_positions() {
     let r = run_start(&s, &opts).unwrap();
     assert!(r.min_rsi >= 1.0, "min RSI {}", r.min_rsi);
     assert!(r.min_rsi <= r.lhr);
+    // The dummy problem of Proposition 6 only lowers costs: its LHR value is larger.
+    assert!(r.dummy_lhr >= r.lhr);
     let mut used = std::collections::HashSet::new();
     for p in r.placements.iter() {
         let p = p.as_ref().expect("every agent is placed");

@@ -156,36 +156,27 @@ impl Evaluator {
             self.eligible.iter_mut().for_each(|e| *e = None);
         }
         let me = self.me;
-        let mut best: Option<(f64, Slot)> = None;
-        let cur = p[me];
+        let mut e = vec![f64::INFINITY; inst.n_tasks];
         for (j, &lj) in learnt.iter().enumerate().take(inst.n_tasks) {
             if lj != self.learnt[j] {
                 self.learnt[j] = lj;
                 self.eligible[j] = None;
             }
             let ok = match self.eligible[j] {
-                Some(e) => e,
+                Some(ok) => ok,
                 None => {
                     let vm = inst.w(me, j);
-                    let e = vm > 0.0
-                        && eligible_in(&self.lists[j], me, vm, learnt[j], nominal * inst.r[j]);
-                    self.eligible[j] = Some(e);
-                    e
+                    let ok =
+                        vm > 0.0 && eligible_in(&self.lists[j], me, vm, lj, nominal * inst.r[j]);
+                    self.eligible[j] = Some(ok);
+                    ok
                 }
             };
-            if !ok {
-                continue;
-            }
-            let (x, s) = (learnt[j], task_slot(j));
-            let better = match best {
-                None => true,
-                Some((b, bs)) => x < b || (x == b && s == cur && bs != cur),
-            };
-            if better {
-                best = Some((x, s));
+            if ok {
+                e[j] = lj;
             }
         }
-        best.map_or(VOID, |(_, s)| s)
+        prefer(&e, p[me])
     }
 }
 
@@ -361,8 +352,13 @@ pub fn best_response(
     learnt: &[f64],
     nominal: f64,
 ) -> Slot {
-    let e = expenses(inst, orders, p, me, learnt, nominal);
-    let cur = p[me];
+    prefer(&expenses(inst, orders, p, me, learnt, nominal), p[me])
+}
+
+/// j* of Algorithm 2, line 6, from the expenses e_ij: the cheapest finite one, the void
+/// coalition when none is finite (line 8). Ties keep the current coalition `cur`, then the
+/// lower task index.
+fn prefer(e: &[f64], cur: Slot) -> Slot {
     let mut best: Option<(f64, Slot)> = None;
     for (j, &x) in e.iter().enumerate() {
         if !x.is_finite() {
