@@ -183,3 +183,53 @@ fn codec_and_garbage_do_not_change_the_outcome() {
         );
     }
 }
+
+/// Messages of another round (stale or early) and of non-members are counted and ignored.
+#[test]
+fn other_rounds_and_strangers_are_ignored() {
+    use agent::coalition::CoalitionAgent;
+    use protocol::{Body, RoundTag};
+    let mut r = rng(15);
+    let inst = random_instance(&mut r, 4, 2);
+    let ids = [0u32, 1, 2, 3];
+    let make = |me: u32, tag: RoundTag| {
+        let i = me as usize;
+        CoalitionAgent::new(
+            config(true),
+            MISSION,
+            tag,
+            me,
+            &ids,
+            true,
+            (0..2).map(|j| inst.w(i, j)).collect(),
+            (0..2).map(|j| inst.c(i, j)).collect(),
+            inst.r.clone(),
+            None,
+            7,
+        )
+        .unwrap()
+    };
+    let now = RoundTag { round: 2, epoch: 0 };
+    let mut a = make(0, now);
+    // A profile of agent 1 from round 1 and from another epoch of round 2.
+    for tag in [
+        RoundTag { round: 1, epoch: 0 },
+        RoundTag { round: 2, epoch: 1 },
+    ] {
+        let mut old = make(1, tag);
+        let msg = old.poll_transmit(0).expect("profile");
+        assert!(matches!(msg, Body::Profile(_)));
+        a.handle_message(0, 1, &msg);
+    }
+    assert_eq!(a.stats().other_round, 2);
+    assert!(a.instance().is_none(), "a stale profile was taken");
+    // A stranger's current-round profile.
+    let mut b = make(1, now);
+    let msg = b.poll_transmit(0).unwrap();
+    a.handle_message(0, 99, &msg);
+    assert_eq!(a.stats().dropped, 1);
+    assert!(a.instance().is_none());
+    // The member's own current-round profile counts.
+    a.handle_message(0, 1, &msg);
+    assert!(a.instance().is_none(), "still missing agents 2 and 3");
+}
