@@ -1,9 +1,14 @@
 //! The max-min improvement phase after Algorithm 1 (beyond the paper; NOTES.md): an agent
-//! proposes a single move of itself to another coalition, or a swap of itself with an agent
-//! of another coalition, when it raises the sorted RSI vector lexicographically (leximin).
-//! Proposals are arbitrated by the same distributed mutex as Algorithm 2 (one accepted move
-//! per evolution), and the phase ends when every agent is satisfied: no move or swap
-//! involving it improves. Each accepted move raises the sorted vector by more than a
+//! proposes a change that involves itself when it raises the sorted RSI vector
+//! lexicographically (leximin):
+//! - a single move of itself to another coalition;
+//! - a swap of itself with an agent of another coalition;
+//! - a chain into the poorest task: it joins the task of minimum RSI and an agent of a third
+//!   coalition takes its place.
+//!
+//! Proposals are arbitrated by the same distributed mutex as Algorithm 2 (one accepted
+//! change per evolution), and the phase ends when every agent is satisfied: no candidate
+//! involving it improves. Each accepted change raises the sorted vector by more than a
 //! tolerance, so the phase ends; the minimum RSI never falls.
 
 use std::cmp::Ordering;
@@ -36,15 +41,12 @@ fn sorted_cmp(x: &[f64], y: &[f64]) -> Ordering {
 /// Whether replacing the values `x` of some coordinates by `y` raises the leximin order
 /// (leximin is separable: the unchanged coordinates do not matter), beyond the tolerance.
 fn improves(x: &[f64], y: &[f64]) -> bool {
-    let sorted = |v: &[f64]| -> [f64; 2] {
-        match v {
-            [a, b] if b < a => [*b, *a],
-            [a, b] => [*a, *b],
-            [a] => [*a, f64::INFINITY],
-            _ => [f64::INFINITY; 2],
-        }
-    };
-    let (xs, ys) = (sorted(x), sorted(y));
+    let mut xs = [f64::INFINITY; 3];
+    let mut ys = [f64::INFINITY; 3];
+    xs[..x.len()].copy_from_slice(x);
+    ys[..y.len()].copy_from_slice(y);
+    xs.sort_by(f64::total_cmp);
+    ys.sort_by(f64::total_cmp);
     for (u, v) in ys.iter().zip(&xs).take(x.len().max(y.len())) {
         if (u - v).abs() > TOL * u.abs().max(v.abs()).max(1.0) {
             return u > v;
@@ -53,16 +55,16 @@ fn improves(x: &[f64], y: &[f64]) -> bool {
     false
 }
 
-/// The best improving move or swap involving agent `me`, as the new partition. A move or
-/// swap changes at most two RSIs, so each candidate is judged in O(1) (separability of
-/// leximin); among improving candidates the one whose resulting RSI vector is leximin-best
-/// wins (the first found on ties).
+/// The best improving candidate involving agent `me`, as the new partition. A candidate
+/// changes at most three RSIs, so each is judged in O(1) (separability of leximin); among
+/// improving candidates the one whose resulting RSI vector is leximin-best wins (the first
+/// found on ties).
 pub fn best_move(inst: &Instance, p: &Partition, me: usize) -> Option<Partition> {
     best_move_among(inst, p, me, None)
 }
 
-/// [`best_move`] restricted to candidates whose destination coalition is flagged in
-/// `only` (indexed by slot), or all when `None`.
+/// [`best_move`] restricted to candidates that touch a coalition flagged in `only` (indexed
+/// by slot) besides `me`'s own, or all when `None`.
 fn best_move_among(
     inst: &Instance,
     p: &Partition,
@@ -80,9 +82,10 @@ fn best_move_among(
         }
     };
     let a = p[me];
-    let ta = (a != VOID).then(|| a as usize - 1);
+    let jmin = (0..t).min_by(|&x, &y| base[x].total_cmp(&base[y]).then(x.cmp(&y)));
+    let min_slot = jmin.map_or(VOID, task_slot);
     // The current RSIs sorted once; a candidate's sorted vector is this with its (at most
-    // two) changed entries replaced, merged in O(n_t) without sorting.
+    // three) changed entries replaced, merged in O(n_t) without sorting.
     let mut sorted_base: Vec<(f64, usize)> = base
         .iter()
         .copied()
@@ -92,36 +95,48 @@ fn best_move_among(
     sorted_base.sort_by(|x, y| x.0.total_cmp(&y.0));
     let mut cand_buf: Vec<f64> = Vec::with_capacity(t);
     let mut best_buf: Vec<f64> = Vec::with_capacity(t);
-    // (destination of `me`, swap partner) of the best candidate, whose sorted vector is
-    // in `best_buf`.
+    // (destination of `me`, partner that takes `me`'s place) of the best candidate, whose
+    // sorted vector is in `best_buf`.
     let mut best: Option<(u16, Option<usize>)> = None;
     let mut consider = |b: u16, partner: Option<usize>| {
-        let tb = (b != VOID).then(|| b as usize - 1);
-        let (mut x, mut y, mut m) = ([0.0; 2], [0.0; 2], 0);
-        if let Some(ja) = ta {
-            let back = partner.map_or(0.0, |k| gain(k, a));
-            x[m] = base[ja];
-            y[m] = base[ja] - gain(me, a) + back;
-            m += 1;
+        // Coordinate changes: (task, delta), at most three.
+        let mut ch: [(usize, f64); 3] = [(0, 0.0); 3];
+        let mut m = 0;
+        let mut add = |slot: u16, d: f64| {
+            if slot == VOID {
+                return;
+            }
+            let j = slot as usize - 1;
+            if let Some(e) = ch[..m].iter_mut().find(|e| e.0 == j) {
+                e.1 += d;
+            } else {
+                ch[m] = (j, d);
+                m += 1;
+            }
+        };
+        add(a, -gain(me, a));
+        add(b, gain(me, b));
+        if let Some(k) = partner {
+            let c = p[k];
+            add(c, -gain(k, c));
+            add(a, gain(k, a));
         }
-        if let Some(jb) = tb {
-            let out = partner.map_or(0.0, |k| gain(k, b));
-            x[m] = base[jb];
-            y[m] = base[jb] + gain(me, b) - out;
-            m += 1;
+        let mut x = [0.0; 3];
+        let mut y = [0.0; 3];
+        for (q, &(j, d)) in ch[..m].iter().enumerate() {
+            x[q] = base[j];
+            y[q] = base[j] + d;
         }
         if !improves(&x[..m], &y[..m]) {
             return;
         }
         // Among improving candidates, the leximin-best resulting RSI vector wins.
         let mut ins = y;
-        if m == 2 && ins[1] < ins[0] {
-            ins.swap(0, 1);
-        }
+        ins[..m].sort_by(f64::total_cmp);
         cand_buf.clear();
         let mut q = 0;
         for &(v, j) in &sorted_base {
-            if Some(j) == ta || Some(j) == tb {
+            if ch[..m].iter().any(|e| e.0 == j) {
                 continue;
             }
             while q < m && ins[q] <= v {
@@ -136,7 +151,7 @@ fn best_move_among(
             best = Some((b, partner));
         }
     };
-    let wanted = |b: u16| only.is_none_or(|o| o[b as usize]);
+    let wanted = |s: u16| only.is_none_or(|o| o[s as usize]);
     // Single moves of `me`.
     for j in 0..t {
         let b = task_slot(j);
@@ -144,10 +159,22 @@ fn best_move_among(
             consider(b, None);
         }
     }
-    // Swaps of `me` with an agent of another coalition.
-    for (k, &b) in p.iter().enumerate() {
-        if b != a && k != me && wanted(b) {
-            consider(b, Some(k));
+    for (k, &c) in p.iter().enumerate() {
+        if c == a || k == me {
+            continue;
+        }
+        // Swap: `me` takes k's coalition, k takes `me`'s.
+        if wanted(c) {
+            consider(c, Some(k));
+        }
+        // Chain: `me` joins the poorest task, k (from a third coalition) takes its place.
+        if a != VOID
+            && min_slot != VOID
+            && min_slot != a
+            && c != min_slot
+            && (wanted(min_slot) || wanted(c))
+        {
+            consider(min_slot, Some(k));
         }
     }
     best.map(|(b, partner)| {
@@ -160,11 +187,11 @@ fn best_move_among(
     })
 }
 
-/// One agent's incremental search for improving moves. Whether a candidate improves depends
-/// only on the RSIs of the (at most two) coalitions it touches and on the agents' gains, so
-/// after a search that found nothing, a new partition that leaves this agent's coalition
-/// alone can only have created improving candidates into the coalitions that changed: only
-/// those are searched. The answer is the same as [`best_move`]'s.
+/// One agent's incremental search for improving candidates. Whether a candidate improves
+/// depends only on the RSIs of the coalitions it touches and on the agents' gains, so after
+/// a search that found nothing, a new partition that leaves this agent's coalition and the
+/// poorest task alone can only have created improving candidates that touch the coalitions
+/// that changed: only those are searched. The answer is the same as [`best_move`]'s.
 #[derive(Debug, Clone, Default)]
 pub struct Improver {
     /// The last partition searched, when the search found no improving candidate.
@@ -182,8 +209,12 @@ impl Improver {
                     changed[y as usize] = true;
                 }
             }
-            // This agent's own coalition changed: every candidate may have changed.
-            if !changed[p[me] as usize] {
+            // The poorest task decides the chains; it must be the same one.
+            let argmin = |q: &Partition| {
+                let r = inst.rsi(q);
+                (0..inst.n_tasks).min_by(|&x, &y| r[x].total_cmp(&r[y]).then(x.cmp(&y)))
+            };
+            if !changed[p[me] as usize] && argmin(old) == argmin(p) {
                 only = Some(changed);
             }
         }
