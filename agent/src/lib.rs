@@ -8,6 +8,7 @@
 //! | [`minkp`] | MinKP and MinGreedy (Appendix 10.2) |
 //! | [`coalition`] | Algorithms 1, 2 and 5 and the max-min improvement phase, as one state machine |
 //! | [`position`] | position allocation (Sec. 5, Proposition 4, and the exact assignment) |
+//! | [`planner`] | path planning building blocks: the time grid (Eq. 46, 51) and one convexified Problem 6 as an SOCP (Clarabel) |
 //! | [`sim`] | the in-process driver with seeded message delivery |
 //! | [`allocate`] | one decision round (Alg. 4, lines 3–11) over the whole swarm |
 //! | `exact`, `milp` (features) | exact reference solvers for tests and benchmarks |
@@ -22,5 +23,6 @@ pub mod milp;
 pub mod minkp;
 pub mod mission;
 pub mod partition;
+pub mod planner;
 pub mod position;
 pub mod sim;

@@ -1,0 +1,14 @@
+//! Path planning (Sec. 6): the building blocks of MPC-SCP.
+//!
+//! - [`grid`]: the time grid of a plan — Δt inside the horizon T_H, a coarser Δt beyond it
+//!   up to t_f (Sec. 8.2) — and the exact discretisation of the double integrator (Eq. 46,
+//!   51) on it.
+//! - [`convex`]: one convexified Problem 6 for one agent as an SOCP solved with Clarabel:
+//!   path length (Eq. 39) through second-order cones, ‖u‖ ≤ U_max (56), ‖v‖ ≤ V_max (57),
+//!   the terminal state (53), and linearised avoidance half-planes (Eq. 37, 38) given by the
+//!   caller.
+//!
+//! The SCP iteration (Algorithm 3) and the moving horizon (Algorithm 4) build on these.
+
+pub mod convex;
+pub mod grid;
