@@ -113,3 +113,48 @@ fn a_later_round_warm_starts_from_the_previous_partition() {
     .unwrap();
     assert!(second.min_rsi >= 1.0);
 }
+
+/// Every agent of the paper's mission, alone among the obstacles (Algorithm 3, line 1),
+/// reaches its allocated position at rest by t_f, clear of the obstacles on every straight
+/// step, within 2 % of its shortest obstacle-avoiding path.
+#[test]
+fn every_jamming50_agent_can_fly_alone_to_its_position() {
+    use agent::planner::{grid::Grid, scp};
+    let s = load("jamming-50.toml");
+    let r = run_start(&s, &Options::for_scenario(&s)).unwrap();
+    let map = ObstacleMap::new(&s.circles());
+    let h = s.horizon;
+    let grid = Grid::new(0.0, h.t_f, h.t_h, h.dt_inner, h.dt_outer);
+    let settings = scp::Settings {
+        max_iters: 20,
+        eps: s.algorithm.eps_scp,
+        rho: 0.05,
+    };
+    for (k, id) in r.members.iter().enumerate() {
+        let a = s.agents.iter().find(|a| a.id == *id).unwrap();
+        let goal = r.placements[k].as_ref().unwrap().position;
+        let out = scp::plan_alone(
+            &grid,
+            &map,
+            a.position,
+            a.velocity,
+            goal,
+            s.dynamics.v_max,
+            s.dynamics.u_max,
+            &[],
+            settings,
+        )
+        .unwrap_or_else(|e| panic!("agent {id}: {e}"));
+        assert!(out.converged, "agent {id}: {} solves", out.solves);
+        assert!(
+            scp::clearance(&out.plan.p, &s.circles()) >= -1e-6,
+            "agent {id} cuts an obstacle"
+        );
+        let best = map.path_length(a.position, goal).unwrap();
+        assert!(
+            out.plan.length <= best * 1.02,
+            "agent {id}: {} vs {best}",
+            out.plan.length
+        );
+    }
+}

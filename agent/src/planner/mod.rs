@@ -8,7 +8,13 @@
 //!   the terminal state (53), and linearised avoidance half-planes (Eq. 37, 38) given by the
 //!   caller.
 //!
-//! The SCP iteration (Algorithm 3) and the moving horizon (Algorithm 4) build on these.
+//! - [`scp`]: sequential convex programming for one agent among obstacles (Algorithm 3,
+//!   line 1), from the shortest tangent-and-arc path, with margins that keep the straight
+//!   steps between samples clear.
+//!
+//! The multi-agent SCP iteration (Algorithm 3) and the moving horizon (Algorithm 4) build on
+//! these.
 
 pub mod convex;
 pub mod grid;
+pub mod scp;
