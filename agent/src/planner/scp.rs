@@ -91,15 +91,15 @@ pub fn obstacle_planes(
     v_max: f64,
 ) -> Vec<HalfPlane> {
     let mut out = Vec::new();
-    for k in 1..nominal.len() {
+    for (k, &pk) in nominal.iter().enumerate().skip(1) {
         let h_prev = grid.dt[k - 1];
         let h_next = grid.dt.get(k).copied().unwrap_or(h_prev);
         let l = v_max * h_prev.max(h_next);
         for o in obstacles {
             let r = o.radius + segment_margin(o.radius, l);
             // Only obstacles the step could reach; farther ones cannot be active.
-            if dist(nominal[k], o.center) < r + 2.0 * l {
-                out.extend(HalfPlane::keep_out(k, nominal[k], o.center, r));
+            if dist(pk, o.center) < r + 2.0 * l {
+                out.extend(HalfPlane::keep_out(k, pk, o.center, r));
             }
         }
     }
