@@ -8,6 +8,8 @@
 //!   the terminal state (53), and linearised avoidance half-planes (Eq. 37, 38) given by the
 //!   caller.
 //!
+//! - [`swarm`]: a synchronous reference of Algorithm 3 for a whole swarm (importance-ordered
+//!   linearised avoidance with penalised slacks, checked hard afterwards).
 //! - [`scp`]: sequential convex programming for one agent among obstacles (Algorithm 3,
 //!   line 1), from the shortest tangent-and-arc path, with margins that keep the straight
 //!   steps between samples clear.
@@ -18,3 +20,4 @@
 pub mod convex;
 pub mod grid;
 pub mod scp;
+pub mod swarm;
