@@ -8,6 +8,7 @@
 //!   the terminal state (53), and linearised avoidance half-planes (Eq. 37, 38) given by the
 //!   caller.
 //!
+//! - [`check`]: the hard check of trajectories against Eq. 54–57, between samples too.
 //! - [`swarm`]: a synchronous reference of Algorithm 3 for a whole swarm (importance-ordered
 //!   linearised avoidance with penalised slacks, checked hard afterwards).
 //! - [`scp`]: sequential convex programming for one agent among obstacles (Algorithm 3,
@@ -17,6 +18,7 @@
 //! The multi-agent SCP iteration (Algorithm 3) and the moving horizon (Algorithm 4) build on
 //! these.
 
+pub mod check;
 pub mod convex;
 pub mod grid;
 pub mod scp;

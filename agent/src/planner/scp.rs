@@ -14,7 +14,7 @@
 
 use super::convex::{self, HalfPlane, Plan, Problem, SolveError};
 use super::grid::Grid;
-use crate::geometry::{dist, point_segment_distance, Circle, ObstacleMap, Vec2};
+use crate::geometry::{dist, Circle, ObstacleMap, Vec2};
 
 /// Tunables of the SCP loop.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -109,16 +109,8 @@ pub fn obstacle_planes(
 /// Smallest distance of the plan's samples and straight segments to each obstacle's edge
 /// (negative: inside).
 pub fn clearance(p: &[Vec2], obstacles: &[Circle]) -> f64 {
-    let mut c = f64::INFINITY;
-    for o in obstacles {
-        for w in p.windows(2) {
-            c = c.min(point_segment_distance(o.center, w[0], w[1]) - o.radius);
-        }
-        if let [q] = p {
-            c = c.min(dist(*q, o.center) - o.radius);
-        }
-    }
-    c
+    let t = super::check::Sampled { p, v: &[], u: &[] };
+    super::check::check(&[t], obstacles, 0).min_obstacle_clearance
 }
 
 /// Algorithm 3, line 1 for one agent: SCP on Problem 6 with obstacles only (plus any fixed

@@ -17,7 +17,7 @@
 use super::convex::{self, HalfPlane, Plan, Problem, SolveError};
 use super::grid::Grid;
 use super::scp::{self, obstacle_planes, segment_margin};
-use crate::geometry::{dist, point_segment_distance, ObstacleMap, Vec2};
+use crate::geometry::{dist, ObstacleMap, Vec2};
 
 /// One agent's planning input.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -53,22 +53,13 @@ pub struct Outcome {
 }
 
 /// Smallest distance between any two trajectories over states 0..=`upto`, including the
-/// straight steps between samples (relative motion is linear within a step).
+/// straight steps between samples.
 pub fn min_separation(paths: &[&[Vec2]], upto: usize) -> f64 {
-    let mut best = f64::INFINITY;
-    for a in 0..paths.len() {
-        for b in a + 1..paths.len() {
-            let (pa, pb) = (paths[a], paths[b]);
-            let end = upto.min(pa.len() - 1).min(pb.len() - 1);
-            for k in 0..end.max(1) {
-                let d0 = [pa[k][0] - pb[k][0], pa[k][1] - pb[k][1]];
-                let k1 = (k + 1).min(end);
-                let d1 = [pa[k1][0] - pb[k1][0], pa[k1][1] - pb[k1][1]];
-                best = best.min(point_segment_distance([0.0, 0.0], d0, d1));
-            }
-        }
-    }
-    best
+    let t: Vec<super::check::Sampled> = paths
+        .iter()
+        .map(|p| super::check::Sampled { p, v: &[], u: &[] })
+        .collect();
+    super::check::check(&t, &[], upto).min_separation
 }
 
 /// Plans every agent (see the module docs).
