@@ -91,40 +91,6 @@ pub fn min_greedy(items: &[Item], req: f64) -> Selection {
     }
 }
 
-/// Whether item `probe` is selected by MinGreedy among `items` (the eligibility test of
-/// Eq. 33), without building the selection.
-pub fn greedy_selects(items: &[Item], order: &[usize], req: f64, probe: usize) -> bool {
-    if items[probe].value <= 0.0 {
-        return false;
-    }
-    if req <= 0.0 {
-        return false;
-    }
-    let total: f64 = order.iter().map(|&k| items[k].value).sum();
-    if total < req {
-        return true;
-    }
-    let (mut sum_v, mut sum_c) = (0.0, 0.0);
-    let mut probe_added = false;
-    let mut best: Option<(f64, bool)> = None;
-    for &k in order {
-        let it = items[k];
-        if sum_v + it.value >= req {
-            let cand = sum_c + it.cost;
-            if best.is_none_or(|(b, _)| cand < b) {
-                best = Some((cand, probe_added || k == probe));
-            }
-        } else {
-            sum_v += it.value;
-            sum_c += it.cost;
-            if k == probe {
-                probe_added = true;
-            }
-        }
-    }
-    best.is_some_and(|(_, has)| has)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -148,9 +114,6 @@ mod tests {
         let s = min_greedy(&items, 10.0);
         assert!(!s.covers);
         assert_eq!(s.items, vec![0, 1]);
-        let order = ratio_order(&items);
-        assert!(greedy_selects(&items, &order, 10.0, 0));
-        assert!(!greedy_selects(&items, &order, 10.0, 2));
     }
 
     #[test]
@@ -174,12 +137,5 @@ mod tests {
         let s = min_greedy(&items, 10.0);
         assert_eq!(s.items, vec![0, 1]);
         assert!((s.cost - 5.5).abs() < 1e-12);
-        let order = ratio_order(&items);
-        for k in 0..3 {
-            assert_eq!(
-                greedy_selects(&items, &order, 10.0, k),
-                s.items.contains(&k)
-            );
-        }
     }
 }

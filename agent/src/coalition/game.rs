@@ -6,6 +6,7 @@
 //! sorts it once, and each test is a single merge-scan that slots the deciding agent in at
 //! the place of its learnt cost (ties by member index) — no sorting or allocation per test.
 
+use crate::minkp::{min_greedy, Item};
 use crate::mission::Instance;
 use crate::partition::{task_slot, Partition, Slot, VOID};
 
@@ -229,109 +230,42 @@ fn eligible_in(list: &[Entry], me: usize, vm: f64, cm: f64, req: f64) -> bool {
     total < req || best.is_some_and(|(_, has)| has)
 }
 
-/// Whether `me` (value `vm`, learnt cost `cm`) is selected by MinGreedy over S_j ∪ {me}
-/// with requirement `req` (Eq. 33's eligibility). `others_total` is Σ w̄_kj over S_j \ {me}.
-#[allow(clippy::too_many_arguments)]
-fn eligible(
-    inst: &Instance,
-    order: &[u32],
-    p: &Partition,
-    slot: Slot,
-    j: usize,
-    me: usize,
-    vm: f64,
-    cm: f64,
-    req: f64,
-    others_total: f64,
-) -> bool {
-    if req <= 0.0 {
-        return false;
-    }
-    if others_total + vm < req {
-        // The items cannot cover the requirement: every item is needed (Remark 1).
-        return true;
-    }
-    let (mut sum_v, mut sum_c) = (0.0, 0.0);
-    let mut me_added = false;
-    let mut best: Option<(f64, bool)> = None;
-    let mut step = |v: f64, c: f64, is_me: bool, me_added: &mut bool| {
-        if sum_v + v >= req {
-            let cand = sum_c + c;
-            if best.is_none_or(|(b, _)| cand < b) {
-                best = Some((cand, *me_added || is_me));
-            }
-        } else {
-            sum_v += v;
-            sum_c += c;
-            if is_me {
-                *me_added = true;
-            }
-        }
-    };
-    let mut placed = false;
-    for &k in order {
-        let k = k as usize;
-        if k == me || p[k] != slot {
-            continue;
-        }
-        let (wk, ck) = (inst.w(k, j), inst.c(k, j));
-        if !placed {
-            let before = match (cm * wk).total_cmp(&(ck * vm)) {
-                std::cmp::Ordering::Less => true,
-                std::cmp::Ordering::Equal => me < k,
-                std::cmp::Ordering::Greater => false,
-            };
-            if before {
-                step(vm, cm, true, &mut me_added);
-                placed = true;
-            }
-        }
-        step(wk, ck, false, &mut me_added);
-    }
-    if !placed {
-        step(vm, cm, true, &mut me_added);
-    }
-    best.is_some_and(|(_, has)| has)
-}
-
 /// e_ij of Eq. 33 for every task: the learnt cost c̄_ij+ if agent `me` is eligible for
 /// S_j (selected by MinGreedy over S_j ∪ {me} with requirement `nominal`·R_j, where the
-/// others count with c̄_kj and `me` with its learnt cost), infinity otherwise.
+/// others count with c̄_kj and `me` with its learnt cost), infinity otherwise. Built
+/// directly on [`min_greedy`], items in member order (its ties then go by member index,
+/// as in [`Evaluator`]): the reference the incremental evaluator is checked against.
 pub fn expenses(
     inst: &Instance,
-    orders: &Orders,
     p: &Partition,
     me: usize,
     learnt: &[f64],
     nominal: f64,
 ) -> Vec<f64> {
-    let t = inst.n_tasks;
-    let mut totals = vec![0.0; t];
-    for (k, &s) in p.iter().enumerate() {
-        if s != VOID && k != me {
-            let j = s as usize - 1;
-            let w = inst.w(k, j);
-            if w > 0.0 {
-                totals[j] += w;
-            }
-        }
-    }
-    (0..t)
+    (0..inst.n_tasks)
         .map(|j| {
-            let vm = inst.w(me, j);
-            if vm > 0.0
-                && eligible(
-                    inst,
-                    &orders.per_task[j],
-                    p,
-                    task_slot(j),
-                    j,
-                    me,
-                    vm,
-                    learnt[j],
-                    nominal * inst.r[j],
-                    totals[j],
-                )
+            if inst.w(me, j) <= 0.0 {
+                return f64::INFINITY;
+            }
+            let mut items = Vec::new();
+            let mut probe = 0;
+            for (k, &s) in p.iter().enumerate() {
+                if k == me {
+                    probe = items.len();
+                    items.push(Item {
+                        value: inst.w(me, j),
+                        cost: learnt[j],
+                    });
+                } else if s == task_slot(j) {
+                    items.push(Item {
+                        value: inst.w(k, j),
+                        cost: inst.c(k, j),
+                    });
+                }
+            }
+            if min_greedy(&items, nominal * inst.r[j])
+                .items
+                .contains(&probe)
             {
                 learnt[j]
             } else {
@@ -346,13 +280,12 @@ pub fn expenses(
 /// [`Evaluator::best_response`] (which the state machine uses); kept as its reference.
 pub fn best_response(
     inst: &Instance,
-    orders: &Orders,
     p: &Partition,
     me: usize,
     learnt: &[f64],
     nominal: f64,
 ) -> Slot {
-    prefer(&expenses(inst, orders, p, me, learnt, nominal), p[me])
+    prefer(&expenses(inst, p, me, learnt, nominal), p[me])
 }
 
 /// j* of Algorithm 2, line 6, from the expenses e_ij: the cheapest finite one, the void
@@ -396,11 +329,11 @@ pub fn penalise(inst: &Instance, learnt: &mut [f64], me: usize, left: Slot, lamb
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::minkp::{min_greedy, Item};
 
-    /// The merge-scan agrees with MinGreedy over explicitly built items.
+    /// The incremental evaluator agrees with the direct MinGreedy reference, fresh and after
+    /// moving from another partition.
     #[test]
-    fn eligibility_matches_min_greedy() {
+    fn evaluator_matches_the_reference() {
         let mut x: u64 = 12345;
         let mut rnd = || {
             x ^= x << 13;
@@ -428,41 +361,13 @@ mod tests {
             let nominal = rnd() * 2.0;
             for me in 0..n {
                 let learnt: Vec<f64> = (0..t).map(|j| inst.c(me, j) * (1.0 + rnd())).collect();
-                let e = expenses(&inst, &orders, &p, me, &learnt, nominal);
-                // The incremental evaluator agrees, fresh and after moving from another partition.
                 let mut ev = Evaluator::new(&inst, me);
                 let other: Partition = (0..n).map(|_| (rnd() * 4.0) as u16).collect();
                 ev.best_response(&inst, &orders, &other, &learnt, nominal);
                 assert_eq!(
                     ev.best_response(&inst, &orders, &p, &learnt, nominal),
-                    best_response(&inst, &orders, &p, me, &learnt, nominal)
+                    best_response(&inst, &p, me, &learnt, nominal)
                 );
-                for j in 0..t {
-                    let mut items = Vec::new();
-                    let mut who = Vec::new();
-                    for (k, &pk) in p.iter().enumerate() {
-                        if k != me && pk == task_slot(j) {
-                            items.push(Item {
-                                value: inst.w(k, j),
-                                cost: inst.c(k, j),
-                            });
-                            who.push(k);
-                        }
-                    }
-                    // Insert `me` among items in index order so MinGreedy's index tie-break
-                    // matches the member-index tie-break of the merge-scan.
-                    let pos = who.iter().position(|&k| k > me).unwrap_or(who.len());
-                    items.insert(
-                        pos,
-                        Item {
-                            value: inst.w(me, j),
-                            cost: learnt[j],
-                        },
-                    );
-                    let sel = min_greedy(&items, nominal * inst.r[j]);
-                    let want = inst.w(me, j) > 0.0 && sel.items.contains(&pos);
-                    assert_eq!(e[j].is_finite(), want, "me {me} task {j}");
-                }
             }
         }
     }
