@@ -103,7 +103,7 @@ pub fn run(a: Args) -> Result<(), String> {
     } else {
         None
     };
-    let json = crate::report_json::allocation(&s, &round, &opts, exact);
+    let json = crate::report_json::allocation(&s, &round, &opts, exact.as_ref());
     let text = serde_json::to_string_pretty(&json).map_err(|e| e.to_string())?;
     if let Some(p) = &a.out {
         std::fs::write(p, &text).map_err(|e| format!("cannot write {}: {e}", p.display()))?;
@@ -111,7 +111,7 @@ pub fn run(a: Args) -> Result<(), String> {
     if a.json {
         println!("{text}");
     } else {
-        print_tables(&s, &round, exact, wall);
+        print_tables(&s, &round, exact.map(|e| e.0), wall);
     }
     Ok(())
 }
@@ -224,8 +224,11 @@ fn print_tables(s: &Scenario, r: &Round, exact: Option<f64>, wall: std::time::Du
     );
 }
 
-/// The exact optimum of Problem 2: MILP (feature `milp`), else brute force for ≤ 9 agents.
-fn exact_optimum(inst: &agent::mission::Instance) -> Result<f64, String> {
+/// The exact optimum of Problem 2 and an optimal partition: MILP (feature `milp`), else
+/// brute force for ≤ 9 agents.
+fn exact_optimum(
+    inst: &agent::mission::Instance,
+) -> Result<(f64, agent::partition::Partition), String> {
     #[cfg(feature = "milp")]
     {
         let a = agent::milp::solve_problem2(inst, 600.0).ok_or("the MILP solver failed")?;
@@ -235,13 +238,13 @@ fn exact_optimum(inst: &agent::mission::Instance) -> Result<f64, String> {
                 a.value, a.bound
             ));
         }
-        Ok(a.value)
+        Ok((a.value, a.partition))
     }
     #[cfg(not(feature = "milp"))]
     {
         if inst.n_agents > 9 {
             return Err("--exact for more than 9 agents needs the MILP: build with `--features milp` (needs cmake and libclang)".into());
         }
-        Ok(agent::exact::brute_force_problem2(inst).0)
+        Ok(agent::exact::brute_force_problem2(inst))
     }
 }

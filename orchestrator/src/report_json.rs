@@ -5,7 +5,12 @@ use agent::mission::Scenario;
 use agent::partition::slot_task;
 use serde_json::{json, Value};
 
-pub fn allocation(s: &Scenario, r: &Round, opts: &Options, exact: Option<f64>) -> Value {
+pub fn allocation(
+    s: &Scenario,
+    r: &Round,
+    opts: &Options,
+    exact: Option<&(f64, agent::partition::Partition)>,
+) -> Value {
     let n = r.members.len();
     let t = r.instance.n_tasks;
     let rows = |f: &dyn Fn(usize, usize) -> f64| -> Vec<Vec<f64>> {
@@ -47,7 +52,8 @@ pub fn allocation(s: &Scenario, r: &Round, opts: &Options, exact: Option<f64>) -
         "min_rsi": r.min_rsi,
         "lhr_bound": r.lhr,
         "dummy_lhr_bound": r.dummy_lhr,
-        "exact_optimum": exact,
+        "exact_optimum": exact.map(|e| e.0),
+        "exact_partition": exact.map(|e| e.1.iter().map(|&x| slot_task(x)).collect::<Vec<_>>()),
         "algorithm1": {
             "iterations": r.decision.iterations,
             "guard_fired": r.decision.guard,
