@@ -136,3 +136,33 @@ fn help_explains() {
         assert!(text.contains(cmd), "--help lacks {cmd}:\n{text}");
     }
 }
+
+#[test]
+fn exact_optimum_bounds_the_answer_and_matches_its_partition() {
+    let path = repo("scenarios/small-8.toml");
+    let out = run_ok(&["allocate", "--json", "--exact", path.to_str().unwrap()]);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let opt = v["exact_optimum"].as_f64().unwrap();
+    assert!(opt >= v["min_rsi"].as_f64().unwrap() - 1e-12);
+    assert!(opt <= v["lhr_bound"].as_f64().unwrap() + 1e-12);
+    // The optimum is the minimum RSI of the partition given with it.
+    let w = v["instance"]["w_bar"].as_array().unwrap();
+    let req: Vec<f64> = v["instance"]["requirements"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let mut sums = vec![0.0; req.len()];
+    for (i, p) in v["exact_partition"].as_array().unwrap().iter().enumerate() {
+        if let Some(j) = p.as_u64() {
+            sums[j as usize] += w[i][j as usize].as_f64().unwrap();
+        }
+    }
+    let min = sums
+        .iter()
+        .zip(&req)
+        .map(|(s, r)| s / r)
+        .fold(f64::INFINITY, f64::min);
+    assert!((min - opt).abs() < 1e-9, "{min} vs {opt}");
+}
