@@ -53,6 +53,15 @@ enum What {
         #[arg(long, value_delimiter = ',', default_value = "3,10")]
         tasks: Vec<usize>,
     },
+    /// Path-planning building blocks on a scenario's first round: every agent's SCP alone
+    /// among the obstacles (Alg. 3, line 1), then the synchronous swarm reference of Alg. 3.
+    Plan {
+        #[arg(long, default_value = "scenarios/jamming-50.toml")]
+        scenario: PathBuf,
+        /// Repetitions (medians are reported).
+        #[arg(long, default_value_t = 3)]
+        repeat: usize,
+    },
 }
 
 pub fn run(a: Args) -> Result<(), String> {
@@ -75,6 +84,7 @@ pub fn run(a: Args) -> Result<(), String> {
             agents,
             tasks,
         } => speed(&scenario, repeat, &agents, &tasks),
+        What::Plan { scenario, repeat } => plan(&scenario, repeat),
     }
 }
 
@@ -328,5 +338,111 @@ fn speed(
             );
         }
     }
+    Ok(())
+}
+
+fn percentile(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+fn plan(path: &std::path::Path, repeat: usize) -> Result<(), String> {
+    use agent::geometry::ObstacleMap;
+    use agent::planner::{grid::Grid, scp, swarm};
+    let s = Scenario::load(path).map_err(|e| e.to_string())?;
+    let round = run_start(&s, &Options::for_scenario(&s)).map_err(|e| e.to_string())?;
+    let map = ObstacleMap::new(&s.circles());
+    let h = s.horizon;
+    let grid = Grid::new(0.0, h.t_f, h.t_h, h.dt_inner, h.dt_outer);
+    let settings = scp::Settings {
+        max_iters: 30,
+        eps: s.algorithm.eps_scp,
+        rho: 0.05,
+    };
+    let agents: Vec<swarm::AgentInput> = round
+        .members
+        .iter()
+        .enumerate()
+        .map(|(k, id)| {
+            let a = s.agents.iter().find(|a| a.id == *id).expect("member");
+            swarm::AgentInput {
+                importance: a.importance(),
+                p0: a.position,
+                v0: a.velocity,
+                goal: round.placements[k]
+                    .as_ref()
+                    .map_or(a.position, |p| p.position),
+            }
+        })
+        .collect();
+    let (mut per_agent_ms, mut per_solve_ms, mut solves) = (Vec::new(), Vec::new(), Vec::new());
+    let mut swarm_ms = Vec::new();
+    let mut last = None;
+    for _ in 0..repeat.max(1) {
+        for a in &agents {
+            let t0 = Instant::now();
+            let out = scp::plan_alone(
+                &grid,
+                &map,
+                a.p0,
+                a.v0,
+                a.goal,
+                s.dynamics.v_max,
+                s.dynamics.u_max,
+                &[],
+                settings,
+            )
+            .map_err(|e| e.to_string())?;
+            let ms = t0.elapsed().as_secs_f64() * 1e3;
+            per_agent_ms.push(ms);
+            per_solve_ms.push(ms / f64::from(out.solves));
+            solves.push(f64::from(out.solves));
+        }
+        let sw = swarm::Settings {
+            scp: settings,
+            r_col: s.dynamics.r_col,
+            r_comm: s.algorithm.r_comm.unwrap_or(f64::INFINITY),
+            v_max: s.dynamics.v_max,
+            u_max: s.dynamics.u_max,
+            slack_weight: 1e3,
+            max_rounds: 30,
+        };
+        let t0 = Instant::now();
+        let out = swarm::plan_swarm(&grid, &map, &agents, sw)
+            .map_err(|(i, e)| format!("agent {i}: {e}"))?;
+        swarm_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        last = Some(out);
+    }
+    let out = last.expect("one run");
+    println!(
+        "Path planning on {} ({} agents, {} steps: {} of {} s, then {} s), {} runs:",
+        s.name,
+        agents.len(),
+        grid.steps(),
+        grid.inner,
+        h.dt_inner,
+        h.dt_outer,
+        repeat.max(1)
+    );
+    println!(
+        "  alone among obstacles (Alg. 3 line 1): per agent median {:.2} ms, p95 {:.2} ms; solves per agent median {}; time per SOCP solve median {:.2} ms, p95 {:.2} ms",
+        percentile(&mut per_agent_ms.clone(), 0.5),
+        percentile(&mut per_agent_ms, 0.95),
+        percentile(&mut solves, 0.5),
+        percentile(&mut per_solve_ms.clone(), 0.5),
+        percentile(&mut per_solve_ms, 0.95)
+    );
+    let total_solves: u32 = out.solves.iter().sum();
+    println!(
+        "  synchronous swarm reference of Alg. 3 (one process, sequential): median {:.1} ms for the swarm; {} rounds, {} solves in all, converged {}, min separation in the horizon {:.2} m",
+        percentile(&mut swarm_ms, 0.5),
+        out.rounds,
+        total_solves,
+        out.converged,
+        out.min_separation
+    );
     Ok(())
 }

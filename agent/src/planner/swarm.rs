@@ -1,9 +1,10 @@
 //! A synchronous reference of Algorithm 3 for a whole swarm in one call: every agent first
-//! plans alone among the obstacles (line 1), then, round after round, each re-solves
-//! Problem 6 with the linearised avoidance (Eq. 37) of every more important neighbour
-//! (Assumption 8: lower importance value, within R_comm at the start) about the previous
-//! round's nominal trajectories, until no trajectory moves more than ε_SCP and every pair
-//! keeps r_col inside the horizon — or the round bound is hit.
+//! plans alone among the obstacles (line 1), then, round after round and in importance
+//! order, each re-solves Problem 6 with the linearised avoidance (Eq. 37) of every more
+//! important neighbour (Assumption 8: lower importance value, within R_comm at the start)
+//! about the latest nominal trajectories (those more important agents re-planned in this
+//! round already), until no trajectory moves more than ε_SCP and every pair keeps r_col
+//! inside the horizon — or the round bound is hit.
 //!
 //! Avoidance constraints carry penalised slacks, so no problem becomes infeasible from a bad
 //! nominal (the remedy of online_dmpc, NOTES.md); the result is then checked hard
@@ -87,9 +88,14 @@ pub fn plan_swarm(
     let mut converged = false;
     while rounds < s.max_rounds {
         rounds += 1;
-        let nominal: Vec<Vec<Vec2>> = plans.iter().map(|p| p.p.clone()).collect();
+        // Gauss–Seidel in importance order: an agent sees the trajectories its more
+        // important neighbours planned in this very round.
+        let mut nominal: Vec<Vec<Vec2>> = plans.iter().map(|p| p.p.clone()).collect();
         let mut max_change: f64 = 0.0;
-        for (i, a) in agents.iter().enumerate() {
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by_key(|&i| agents[i].importance);
+        for &i in &order {
+            let a = &agents[i];
             let mut planes = obstacle_planes(grid, &nominal[i], map.circles(), s.v_max);
             for (l, b) in agents.iter().enumerate() {
                 if l == i || b.importance >= a.importance || dist(a.p0, b.p0) > s.r_comm {
@@ -125,6 +131,7 @@ pub fn plan_swarm(
                     .map(|(x, y)| dist(*x, *y))
                     .fold(0.0, f64::max),
             );
+            nominal[i] = plan.p.clone();
             plans[i] = plan;
         }
         let paths: Vec<&[Vec2]> = plans.iter().map(|p| p.p.as_slice()).collect();
@@ -200,13 +207,13 @@ mod crossing {
             .collect()
     }
 
-    /// Up to 6 agents whose straight paths all cross at one point at one time end
+    /// Up to 8 agents whose straight paths all cross at one point at one time end
     /// separated.
     #[test]
     fn crossings_through_one_point() {
         let g = Grid::new(0.0, 60.0, 60.0, 1.0, 10.0);
         let map = ObstacleMap::new(&[]);
-        for n in [3, 4, 6] {
+        for n in [3, 4, 6, 8] {
             let out = plan_swarm(&g, &map, &ring(n), super::tests_settings()).unwrap();
             assert!(
                 out.converged,
@@ -214,21 +221,20 @@ mod crossing {
                 out.rounds, out.min_separation
             );
             assert!(out.min_separation >= 15.0);
-        }
-    }
-
-    #[test]
-    #[ignore = "exploration: 8 agents through one point do not separate yet (13.0 m after 60 rounds)"]
-    fn dense_crossings() {
-        let g = Grid::new(0.0, 60.0, 60.0, 1.0, 10.0);
-        let map = ObstacleMap::new(&[]);
-        for n in [2, 3, 4, 6, 8] {
-            let mut s = super::tests_settings();
-            s.max_rounds = 60;
-            let out = plan_swarm(&g, &map, &ring(n), s).unwrap();
-            println!(
-                "{n} agents: converged {} after {} rounds, min separation {:.2} m, solves {:?}",
-                out.converged, out.rounds, out.min_separation, out.solves
+            // The hard check of Eq. 54–57 (between samples too) on the whole plans.
+            let t: Vec<super::super::check::Sampled> = out
+                .plans
+                .iter()
+                .map(|p| super::super::check::Sampled {
+                    p: &p.p,
+                    v: &p.v,
+                    u: &p.u,
+                })
+                .collect();
+            let report = super::super::check::check(&t, &[], g.inner);
+            assert!(
+                report.holds(15.0, 10.0, 3.0, 1e-5),
+                "{n} agents: {report:?}"
             );
         }
     }
