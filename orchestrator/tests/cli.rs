@@ -18,6 +18,29 @@ fn run_ok(args: &[&str]) -> std::process::Output {
     out
 }
 
+/// Numbers of a JSON array.
+fn floats(v: &serde_json::Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+/// Every task's RSI of the partition under `key`, recomputed from the file alone (w_bar and
+/// requirements).
+fn rsi_from_file(v: &serde_json::Value, key: &str) -> Vec<f64> {
+    let w = v["instance"]["w_bar"].as_array().unwrap();
+    let req = floats(&v["instance"]["requirements"]);
+    let mut sums = vec![0.0; req.len()];
+    for (i, p) in v[key].as_array().unwrap().iter().enumerate() {
+        if let Some(j) = p.as_u64() {
+            sums[j as usize] += w[i][j as usize].as_f64().unwrap();
+        }
+    }
+    sums.iter().zip(&req).map(|(s, r)| s / r).collect()
+}
+
 fn repo(p: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(p)
 }
@@ -28,32 +51,13 @@ fn allocate_json_is_complete_and_consistent() {
     let out = run_ok(&["allocate", "--json", path.to_str().unwrap()]);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
     assert_eq!(v["schema"], "swarm-decide/allocation/v1");
-    let w = v["instance"]["w_bar"].as_array().unwrap();
-    let req: Vec<f64> = v["instance"]["requirements"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
-    let part = v["partition"].as_array().unwrap();
-    assert_eq!(w.len(), 8);
-    assert_eq!(part.len(), 8);
-    // Recompute every RSI from the file alone.
-    let mut sums = vec![0.0; req.len()];
-    for (i, p) in part.iter().enumerate() {
-        if let Some(j) = p.as_u64() {
-            sums[j as usize] += w[i][j as usize].as_f64().unwrap();
-        }
-    }
-    let rsi: Vec<f64> = v["rsi"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
-    for j in 0..req.len() {
-        assert!((sums[j] / req[j] - rsi[j]).abs() < 1e-9, "task {j}");
-        assert!(rsi[j] >= 1.0);
+    assert_eq!(v["instance"]["w_bar"].as_array().unwrap().len(), 8);
+    assert_eq!(v["partition"].as_array().unwrap().len(), 8);
+    let recomputed = rsi_from_file(&v, "partition");
+    let rsi = floats(&v["rsi"]);
+    for (j, (a, b)) in recomputed.iter().zip(&rsi).enumerate() {
+        assert!((a - b).abs() < 1e-9, "task {j}");
+        assert!(*b >= 1.0);
     }
     let min = v["min_rsi"].as_f64().unwrap();
     assert!(v["lhr_bound"].as_f64().unwrap() >= min);
@@ -146,23 +150,8 @@ fn exact_optimum_bounds_the_answer_and_matches_its_partition() {
     assert!(opt >= v["min_rsi"].as_f64().unwrap() - 1e-12);
     assert!(opt <= v["lhr_bound"].as_f64().unwrap() + 1e-12);
     // The optimum is the minimum RSI of the partition given with it.
-    let w = v["instance"]["w_bar"].as_array().unwrap();
-    let req: Vec<f64> = v["instance"]["requirements"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
-    let mut sums = vec![0.0; req.len()];
-    for (i, p) in v["exact_partition"].as_array().unwrap().iter().enumerate() {
-        if let Some(j) = p.as_u64() {
-            sums[j as usize] += w[i][j as usize].as_f64().unwrap();
-        }
-    }
-    let min = sums
-        .iter()
-        .zip(&req)
-        .map(|(s, r)| s / r)
+    let min = rsi_from_file(&v, "exact_partition")
+        .into_iter()
         .fold(f64::INFINITY, f64::min);
     assert!((min - opt).abs() < 1e-9, "{min} vs {opt}");
 }
