@@ -73,6 +73,14 @@ impl Topology {
         Topology::Directed(out)
     }
 
+    /// The nodes `i` broadcasts to, in index order.
+    pub fn out_neighbours(&self, n: usize, i: usize) -> Box<dyn Iterator<Item = usize> + '_> {
+        match self {
+            Topology::Complete => Box::new((0..n).filter(move |&j| j != i)),
+            Topology::Directed(o) => Box::new(o[i].iter().copied()),
+        }
+    }
+
     pub fn out_degree(&self, n: usize, i: usize) -> usize {
         match self {
             Topology::Complete => n.saturating_sub(1),
@@ -256,11 +264,7 @@ pub fn run<N: Node>(
                 let bytes = net
                     .codec
                     .then(|| std::sync::Arc::new(protocol::encode(net.mission, ids[i], &msg)));
-                let targets: Vec<usize> = match topo {
-                    Topology::Complete => (0..n).filter(|&j| j != i).collect(),
-                    Topology::Directed(o) => o[i].clone(),
-                };
-                for j in targets {
+                for j in topo.out_neighbours(n, i) {
                     if net.loss > 0.0 && rng.random::<f64>() < net.loss {
                         report.lost += 1;
                         continue;
@@ -356,28 +360,13 @@ pub fn run<N: Node>(
                         // receivers (each does the same O(1) merge work).
                         let t0 = Instant::now();
                         let mut count = 0u64;
-                        match topo {
-                            Topology::Complete => {
-                                for j in (0..n).filter(|&j| j != from) {
-                                    nodes[j].handle_message(now, ids[from], &msg);
-                                    touch(j, &mut mark);
-                                    count += 1;
-                                }
-                            }
-                            Topology::Directed(o) => {
-                                for &j in &o[from] {
-                                    nodes[j].handle_message(now, ids[from], &msg);
-                                    touch(j, &mut mark);
-                                    count += 1;
-                                }
-                            }
+                        for j in topo.out_neighbours(n, from) {
+                            nodes[j].handle_message(now, ids[from], &msg);
+                            touch(j, &mut mark);
+                            count += 1;
                         }
                         let share = t0.elapsed().as_nanos() as u64 / count.max(1);
-                        let targets: Box<dyn Iterator<Item = usize>> = match topo {
-                            Topology::Complete => Box::new((0..n).filter(move |&j| j != from)),
-                            Topology::Directed(o) => Box::new(o[from].iter().copied()),
-                        };
-                        for j in targets {
+                        for j in topo.out_neighbours(n, from) {
                             report.compute_ns[j] += share;
                         }
                     }
