@@ -195,7 +195,7 @@ pub fn run_round(
     let min_rsi = rsi.iter().copied().fold(f64::INFINITY, f64::min);
     let lhr = instance.lhr();
     let dummy_lhr =
-        crate::mission::costs::dummy_lhr_members(s, &map, &st).map_err(|e| AllocError::Path {
+        crate::mission::costs::dummy_lhr(s, &map, &st).map_err(|e| AllocError::Path {
             agent: ids[0],
             source: e,
         })?;

@@ -356,12 +356,8 @@ fn plan(path: &std::path::Path, repeat: usize) -> Result<(), String> {
     let round = run_start(&s, &Options::for_scenario(&s)).map_err(|e| e.to_string())?;
     let map = ObstacleMap::new(&s.circles());
     let h = s.horizon;
-    let grid = Grid::new(0.0, h.t_f, h.t_h, h.dt_inner, h.dt_outer);
-    let settings = scp::Settings {
-        max_iters: 30,
-        eps: s.algorithm.eps_scp,
-        rho: 0.05,
-    };
+    let grid = Grid::from_horizon(&h, 0.0);
+    let settings = scp::Settings::for_scenario(&s);
     let agents: Vec<swarm::AgentInput> = round
         .members
         .iter()

@@ -123,12 +123,10 @@ fn every_jamming50_agent_can_fly_alone_to_its_position() {
     let s = load("jamming-50.toml");
     let r = run_start(&s, &Options::for_scenario(&s)).unwrap();
     let map = ObstacleMap::new(&s.circles());
-    let h = s.horizon;
-    let grid = Grid::new(0.0, h.t_f, h.t_h, h.dt_inner, h.dt_outer);
+    let grid = Grid::from_horizon(&s.horizon, 0.0);
     let settings = scp::Settings {
         max_iters: 20,
-        eps: s.algorithm.eps_scp,
-        rho: 0.05,
+        ..scp::Settings::for_scenario(&s)
     };
     for (k, id) in r.members.iter().enumerate() {
         let a = s.agents.iter().find(|a| a.id == *id).unwrap();

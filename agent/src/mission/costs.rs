@@ -161,17 +161,8 @@ pub fn position_radius(s: &Scenario, j: usize) -> f64 {
 
 /// J*_LHR of Proposition 6: the LHR value of the dummy problem, where
 /// c̄_ij = f_c(d̄_ij − r_pj) and η = 1. J_A / J*_LHR lower-bounds the suboptimality of any
-/// outcome J_A of the framework.
-pub fn dummy_lhr(s: &Scenario, states: &[AgentState]) -> Result<f64, PathError> {
-    dummy_lhr_members(s, &ObstacleMap::new(&s.circles()), states)
-}
-
-/// [`dummy_lhr`] with a prebuilt obstacle map.
-pub fn dummy_lhr_members(
-    s: &Scenario,
-    map: &ObstacleMap,
-    states: &[AgentState],
-) -> Result<f64, PathError> {
+/// outcome J_A of the framework. `map` holds the scenario's obstacles.
+pub fn dummy_lhr(s: &Scenario, map: &ObstacleMap, states: &[AgentState]) -> Result<f64, PathError> {
     let cs = centers(s);
     let rp: Vec<f64> = (0..s.tasks.len()).map(|j| position_radius(s, j)).collect();
     let mut num = 0.0;

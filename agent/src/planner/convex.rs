@@ -305,7 +305,7 @@ mod tests {
             v_max: 10.0,
             u_max: 3.0,
             half_planes: hp,
-            rho: 0.05,
+            rho: super::super::scp::RHO,
             slack_weight: slack,
         }
     }

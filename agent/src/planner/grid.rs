@@ -45,6 +45,11 @@ impl Grid {
         Grid { t0, dt, inner }
     }
 
+    /// The grid of a plan starting at `t0` under a scenario's horizon settings.
+    pub fn from_horizon(h: &crate::mission::scenario::Horizon, t0: f64) -> Grid {
+        Grid::new(t0, h.t_f, h.t_h, h.dt_inner, h.dt_outer)
+    }
+
     /// Number of steps K (states are indexed 0..=K).
     pub fn steps(&self) -> usize {
         self.dt.len()

@@ -26,6 +26,21 @@ pub struct Settings {
     pub rho: f64,
 }
 
+/// ρ of the control regulariser that lets SCP settle (NOTES.md: 0.01–0.1 converged in a few
+/// iterations at +0.02 % path length).
+pub const RHO: f64 = 0.05;
+
+impl Settings {
+    /// A scenario's ε_SCP with the default regulariser and at most 30 iterations.
+    pub fn for_scenario(s: &crate::mission::Scenario) -> Settings {
+        Settings {
+            max_iters: 30,
+            eps: s.algorithm.eps_scp,
+            rho: RHO,
+        }
+    }
+}
+
 /// The outcome of the loop.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Outcome {
@@ -176,7 +191,7 @@ mod tests {
     const S: Settings = Settings {
         max_iters: 20,
         eps: 2.5,
-        rho: 0.05,
+        rho: RHO,
     };
 
     #[test]

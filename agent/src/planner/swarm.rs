@@ -246,7 +246,7 @@ fn tests_settings() -> Settings {
         scp: scp::Settings {
             max_iters: 20,
             eps: 2.5,
-            rho: 0.05,
+            rho: scp::RHO,
         },
         r_col: 15.0,
         r_comm: 615.0,
