@@ -371,6 +371,7 @@ fn plan(path: &std::path::Path, repeat: usize) -> Result<(), String> {
                 goal: round.placements[k]
                     .as_ref()
                     .map_or(a.position, |p| p.position),
+                start: None,
             }
         })
         .collect();
@@ -397,15 +398,7 @@ fn plan(path: &std::path::Path, repeat: usize) -> Result<(), String> {
             per_solve_ms.push(ms / f64::from(out.solves));
             solves.push(f64::from(out.solves));
         }
-        let sw = swarm::Settings {
-            scp: settings,
-            r_col: s.dynamics.r_col,
-            r_comm: s.algorithm.r_comm.unwrap_or(f64::INFINITY),
-            v_max: s.dynamics.v_max,
-            u_max: s.dynamics.u_max,
-            slack_weight: 1e3,
-            max_rounds: 30,
-        };
+        let sw = swarm::Settings::for_scenario(&s);
         let t0 = Instant::now();
         let out = swarm::plan_swarm(&grid, &map, &agents, sw)
             .map_err(|(i, e)| format!("agent {i}: {e}"))?;
@@ -431,7 +424,7 @@ fn plan(path: &std::path::Path, repeat: usize) -> Result<(), String> {
         percentile(&mut per_solve_ms.clone(), 0.5),
         percentile(&mut per_solve_ms, 0.95)
     );
-    let total_solves: u32 = out.solves.iter().sum();
+    let total_solves: u32 = out.agents.iter().map(|a| a.solves).sum();
     println!(
         "  synchronous swarm reference of Alg. 3 (one process, sequential): median {:.1} ms for the swarm; {} rounds, {} solves in all, converged {}, min separation in the horizon {:.2} m",
         percentile(&mut swarm_ms, 0.5),

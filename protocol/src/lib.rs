@@ -106,12 +106,27 @@ pub struct ProfileRequest {
     pub missing: Vec<u64>,
 }
 
+/// One agent's nominal trajectory after an SCP iteration of Algorithm 3: what its less
+/// important neighbours linearise their avoidance constraints about (Eq. 37).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Nominal {
+    /// The replanning round (`round`) and its restart after failures (`epoch`).
+    pub tag: RoundTag,
+    /// SCP iteration: 0 is the plan among obstacles alone (Alg. 3, line 1).
+    pub iter: u32,
+    /// The sender will not change this trajectory again in this round.
+    pub last: bool,
+    /// Positions at the states inside the horizon (state 0 is the round's start), m.
+    pub positions: Vec<[f64; 2]>,
+}
+
 /// Every message body on the wire.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Body {
     Profile(Profile),
     ProfileRequest(ProfileRequest),
     Coalition(std::sync::Arc<Coalition>),
+    Nominal(std::sync::Arc<Nominal>),
 }
 
 /// A decoded frame: header plus body.

@@ -348,6 +348,8 @@ impl CoalitionAgent {
             Body::Profile(p) => self.on_profile(p),
             Body::ProfileRequest(r) => self.on_request(r),
             Body::Coalition(c) => self.on_coalition(c),
+            // Path planning's messages are not for this state machine.
+            Body::Nominal(_) => self.stats.dropped += 1,
         }
     }
 

@@ -73,6 +73,9 @@ pub struct Problem<'a> {
     pub rho: f64,
     /// Penalty per metre of half-plane violation; `None`: hard half-planes.
     pub slack_weight: Option<f64>,
+    /// Proximal term ½μ Σ_k ‖p_k − p̄_k‖² about the nominal positions p̄ (one per state), a
+    /// soft trust region that damps the zig-zag of successive linearisations; `None`: off.
+    pub proximal: Option<(&'a [Vec2], f64)>,
 }
 
 /// A solved plan.
@@ -227,9 +230,18 @@ pub fn solve(pb: &Problem) -> Result<Plan, SolveError> {
             q[slack(h)] = w;
         }
     }
-    let diag: Vec<usize> = (base_u..base_t).collect();
-    let p_mat =
-        CscMatrix::new_from_triplets(n, n, diag.clone(), diag, vec![pb.rho; base_t - base_u]);
+    let mut diag: Vec<usize> = (base_u..base_t).collect();
+    let mut weights = vec![pb.rho; base_t - base_u];
+    if let Some((nominal, mu)) = pb.proximal {
+        for (k, pk) in nominal.iter().enumerate().take(k_steps + 1).skip(1) {
+            for d in 0..2 {
+                diag.push(pos(k, d));
+                weights.push(mu);
+                q[pos(k, d)] -= mu * pk[d];
+            }
+        }
+    }
+    let p_mat = CscMatrix::new_from_triplets(n, n, diag.clone(), diag, weights);
     let mut cones = vec![SupportedConeT::ZeroConeT(n_zero)];
     if n_nonneg > 0 {
         cones.push(SupportedConeT::NonnegativeConeT(n_nonneg));
@@ -307,6 +319,7 @@ mod tests {
             half_planes: hp,
             rho: super::super::scp::RHO,
             slack_weight: slack,
+            proximal: None,
         }
     }
 

@@ -158,6 +158,7 @@ pub fn plan_alone(
             half_planes: &planes,
             rho: s.rho,
             slack_weight: None,
+            proximal: None,
         })?;
         let change = plan
             .p

@@ -1,33 +1,60 @@
-//! A synchronous reference of Algorithm 3 for a whole swarm in one call: every agent first
-//! plans alone among the obstacles (line 1), then, round after round and in importance
-//! order, each re-solves Problem 6 with the linearised avoidance (Eq. 37) of every more
-//! important neighbour (Assumption 8: lower importance value, within R_comm at the start)
-//! about the latest nominal trajectories (those more important agents re-planned in this
-//! round already), until no trajectory moves more than ε_SCP and every pair keeps r_col
-//! inside the horizon — or the round bound is hit.
+//! Algorithm 3 (MPC-SCP with linearised inter-agent avoidance) for one replanning round:
+//! the per-agent iteration both drivers share, and a sequential reference for a whole swarm.
 //!
-//! Avoidance constraints carry penalised slacks, so no problem becomes infeasible from a bad
-//! nominal (the remedy of online_dmpc, NOTES.md); the result is then checked hard
-//! ([`min_separation`]). Between samples two agents' relative position moves on a straight
-//! segment of length at most 2·V_max·Δt, so samples keep r_col plus the margin of
-//! [`super::scp::segment_margin`].
+//! **Order of the iterations (Gauss–Seidel by importance).** Agent i's iteration k (k ≥ 1)
+//! re-solves Problem 6 about its own iteration k−1 nominal, with the linearised avoidance
+//! (Eq. 37, [`pair_planes`]) of every more important neighbour's *iteration k* nominal
+//! (Assumption 8: lower importance value, within R_comm at the round's start) — or that
+//! neighbour's last one, once it stopped. An agent's iteration depends only on more
+//! important agents, so in a distributed run it waits for their iteration-k messages
+//! ([`super::agent`]) and the result does not depend on delivery order; the reference here
+//! runs the same iterations in importance order. The paper's text iterates all agents on
+//! the previous iteration's nominals (Jacobi); measured on the jamming start, that order
+//! never settled, this one does.
 //!
-//! This is the reference the distributed state machine is checked against, not the state
-//! machine itself.
+//! **Iteration 0** is the nominal the round starts from: the previous round's plan resampled
+//! onto this round's grid when it still ends on the agent's goal (NOTES.md: nominals carried
+//! over from the previous, collision-free horizon), else Algorithm 3's line 1 (the agent's
+//! plan among obstacles alone, [`super::scp::plan_alone`]).
+//!
+//! **Stopping.** After iteration k ≥ 1 an agent stops when every more important neighbour
+//! has stopped, its own nominal moved less than ε_SCP inside the horizon, and its plan keeps
+//! r_col from those neighbours at every sample and on the straight steps between them
+//! ([`min_separation`]). At `max_iters` it stops anyway and says so (`settled = false`); the
+//! mission loop then checks the plan hard and falls back (see `crate::mission_loop`).
+//!
+//! **Remedies measured on the jamming start** (50 agents, `orchestrator bench plan`): with
+//! Eq. 37's normal everywhere and all pairs constrained, 30 rounds left agents 5.3 m apart;
+//! holding the passing side where nominals overlap ([`pair_planes`]) made every pair safe
+//! but nominals kept moving 15–35 m per round; a proximal term ½μ‖p − p̄‖² about the own
+//! nominal (μ = [`PROXIMAL`], a soft trust region) made it settle in 3 rounds.
+//!
+//! Avoidance constraints carry penalised slacks ([`SLACK_WEIGHT`]), so no problem becomes
+//! infeasible from a bad nominal (the remedy of online_dmpc, NOTES.md); results are checked
+//! hard. Between samples two agents' relative position moves on a straight segment of
+//! length at most 2·V_max·Δt, so samples keep r_col plus [`super::scp::segment_margin`].
 
 use super::convex::{self, HalfPlane, Plan, Problem, SolveError};
 use super::grid::Grid;
 use super::scp::{self, obstacle_planes, segment_margin};
 use crate::geometry::{dist, ObstacleMap, Vec2};
 
+/// Penalty per metre of avoidance violation.
+pub const SLACK_WEIGHT: f64 = 1e3;
+/// μ of the proximal term about the agent's own nominal.
+pub const PROXIMAL: f64 = 1.0;
+
 /// One agent's planning input.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct AgentInput {
     /// Importance ρ_i: agents avoid those with a lower value.
     pub importance: u32,
     pub p0: Vec2,
     pub v0: Vec2,
     pub goal: Vec2,
+    /// Iteration 0's nominal (one position per state of the grid), e.g. the previous
+    /// round's plan; `None`: plan alone among the obstacles.
+    pub start: Option<Vec<Vec2>>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -39,17 +66,133 @@ pub struct Settings {
     pub u_max: f64,
     /// Penalty per metre of avoidance violation.
     pub slack_weight: f64,
-    pub max_rounds: u32,
+    /// μ of the proximal term about the agent's own nominal (see [`convex::Problem`]).
+    pub proximal: f64,
+    /// Bound on the iterations k ≥ 1 of one agent in one round.
+    pub max_iters: u32,
+}
+
+impl Settings {
+    /// A scenario's limits, ε_SCP and R_comm with this module's constants.
+    pub fn for_scenario(s: &crate::mission::Scenario) -> Settings {
+        Settings {
+            scp: scp::Settings::for_scenario(s),
+            r_col: s.dynamics.r_col,
+            r_comm: s.algorithm.r_comm.unwrap_or(f64::INFINITY),
+            v_max: s.dynamics.v_max,
+            u_max: s.dynamics.u_max,
+            slack_weight: SLACK_WEIGHT,
+            proximal: PROXIMAL,
+            max_iters: 30,
+        }
+    }
+}
+
+/// Whether agent `l` is a more important neighbour of agent `i` (Assumption 8): lower
+/// (importance, id), and within R_comm at the round's start.
+pub fn is_higher(
+    i: (u32, protocol::AgentId, Vec2),
+    l: (u32, protocol::AgentId, Vec2),
+    r_comm: f64,
+) -> bool {
+    (l.0, l.1) < (i.0, i.1) && dist(i.2, l.2) <= r_comm
+}
+
+/// Iteration 0 of one agent: its start nominal, or its plan among obstacles alone. Returns
+/// the nominal, the plan if one was solved, and the solves made.
+pub fn iteration_zero(
+    grid: &Grid,
+    map: &ObstacleMap,
+    a: &AgentInput,
+    s: &Settings,
+) -> Result<(Vec<Vec2>, Option<Plan>, u32), SolveError> {
+    if let Some(start) = &a.start {
+        if start.len() == grid.steps() + 1 {
+            return Ok((start.clone(), None, 0));
+        }
+    }
+    let out = scp::plan_alone(grid, map, a.p0, a.v0, a.goal, s.v_max, s.u_max, &[], s.scp)?;
+    Ok((out.plan.p.clone(), Some(out.plan), out.solves))
+}
+
+/// Largest distance between two nominals over the states inside the horizon.
+pub fn change(grid: &Grid, a: &[Vec2], b: &[Vec2]) -> f64 {
+    a.iter()
+        .zip(b)
+        .take(grid.inner + 1)
+        .map(|(x, y)| dist(*x, *y))
+        .fold(0.0, f64::max)
+}
+
+/// Avoidance radius at state k: r_col plus the margin that keeps the straight steps around
+/// state k clear.
+pub fn radius(grid: &Grid, s: &Settings, k: usize) -> f64 {
+    // Only the steps inside the horizon are flown before the next plan.
+    let next = if k < grid.inner { grid.dt[k] } else { 0.0 };
+    let h = grid.dt[k - 1].max(next);
+    s.r_col + segment_margin(s.r_col, 2.0 * s.v_max * h)
+}
+
+/// One iteration k ≥ 1 of one agent (see the module docs): Problem 6 about `own` with the
+/// obstacles and the avoidance of the `higher` neighbours' nominals.
+pub fn iterate(
+    grid: &Grid,
+    map: &ObstacleMap,
+    a: &AgentInput,
+    own: &[Vec2],
+    higher: &[&[Vec2]],
+    s: &Settings,
+) -> Result<Plan, SolveError> {
+    let mut planes = obstacle_planes(grid, own, map.circles(), s.v_max);
+    for other in higher {
+        planes.extend(pair_planes(own, other, grid.inner, |k| radius(grid, s, k)));
+    }
+    convex::solve(&Problem {
+        grid,
+        p0: a.p0,
+        v0: a.v0,
+        goal: a.goal,
+        v_max: s.v_max,
+        u_max: s.u_max,
+        half_planes: &planes,
+        rho: s.scp.rho,
+        slack_weight: Some(s.slack_weight),
+        proximal: Some((own, s.proximal)),
+    })
+}
+
+/// The stopping test after an iteration (see the module docs).
+pub fn settles(grid: &Grid, s: &Settings, change: f64, own: &[Vec2], higher: &[&[Vec2]]) -> bool {
+    change < s.scp.eps
+        && higher
+            .iter()
+            .all(|o| min_separation(&[own, o], grid.inner) >= s.r_col)
+}
+
+/// One agent's result of a round.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AgentOutcome {
+    /// The last solved plan; `None` when no solve succeeded (see `error`).
+    pub plan: Option<Plan>,
+    /// The nominal the agent ended with (its neighbours avoided this one).
+    pub nominal: Vec<Vec2>,
+    /// The last iteration made (0: none after the start).
+    pub iters: u32,
+    pub solves: u32,
+    /// Stopped by the test, not by the bound.
+    pub settled: bool,
+    /// The last solve error, if any (the agent kept its previous nominal, Alg. 3 lines 7–12).
+    pub error: Option<SolveError>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Outcome {
-    pub plans: Vec<Plan>,
+    pub agents: Vec<AgentOutcome>,
+    /// Largest iteration of any agent.
     pub rounds: u32,
-    /// Convex solves per agent.
-    pub solves: Vec<u32>,
+    /// Every agent settled.
     pub converged: bool,
-    /// Smallest distance between two agents over the horizon's samples and straight steps.
+    /// Smallest distance between two final nominals over the horizon's samples and steps.
     pub min_separation: f64,
 }
 
@@ -63,7 +206,56 @@ pub fn min_separation(paths: &[&[Vec2]], upto: usize) -> f64 {
     super::check::check(&t, &[], upto).min_separation
 }
 
-/// Plans every agent (see the module docs).
+/// Linearised avoidance (Eq. 37) of one neighbour's nominal `other` by an agent whose
+/// nominal is `own`, at states 1..=`upto`: n_k·(p_k − p̄ˡ_k) ≥ r(k).
+///
+/// Any unit normal n_k gives a convex restriction of ‖p_k − p̄ˡ_k‖ ≥ r(k), so the choice only
+/// affects feasibility, not safety. Eq. 37 takes n_k along p̄ⁱ_k − p̄ˡ_k; where the two
+/// nominals come closer than r(k) that direction is unreliable (it flips sign across a
+/// crossing, NOTES.md) and the normal of the previous state is held instead: the passing side
+/// the pair had where it was still apart. State 0 is the measured start, where agents are
+/// apart. Steps where the nominals are farther than `r(k) + PRUNE` apart are left out.
+pub fn pair_planes(
+    own: &[Vec2],
+    other: &[Vec2],
+    upto: usize,
+    r: impl Fn(usize) -> f64,
+) -> Vec<HalfPlane> {
+    let mut out = Vec::new();
+    let dir = |k: usize| {
+        let d = [own[k][0] - other[k][0], own[k][1] - other[k][1]];
+        let len = crate::geometry::norm(d);
+        (len, [d[0] / len.max(1e-12), d[1] / len.max(1e-12)])
+    };
+    let (len0, mut normal) = dir(0);
+    if len0 < 1e-9 {
+        return out;
+    }
+    let end = upto.min(own.len() - 1).min(other.len() - 1);
+    for k in 1..=end {
+        let (len, n) = dir(k);
+        let rk = r(k);
+        if len >= rk {
+            normal = n;
+        }
+        if len > rk + PRUNE {
+            continue;
+        }
+        out.push(HalfPlane {
+            step: k,
+            normal,
+            offset: rk + normal[0] * other[k][0] + normal[1] * other[k][1],
+        });
+    }
+    out
+}
+
+/// Pairs farther apart than the avoidance radius plus this (m) at a nominal state get no
+/// constraint at that state.
+pub const PRUNE: f64 = 60.0;
+
+/// The sequential reference: every agent's iterations in importance order (see the module
+/// docs). `Err((agent index, error))` when an agent's iteration 0 has no plan.
 pub fn plan_swarm(
     grid: &Grid,
     map: &ObstacleMap,
@@ -71,82 +263,83 @@ pub fn plan_swarm(
     s: Settings,
 ) -> Result<Outcome, (usize, SolveError)> {
     let n = agents.len();
-    let mut plans = Vec::with_capacity(n);
-    let mut solves = vec![0u32; n];
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by_key(|&i| agents[i].importance);
+    let mut out: Vec<AgentOutcome> = Vec::with_capacity(n);
     for (i, a) in agents.iter().enumerate() {
-        let out = scp::plan_alone(grid, map, a.p0, a.v0, a.goal, s.v_max, s.u_max, &[], s.scp)
-            .map_err(|e| (i, e))?;
-        solves[i] += out.solves;
-        plans.push(out.plan);
+        let (nominal, plan, solves) = iteration_zero(grid, map, a, &s).map_err(|e| (i, e))?;
+        out.push(AgentOutcome {
+            plan,
+            nominal,
+            iters: 0,
+            solves,
+            settled: false,
+            error: None,
+        });
     }
-    let inner = grid.inner;
-    let margin = |k: usize| {
-        let h = grid.dt[k - 1].max(grid.dt.get(k).copied().unwrap_or(0.0));
-        segment_margin(s.r_col, 2.0 * s.v_max * h)
-    };
-    let mut rounds = 0;
-    let mut converged = false;
-    while rounds < s.max_rounds {
-        rounds += 1;
-        // Gauss–Seidel in importance order: an agent sees the trajectories its more
-        // important neighbours planned in this very round.
-        let mut nominal: Vec<Vec<Vec2>> = plans.iter().map(|p| p.p.clone()).collect();
-        let mut max_change: f64 = 0.0;
-        let mut order: Vec<usize> = (0..n).collect();
-        order.sort_by_key(|&i| agents[i].importance);
+    let higher: Vec<Vec<usize>> = (0..n)
+        .map(|i| {
+            (0..n)
+                .filter(|&l| {
+                    is_higher(
+                        (agents[i].importance, i as u32, agents[i].p0),
+                        (agents[l].importance, l as u32, agents[l].p0),
+                        s.r_comm,
+                    )
+                })
+                .collect()
+        })
+        .collect();
+    let mut done = vec![false; n];
+    let mut k = 0;
+    while done.iter().any(|d| !d) {
+        k += 1;
         for &i in &order {
-            let a = &agents[i];
-            let mut planes = obstacle_planes(grid, &nominal[i], map.circles(), s.v_max);
-            for (l, b) in agents.iter().enumerate() {
-                if l == i || b.importance >= a.importance || dist(a.p0, b.p0) > s.r_comm {
-                    continue;
-                }
-                let pairs = nominal[i]
-                    .iter()
-                    .zip(&nominal[l])
-                    .enumerate()
-                    .take(inner + 1)
-                    .skip(1);
-                for (k, (&own, &other)) in pairs {
-                    planes.extend(HalfPlane::keep_out(k, own, other, s.r_col + margin(k)));
-                }
+            if done[i] {
+                continue;
             }
-            let plan = convex::solve(&Problem {
-                grid,
-                p0: a.p0,
-                v0: a.v0,
-                goal: a.goal,
-                v_max: s.v_max,
-                u_max: s.u_max,
-                half_planes: &planes,
-                rho: s.scp.rho,
-                slack_weight: Some(s.slack_weight),
-            })
-            .map_err(|e| (i, e))?;
-            solves[i] += 1;
-            max_change = max_change.max(
-                plan.p
-                    .iter()
-                    .zip(&nominal[i])
-                    .map(|(x, y)| dist(*x, *y))
-                    .fold(0.0, f64::max),
-            );
-            nominal[i] = plan.p.clone();
-            plans[i] = plan;
-        }
-        let paths: Vec<&[Vec2]> = plans.iter().map(|p| p.p.as_slice()).collect();
-        if max_change < s.scp.eps && min_separation(&paths, inner) >= s.r_col {
-            converged = true;
-            break;
+            let others: Vec<&[Vec2]> = higher[i]
+                .iter()
+                .map(|&l| out[l].nominal.as_slice())
+                .collect();
+            let res = iterate(grid, map, &agents[i], &out[i].nominal, &others, &s);
+            let o = &mut out[i];
+            o.iters = k;
+            let delta = match res {
+                Ok(plan) => {
+                    o.solves += 1;
+                    let d = change(grid, &plan.p, &o.nominal);
+                    o.nominal = plan.p.clone();
+                    o.plan = Some(plan);
+                    o.error = None;
+                    d
+                }
+                Err(e) => {
+                    o.solves += 1;
+                    o.error = Some(e);
+                    0.0
+                }
+            };
+            let all_higher_done = higher[i].iter().all(|&l| done[l]);
+            let others: Vec<&[Vec2]> = higher[i]
+                .iter()
+                .map(|&l| out[l].nominal.as_slice())
+                .collect();
+            let settled = all_higher_done
+                && out[i].plan.is_some()
+                && settles(grid, &s, delta, &out[i].nominal, &others);
+            if settled || k >= s.max_iters {
+                done[i] = true;
+                out[i].settled = settled;
+            }
         }
     }
-    let paths: Vec<&[Vec2]> = plans.iter().map(|p| p.p.as_slice()).collect();
-    let min_sep = min_separation(&paths, inner);
+    let paths: Vec<&[Vec2]> = out.iter().map(|o| o.nominal.as_slice()).collect();
+    let min_sep = min_separation(&paths, grid.inner);
     Ok(Outcome {
-        plans,
-        rounds,
-        solves,
-        converged,
+        converged: out.iter().all(|o| o.settled),
+        rounds: k,
+        agents: out,
         min_separation: min_sep,
     })
 }
@@ -165,12 +358,14 @@ mod tests {
                 p0: [0.0, 0.0],
                 v0: [0.0, 0.0],
                 goal: [400.0, 0.0],
+                start: None,
             },
             AgentInput {
                 importance: 1,
                 p0: [400.0, 2.0],
                 v0: [0.0, 0.0],
                 goal: [0.0, 2.0],
+                start: None,
             },
         ];
         let out = plan_swarm(&g, &map, &agents, super::tests_settings()).unwrap();
@@ -180,7 +375,8 @@ mod tests {
             out.rounds, out.min_separation
         );
         assert!(out.min_separation >= 15.0, "{}", out.min_separation);
-        for (a, p) in agents.iter().zip(&out.plans) {
+        for (a, o) in agents.iter().zip(&out.agents) {
+            let p = o.plan.as_ref().expect("a plan");
             assert!(dist(*p.p.last().unwrap(), a.goal) < 1e-4);
         }
     }
@@ -202,6 +398,7 @@ mod crossing {
                     p0: [200.0 * c, 200.0 * s],
                     v0: [0.0, 0.0],
                     goal: [-200.0 * c, -200.0 * s],
+                    start: None,
                 }
             })
             .collect()
@@ -223,8 +420,9 @@ mod crossing {
             assert!(out.min_separation >= 15.0);
             // The hard check of Eq. 54–57 (between samples too) on the whole plans.
             let t: Vec<super::super::check::Sampled> = out
-                .plans
+                .agents
                 .iter()
+                .map(|o| o.plan.as_ref().expect("a plan"))
                 .map(|p| super::super::check::Sampled {
                     p: &p.p,
                     v: &p.v,
@@ -252,7 +450,8 @@ fn tests_settings() -> Settings {
         r_comm: 615.0,
         v_max: 10.0,
         u_max: 3.0,
-        slack_weight: 1e3,
-        max_rounds: 30,
+        slack_weight: SLACK_WEIGHT,
+        proximal: PROXIMAL,
+        max_iters: 30,
     }
 }
