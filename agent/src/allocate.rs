@@ -229,6 +229,7 @@ pub fn run_round(
                 position: st[k].position,
                 w_bar: instance.w(k, j),
                 w0: s.model.initial_resource(st[k].k_a),
+                reach: f64::INFINITY,
             })
             .collect();
         let alloc = position::allocate_task(

@@ -8,9 +8,10 @@
 //! | [`minkp`] | MinKP and MinGreedy (Appendix 10.2) |
 //! | [`coalition`] | Algorithms 1, 2 and 5 and the max-min improvement phase, as one state machine |
 //! | [`position`] | position allocation (Sec. 5, Proposition 4, and the exact assignment) |
-//! | [`planner`] | path planning building blocks: the time grid (Eq. 46, 51) and one convexified Problem 6 as an SOCP (Clarabel) |
+//! | [`planner`] | path planning: the time grid (Eq. 46, 51), one convexified Problem 6 as an SOCP (Clarabel), Algorithm 3 per agent as a state machine, the hard check (Eq. 54–57) |
 //! | [`sim`] | the in-process driver with seeded message delivery |
 //! | [`allocate`] | one decision round (Alg. 4, lines 3–11) over the whole swarm |
+//! | [`mission_loop`] | Algorithm 4 over the moving horizon: rounds, pipelining, failures, flight, results |
 //! | `exact`, `milp` (features) | exact reference solvers for tests and benchmarks |
 
 pub mod allocate;
@@ -22,6 +23,7 @@ pub mod geometry;
 pub mod milp;
 pub mod minkp;
 pub mod mission;
+pub mod mission_loop;
 pub mod partition;
 pub mod planner;
 pub mod position;

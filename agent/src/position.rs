@@ -95,6 +95,61 @@ pub struct Member {
     pub w_bar: f64,
     /// w_i0 (current initial resource).
     pub w0: f64,
+    /// Longest path the member can still fly and stop by t_f (m; infinite when not
+    /// limited): the exact assignment gives farther positions the lowest weight.
+    pub reach: f64,
+}
+
+/// Path length an agent flying at up to `v_max` can cover and still stop by t_f, from
+/// `time_left` seconds: a full acceleration and a full braking phase, and 10 % of the time
+/// for turning from its current heading (measured on jamming-50: without that share, two
+/// agents were sent to positions their planners then found out of reach).
+pub fn reach(v_max: f64, u_max: f64, time_left: f64) -> f64 {
+    (0.9 * v_max * time_left - v_max * v_max / u_max).max(0.0)
+}
+
+/// Within each class of positions of equal efficiency, Proposition 4 is indifferent to who
+/// stands where; this re-assigns the members of each class to the class's positions by the
+/// minimum total shortest-path distance (Kuhn–Munkres). The sorted objective Σ η_m w̄_ij is
+/// unchanged, and paths into the ring no longer cross (a minimum-length matching has no
+/// crossing straight segments), which spares path planning needless crossing flows.
+fn untangle_ties(
+    map: &ObstacleMap,
+    positions: &[Vec2],
+    eta: &[f64],
+    members: &[Member],
+    pos: &mut [usize],
+) -> Result<(), PathError> {
+    let same = |a: f64, b: f64| (a - b).abs() <= 1e-12 * a.abs().max(b.abs());
+    let mut done = vec![false; pos.len()];
+    for i in 0..pos.len() {
+        if done[i] {
+            continue;
+        }
+        let class: Vec<usize> = (0..pos.len())
+            .filter(|&q| !done[q] && same(eta[pos[q]], eta[pos[i]]))
+            .collect();
+        for &q in &class {
+            done[q] = true;
+        }
+        if class.len() < 2 {
+            continue;
+        }
+        let cols: Vec<usize> = class.iter().map(|&q| pos[q]).collect();
+        let mut w = Vec::with_capacity(class.len());
+        for &q in &class {
+            let mut row = Vec::with_capacity(cols.len());
+            for &c in &cols {
+                row.push(-map.path_length(members[q].position, positions[c])?);
+            }
+            w.push(row);
+        }
+        let assign = exact(&w);
+        for (r, &q) in class.iter().enumerate() {
+            pos[q] = cols[assign[r]];
+        }
+    }
+    Ok(())
 }
 
 /// The allocation of one coalition.
@@ -141,7 +196,8 @@ pub fn allocate_task(
     match method {
         Method::Sort | Method::Auto => {
             let keyed: Vec<(usize, f64)> = members.iter().map(|m| (m.key, m.w_bar)).collect();
-            let pos = by_sorting(&keyed, &eta);
+            let mut pos = by_sorting(&keyed, &eta);
+            untangle_ties(map, positions, &eta, members, &mut pos)?;
             let weights = members
                 .iter()
                 .zip(&pos)
@@ -159,7 +215,13 @@ pub fn allocate_task(
                 let mut row = Vec::with_capacity(positions.len());
                 for (k, p) in positions.iter().enumerate() {
                     let d = map.path_length(m.position, *p)?;
-                    row.push(eta[k] * (m.w0 - model.cost(d)));
+                    // Out of reach by t_f: below any reachable weight.
+                    let w = if d <= m.reach {
+                        eta[k] * (m.w0 - model.cost(d))
+                    } else {
+                        -m.w0.abs() * (1.0 + d)
+                    };
+                    row.push(w);
                 }
                 w.push(row);
             }

@@ -371,7 +371,7 @@ fn plan(path: &std::path::Path, repeat: usize) -> Result<(), String> {
                 goal: round.placements[k]
                     .as_ref()
                     .map_or(a.position, |p| p.position),
-                start: None,
+                previous: None,
             }
         })
         .collect();
@@ -389,7 +389,7 @@ fn plan(path: &std::path::Path, repeat: usize) -> Result<(), String> {
                 a.goal,
                 s.dynamics.v_max,
                 s.dynamics.u_max,
-                &[],
+                None,
                 settings,
             )
             .map_err(|e| e.to_string())?;
@@ -400,8 +400,7 @@ fn plan(path: &std::path::Path, repeat: usize) -> Result<(), String> {
         }
         let sw = swarm::Settings::for_scenario(&s);
         let t0 = Instant::now();
-        let out = swarm::plan_swarm(&grid, &map, &agents, sw)
-            .map_err(|(i, e)| format!("agent {i}: {e}"))?;
+        let out = swarm::plan_swarm(&grid, &map, &agents, sw);
         swarm_ms.push(t0.elapsed().as_secs_f64() * 1e3);
         last = Some(out);
     }

@@ -7,7 +7,9 @@ use clap::{Parser, Subcommand};
 
 mod allocate_cmd;
 mod bench;
+mod report;
 mod report_json;
+mod sim_cmd;
 
 /// swarm-decide: decentralised coalition formation, position allocation and path planning
 /// for a heterogeneous aerial swarm (the framework of "An Integrated Decision-making
@@ -28,6 +30,11 @@ enum Cmd {
     /// allocation (Sec. 5) for the scenario's start state, every agent's state machine in
     /// one process with simulated message delivery, and prints the result.
     Allocate(allocate_cmd::Args),
+    /// Flies the whole mission (Algorithm 4: coalition formation, position allocation and
+    /// path planning every replanning interval, the scenario's failures) with every agent's
+    /// state machines in one process, and writes DIR/results.json, DIR/timings.json, SVG
+    /// figures and DIR/summary.md.
+    Sim(sim_cmd::Args),
     /// Checks a scenario file and prints what it holds, or every problem found.
     Check {
         /// Scenario file (TOML).
@@ -69,6 +76,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match cli.cmd {
         Cmd::Allocate(a) => allocate_cmd::run(a),
+        Cmd::Sim(a) => sim_cmd::run(a),
         Cmd::Check { scenario } => check(&scenario),
         Cmd::Generate {
             agents,

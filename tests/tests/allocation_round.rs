@@ -66,6 +66,7 @@ fn exact_assignment_when_agents_are_near_their_task() {
                 position: [c[0] + 130.0 * a.cos(), c[1] + 130.0 * a.sin()],
                 w_bar: 1e-8 * (1.0 + 0.1 * k as f64),
                 w0: 1.1e-8 * (1.0 + 0.1 * k as f64),
+                reach: f64::INFINITY,
             }
         })
         .collect();
@@ -139,7 +140,7 @@ fn every_jamming50_agent_can_fly_alone_to_its_position() {
             goal,
             s.dynamics.v_max,
             s.dynamics.u_max,
-            &[],
+            None,
             settings,
         )
         .unwrap_or_else(|e| panic!("agent {id}: {e}"));

@@ -71,8 +71,10 @@ pub struct Problem<'a> {
     pub half_planes: &'a [HalfPlane],
     /// ρ of the control regulariser ½ρ Σ‖u_k‖².
     pub rho: f64,
-    /// Penalty per metre of half-plane violation; `None`: hard half-planes.
+    /// Penalty per metre of violation of the half-planes from index `soft_from` on (the
+    /// inter-agent ones; obstacles stay hard); `None`: every half-plane is hard.
     pub slack_weight: Option<f64>,
+    pub soft_from: usize,
     /// Proximal term ½μ Σ_k ‖p_k − p̄_k‖² about the nominal positions p̄ (one per state), a
     /// soft trust region that damps the zig-zag of successive linearisations; `None`: off.
     pub proximal: Option<(&'a [Vec2], f64)>,
@@ -89,7 +91,8 @@ pub struct Plan {
     pub u: Vec<Vec2>,
     /// Σ ‖p_{k+1} − p_k‖ of the solution.
     pub length: f64,
-    /// Largest half-plane violation of the solution, m.
+    /// Largest half-plane violation of the solution (of the soft ones: the hard ones hold
+    /// up to the solver's accuracy), m.
     pub max_violation: f64,
     /// Interior-point iterations.
     pub iterations: u32,
@@ -143,8 +146,9 @@ pub fn solve(pb: &Problem) -> Result<Plan, SolveError> {
     if let Some(h) = pb.half_planes.iter().find(|h| h.step > k_steps) {
         return Err(SolveError::BadStep(h.step));
     }
+    let soft_from = pb.soft_from.min(pb.half_planes.len());
     let n_h = if pb.slack_weight.is_some() {
-        pb.half_planes.len()
+        pb.half_planes.len() - soft_from
     } else {
         0
     };
@@ -193,8 +197,8 @@ pub fn solve(pb: &Problem) -> Result<Plan, SolveError> {
             (pos(hp.step, 0), -hp.normal[0]),
             (pos(hp.step, 1), -hp.normal[1]),
         ];
-        if n_h > 0 {
-            e.push((slack(h), -1.0));
+        if n_h > 0 && h >= soft_from {
+            e.push((slack(h - soft_from), -1.0));
         }
         rows.push(&e, -hp.offset);
     }
@@ -319,6 +323,7 @@ mod tests {
             half_planes: hp,
             rho: super::super::scp::RHO,
             slack_weight: slack,
+            soft_from: 0,
             proximal: None,
         }
     }

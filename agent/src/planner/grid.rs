@@ -84,9 +84,98 @@ pub fn step(p: Vec2, v: Vec2, u: Vec2, h: f64) -> (Vec2, Vec2) {
     )
 }
 
+/// The same trajectory as `plan` on `grid`, exactly (same positions, velocities and
+/// controls at every instant), when every step of `grid` lies within one step of the plan
+/// and the plan covers the grid's span; `None` otherwise. This is how a round's plan becomes
+/// the next round's start nominal and fallback: with the paper's settings the next grid's
+/// states all fall on the old plan's 1 s and 10 s lattice.
+pub fn resample(plan: &super::convex::Plan, grid: &Grid) -> Option<super::convex::Plan> {
+    let times = grid.times();
+    let tol = 1e-6;
+    let (first, last) = (*plan.t.first()?, *plan.t.last()?);
+    if times[0] < first - tol || *times.last()? > last + tol || plan.u.len() + 1 != plan.t.len() {
+        return None;
+    }
+    // Index of the old step containing time t (the last one starting at or before it).
+    let step_of = |t: f64| {
+        plan.t[..plan.t.len() - 1]
+            .partition_point(|&x| x <= t + tol)
+            .saturating_sub(1)
+    };
+    let mut p = Vec::with_capacity(times.len());
+    let mut v = Vec::with_capacity(times.len());
+    let mut u = Vec::with_capacity(times.len() - 1);
+    for (k, &t) in times.iter().enumerate() {
+        let m = step_of(t);
+        let (pk, vk) = step(plan.p[m], plan.v[m], plan.u[m], t - plan.t[m]);
+        p.push(pk);
+        v.push(vk);
+        if k + 1 < times.len() {
+            // The new step must not straddle an old state.
+            let end = times[k + 1];
+            if plan.t.get(m + 1).is_some_and(|&tm| tm < end - tol) {
+                return None;
+            }
+            u.push(plan.u[m]);
+        }
+    }
+    let length = p
+        .windows(2)
+        .map(|w| crate::geometry::dist(w[0], w[1]))
+        .sum();
+    Some(super::convex::Plan {
+        t: times,
+        p,
+        v,
+        u,
+        length,
+        max_violation: 0.0,
+        iterations: 0,
+        reduced_accuracy: plan.reduced_accuracy,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn resampling_onto_the_next_round_is_exact() {
+        // A plan on the paper's grid from 0 s, continued by the grid of the replan at 20 s.
+        let g0 = Grid::new(0.0, 180.0, 30.0, 1.0, 10.0);
+        let (mut p, mut v) = ([0.0, 0.0], [0.0, 0.0]);
+        let mut plan = super::super::convex::Plan {
+            t: g0.times(),
+            p: vec![p],
+            v: vec![v],
+            u: vec![],
+            length: 0.0,
+            max_violation: 0.0,
+            iterations: 0,
+            reduced_accuracy: false,
+        };
+        for (k, &h) in g0.dt.iter().enumerate() {
+            let u = [((k as f64) * 0.3).sin(), ((k as f64) * 0.7).cos()];
+            (p, v) = step(p, v, u, h);
+            plan.p.push(p);
+            plan.v.push(v);
+            plan.u.push(u);
+        }
+        let g1 = Grid::new(20.0, 180.0, 30.0, 1.0, 10.0);
+        let r = resample(&plan, &g1).expect("aligned grids");
+        assert_eq!(r.p.len(), g1.steps() + 1);
+        assert_eq!(r.p[0], plan.p[20]);
+        assert_eq!(*r.p.last().unwrap(), *plan.p.last().unwrap());
+        // Replaying the resampled controls reproduces the resampled states.
+        let (mut q, mut w) = (r.p[0], r.v[0]);
+        for (k, &h) in g1.dt.iter().enumerate() {
+            (q, w) = step(q, w, r.u[k], h);
+            assert!(crate::geometry::dist(q, r.p[k + 1]) < 1e-9);
+            assert!(crate::geometry::dist(w, r.v[k + 1]) < 1e-9);
+        }
+        // A grid whose steps straddle the old states is refused.
+        assert!(resample(&plan, &Grid::new(25.0, 180.0, 10.0, 1.0, 7.0)).is_none());
+    }
 
     #[test]
     fn papers_grid() {

@@ -9,15 +9,18 @@
 //!   caller.
 //!
 //! - [`check`]: the hard check of trajectories against Eq. 54–57, between samples too.
-//! - [`swarm`]: a synchronous reference of Algorithm 3 for a whole swarm (importance-ordered
-//!   linearised avoidance with penalised slacks, checked hard afterwards).
+//! - [`swarm`]: Algorithm 3's per-agent iteration (importance-ordered linearised avoidance
+//!   with held passing sides, penalised slacks and a proximal term; its stopping test) and a
+//!   sequential reference for a whole swarm.
+//! - [`agent`]: Algorithm 3 for one agent as a sans-IO state machine exchanging
+//!   [`protocol::Nominal`] messages.
 //! - [`scp`]: sequential convex programming for one agent among obstacles (Algorithm 3,
 //!   line 1), from the shortest tangent-and-arc path, with margins that keep the straight
 //!   steps between samples clear.
 //!
-//! The multi-agent SCP iteration (Algorithm 3) and the moving horizon (Algorithm 4) build on
-//! these.
+//! The moving horizon (Algorithm 4) that runs these every round is `crate::mission_loop`.
 
+pub mod agent;
 pub mod check;
 pub mod convex;
 pub mod grid;

@@ -128,8 +128,10 @@ pub fn clearance(p: &[Vec2], obstacles: &[Circle]) -> f64 {
     super::check::check(&[t], obstacles, 0).min_obstacle_clearance
 }
 
-/// Algorithm 3, line 1 for one agent: SCP on Problem 6 with obstacles only (plus any fixed
-/// `extra` half-planes the caller adds).
+/// Algorithm 3, line 1 for one agent: SCP on Problem 6 with obstacles only, from the
+/// nominal `start` (one position per state; e.g. the previous round's plan, which the agent
+/// can follow from its current velocity) or, without one, from the shortest path flown at
+/// constant speed.
 #[allow(clippy::too_many_arguments)]
 pub fn plan_alone(
     grid: &Grid,
@@ -139,15 +141,17 @@ pub fn plan_alone(
     goal: Vec2,
     v_max: f64,
     u_max: f64,
-    extra: &[HalfPlane],
+    start: Option<&[Vec2]>,
     s: Settings,
 ) -> Result<Outcome, SolveError> {
-    let mut nominal =
-        initial_nominal(grid, map, p0, goal).map_err(|e| SolveError::Infeasible(e.to_string()))?;
+    let mut nominal = match start {
+        Some(p) if p.len() == grid.steps() + 1 => p.to_vec(),
+        _ => initial_nominal(grid, map, p0, goal)
+            .map_err(|e| SolveError::Infeasible(e.to_string()))?,
+    };
     let mut last: Option<Plan> = None;
     for it in 0..s.max_iters.max(1) {
-        let mut planes = obstacle_planes(grid, &nominal, map.circles(), v_max);
-        planes.extend_from_slice(extra);
+        let planes = obstacle_planes(grid, &nominal, map.circles(), v_max);
         let plan = convex::solve(&Problem {
             grid,
             p0,
@@ -158,6 +162,7 @@ pub fn plan_alone(
             half_planes: &planes,
             rho: s.rho,
             slack_weight: None,
+            soft_from: 0,
             proximal: None,
         })?;
         let change = plan
@@ -211,7 +216,7 @@ mod tests {
             [700.0, 0.0],
             10.0,
             3.0,
-            &[],
+            None,
             S,
         )
         .unwrap();

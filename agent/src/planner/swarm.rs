@@ -29,7 +29,8 @@
 //! but nominals kept moving 15–35 m per round; a proximal term ½μ‖p − p̄‖² about the own
 //! nominal (μ = [`PROXIMAL`], a soft trust region) made it settle in 3 rounds.
 //!
-//! Avoidance constraints carry penalised slacks ([`SLACK_WEIGHT`]), so no problem becomes
+//! Inter-agent avoidance constraints carry penalised slacks ([`SLACK_WEIGHT`]; obstacles stay
+//! hard), so no problem becomes
 //! infeasible from a bad nominal (the remedy of online_dmpc, NOTES.md); results are checked
 //! hard. Between samples two agents' relative position moves on a straight segment of
 //! length at most 2·V_max·Δt, so samples keep r_col plus [`super::scp::segment_margin`].
@@ -52,9 +53,10 @@ pub struct AgentInput {
     pub p0: Vec2,
     pub v0: Vec2,
     pub goal: Vec2,
-    /// Iteration 0's nominal (one position per state of the grid), e.g. the previous
-    /// round's plan; `None`: plan alone among the obstacles.
-    pub start: Option<Vec<Vec2>>,
+    /// The previous round's plan on this round's grid ([`super::grid::resample`]), if any:
+    /// iteration 0's nominal when it ends on `goal`, and the fallback when no safe plan is
+    /// found.
+    pub previous: Option<Plan>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -68,8 +70,10 @@ pub struct Settings {
     pub slack_weight: f64,
     /// μ of the proximal term about the agent's own nominal (see [`convex::Problem`]).
     pub proximal: f64,
-    /// Bound on the iterations k ≥ 1 of one agent in one round.
+    /// Bound on an agent's iterations after all its more important neighbours stopped.
     pub max_iters: u32,
+    /// Bound on an agent's iterations in one round.
+    pub max_total: u32,
 }
 
 impl Settings {
@@ -84,6 +88,7 @@ impl Settings {
             slack_weight: SLACK_WEIGHT,
             proximal: PROXIMAL,
             max_iters: 30,
+            max_total: 120,
         }
     }
 }
@@ -98,21 +103,103 @@ pub fn is_higher(
     (l.0, l.1) < (i.0, i.1) && dist(i.2, l.2) <= r_comm
 }
 
-/// Iteration 0 of one agent: its start nominal, or its plan among obstacles alone. Returns
-/// the nominal, the plan if one was solved, and the solves made.
-pub fn iteration_zero(
-    grid: &Grid,
-    map: &ObstacleMap,
-    a: &AgentInput,
-    s: &Settings,
-) -> Result<(Vec<Vec2>, Option<Plan>, u32), SolveError> {
-    if let Some(start) = &a.start {
-        if start.len() == grid.steps() + 1 {
-            return Ok((start.clone(), None, 0));
+/// Iteration 0 of one agent (see the module docs).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Zero {
+    pub nominal: Vec<Vec2>,
+    pub plan: Option<Plan>,
+    pub solves: u32,
+    /// Planning alone failed: the agent keeps `nominal` (its previous plan, or the straight
+    /// nominal when it has none) and stops at once.
+    pub error: Option<SolveError>,
+}
+
+/// Iteration 0: the previous plan when it ends on the goal, else the plan among obstacles
+/// alone (Alg. 3, line 1).
+pub fn iteration_zero(grid: &Grid, map: &ObstacleMap, a: &AgentInput, s: &Settings) -> Zero {
+    if let Some(prev) = &a.previous {
+        let ends_on_goal = prev.p.last().is_some_and(|q| dist(*q, a.goal) < 1e-6);
+        if ends_on_goal && prev.p.len() == grid.steps() + 1 {
+            return Zero {
+                nominal: prev.p.clone(),
+                plan: Some(prev.clone()),
+                solves: 0,
+                error: None,
+            };
         }
     }
-    let out = scp::plan_alone(grid, map, a.p0, a.v0, a.goal, s.v_max, s.u_max, &[], s.scp)?;
-    Ok((out.plan.p.clone(), Some(out.plan), out.solves))
+    // From the previous plan first (it starts with the agent's velocity and clears the
+    // obstacles), then from the straight nominal (Remark 3's spirit: another initial
+    // profile when the first convexification has no solution).
+    let from_prev = a
+        .previous
+        .as_ref()
+        .map(|prev| prev.p.as_slice())
+        .filter(|p| p.len() == grid.steps() + 1);
+    let alone = |start| {
+        scp::plan_alone(
+            grid, map, a.p0, a.v0, a.goal, s.v_max, s.u_max, start, s.scp,
+        )
+    };
+    let res = match from_prev {
+        Some(p) => alone(Some(p)).or_else(|_| alone(None)),
+        None => alone(None),
+    };
+    match res {
+        Ok(out) => Zero {
+            nominal: out.plan.p.clone(),
+            plan: Some(out.plan),
+            solves: out.solves,
+            error: None,
+        },
+        Err(e) => {
+            let (nominal, plan) = match &a.previous {
+                Some(prev) if prev.p.len() == grid.steps() + 1 => {
+                    (prev.p.clone(), Some(prev.clone()))
+                }
+                _ => (
+                    scp::initial_nominal(grid, map, a.p0, a.goal)
+                        .unwrap_or_else(|_| vec![a.p0; grid.steps() + 1]),
+                    None,
+                ),
+            };
+            Zero {
+                nominal,
+                plan,
+                solves: 1,
+                error: Some(e),
+            }
+        }
+    }
+}
+
+/// What an agent ends a round with when the iteration bound stopped it with a plan that
+/// does not keep r_col from its more important neighbours: its previous plan when that one
+/// does (the safe fallback), else the unsafe plan. Returns true when it fell back.
+pub fn fall_back(
+    grid: &Grid,
+    s: &Settings,
+    a: &AgentInput,
+    out: &mut AgentOutcome,
+    higher: &[&[Vec2]],
+) -> bool {
+    let safe = |p: &[Vec2]| {
+        higher
+            .iter()
+            .all(|o| min_separation(&[p, o], grid.inner) >= s.r_col)
+    };
+    if safe(&out.nominal) {
+        return false;
+    }
+    match &a.previous {
+        Some(prev) if prev.p.len() == grid.steps() + 1 && safe(&prev.p) => {
+            out.nominal = prev.p.clone();
+            out.plan = Some(prev.clone());
+            out.fell_back = true;
+            true
+        }
+        _ => false,
+    }
 }
 
 /// Largest distance between two nominals over the states inside the horizon.
@@ -144,6 +231,7 @@ pub fn iterate(
     s: &Settings,
 ) -> Result<Plan, SolveError> {
     let mut planes = obstacle_planes(grid, own, map.circles(), s.v_max);
+    let soft_from = planes.len();
     for other in higher {
         planes.extend(pair_planes(own, other, grid.inner, |k| radius(grid, s, k)));
     }
@@ -157,6 +245,7 @@ pub fn iterate(
         half_planes: &planes,
         rho: s.scp.rho,
         slack_weight: Some(s.slack_weight),
+        soft_from,
         proximal: Some((own, s.proximal)),
     })
 }
@@ -167,6 +256,112 @@ pub fn settles(grid: &Grid, s: &Settings, change: f64, own: &[Vec2], higher: &[&
         && higher
             .iter()
             .all(|o| min_separation(&[own, o], grid.inner) >= s.r_col)
+}
+
+/// Restarts from a slower nominal (Remark 3) allowed per agent and round.
+pub const MAX_RESTARTS: u32 = 2;
+/// Time scale of the slower nominal inside the horizon.
+pub const SLOWER: f64 = 0.5;
+
+/// Bookkeeping of one agent's iterations in a round.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Track {
+    /// The iteration at which every more important neighbour had stopped (or the last
+    /// restart).
+    pub higher_done_at: Option<u32>,
+    pub restarts: u32,
+}
+
+/// `nominal` flown slower: the state at time t takes the position the nominal had at
+/// τ(t) = t0 + SLOWER·(t − t0) up to the horizon's end (or the middle of the plan when the
+/// horizon reaches t_f), then catches up linearly so that it still ends on the goal at t_f.
+/// Remark 3's "slower initial velocity profile": it lets more important agents pass first.
+pub fn slower(grid: &Grid, nominal: &[Vec2]) -> Vec<Vec2> {
+    let times = grid.times();
+    let (t0, t_end) = (times[0], *times.last().expect("states"));
+    let knee = if grid.inner < grid.steps() {
+        times[grid.inner]
+    } else {
+        t0 + 0.5 * (t_end - t0)
+    };
+    let tk = t0 + SLOWER * (knee - t0);
+    let warp = |t: f64| {
+        if t <= knee {
+            t0 + SLOWER * (t - t0)
+        } else {
+            tk + (t - knee) * (t_end - tk) / (t_end - knee)
+        }
+    };
+    let at = |tau: f64| {
+        let m = times
+            .partition_point(|&x| x <= tau)
+            .clamp(1, times.len() - 1);
+        let (ta, tb) = (times[m - 1], times[m]);
+        let f = if tb > ta {
+            ((tau - ta) / (tb - ta)).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let (a, b) = (nominal[m - 1], nominal[m]);
+        [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]
+    };
+    times.iter().map(|&t| at(warp(t))).collect()
+}
+
+/// Iteration k ≥ 1 of one agent and what follows it, shared by both drivers: solve, then
+/// stop (settled, or at a bound, with [`fall_back`]), restart from a [`slower`] nominal when
+/// stuck (every more important neighbour stopped, the nominal no longer moves, yet it does
+/// not keep r_col from them), or go on. Returns true when the agent stopped.
+#[allow(clippy::too_many_arguments)]
+pub fn step(
+    grid: &Grid,
+    map: &ObstacleMap,
+    a: &AgentInput,
+    s: &Settings,
+    k: u32,
+    higher: &[&[Vec2]],
+    all_last: bool,
+    out: &mut AgentOutcome,
+    track: &mut Track,
+) -> bool {
+    let res = iterate(grid, map, a, &out.nominal, higher, s);
+    out.iters = k;
+    out.solves += 1;
+    let delta = match res {
+        Ok(plan) => {
+            let d = change(grid, &plan.p, &out.nominal);
+            out.nominal = plan.p.clone();
+            out.plan = Some(plan);
+            out.error = None;
+            d
+        }
+        Err(e) => {
+            out.error = Some(e);
+            0.0
+        }
+    };
+    if all_last && track.higher_done_at.is_none() {
+        track.higher_done_at = Some(k);
+    }
+    let settled = all_last && out.plan.is_some() && settles(grid, s, delta, &out.nominal, higher);
+    if settled {
+        out.settled = true;
+        return true;
+    }
+    let stuck = all_last && delta < s.scp.eps;
+    if stuck && track.restarts < MAX_RESTARTS {
+        track.restarts += 1;
+        track.higher_done_at = Some(k);
+        out.nominal = slower(grid, &out.nominal);
+        return false;
+    }
+    let bound = k >= s.max_total || track.higher_done_at.is_some_and(|h| k - h >= s.max_iters);
+    if bound {
+        out.settled = false;
+        fall_back(grid, s, a, out, higher);
+        return true;
+    }
+    false
 }
 
 /// One agent's result of a round.
@@ -183,6 +378,8 @@ pub struct AgentOutcome {
     pub settled: bool,
     /// The last solve error, if any (the agent kept its previous nominal, Alg. 3 lines 7–12).
     pub error: Option<SolveError>,
+    /// Stopped by the bound without a safe plan and took its previous plan ([`fall_back`]).
+    pub fell_back: bool,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -255,26 +452,24 @@ pub fn pair_planes(
 pub const PRUNE: f64 = 60.0;
 
 /// The sequential reference: every agent's iterations in importance order (see the module
-/// docs). `Err((agent index, error))` when an agent's iteration 0 has no plan.
-pub fn plan_swarm(
-    grid: &Grid,
-    map: &ObstacleMap,
-    agents: &[AgentInput],
-    s: Settings,
-) -> Result<Outcome, (usize, SolveError)> {
+/// docs).
+pub fn plan_swarm(grid: &Grid, map: &ObstacleMap, agents: &[AgentInput], s: Settings) -> Outcome {
     let n = agents.len();
     let mut order: Vec<usize> = (0..n).collect();
     order.sort_by_key(|&i| agents[i].importance);
     let mut out: Vec<AgentOutcome> = Vec::with_capacity(n);
+    let mut done = vec![false; n];
     for (i, a) in agents.iter().enumerate() {
-        let (nominal, plan, solves) = iteration_zero(grid, map, a, &s).map_err(|e| (i, e))?;
+        let z = iteration_zero(grid, map, a, &s);
+        done[i] = z.error.is_some();
         out.push(AgentOutcome {
-            plan,
-            nominal,
+            plan: z.plan,
+            nominal: z.nominal,
             iters: 0,
-            solves,
+            solves: z.solves,
             settled: false,
-            error: None,
+            error: z.error,
+            fell_back: false,
         });
     }
     let higher: Vec<Vec<usize>> = (0..n)
@@ -290,7 +485,7 @@ pub fn plan_swarm(
                 .collect()
         })
         .collect();
-    let mut done = vec![false; n];
+    let mut tracks = vec![Track::default(); n];
     let mut k = 0;
     while done.iter().any(|d| !d) {
         k += 1;
@@ -302,46 +497,30 @@ pub fn plan_swarm(
                 .iter()
                 .map(|&l| out[l].nominal.as_slice())
                 .collect();
-            let res = iterate(grid, map, &agents[i], &out[i].nominal, &others, &s);
-            let o = &mut out[i];
-            o.iters = k;
-            let delta = match res {
-                Ok(plan) => {
-                    o.solves += 1;
-                    let d = change(grid, &plan.p, &o.nominal);
-                    o.nominal = plan.p.clone();
-                    o.plan = Some(plan);
-                    o.error = None;
-                    d
-                }
-                Err(e) => {
-                    o.solves += 1;
-                    o.error = Some(e);
-                    0.0
-                }
-            };
-            let all_higher_done = higher[i].iter().all(|&l| done[l]);
-            let others: Vec<&[Vec2]> = higher[i]
-                .iter()
-                .map(|&l| out[l].nominal.as_slice())
-                .collect();
-            let settled = all_higher_done
-                && out[i].plan.is_some()
-                && settles(grid, &s, delta, &out[i].nominal, &others);
-            if settled || k >= s.max_iters {
-                done[i] = true;
-                out[i].settled = settled;
-            }
+            let all_last = higher[i].iter().all(|&l| done[l]);
+            let others: Vec<Vec<Vec2>> = others.iter().map(|o| o.to_vec()).collect();
+            let views: Vec<&[Vec2]> = others.iter().map(Vec::as_slice).collect();
+            done[i] = step(
+                grid,
+                map,
+                &agents[i],
+                &s,
+                k,
+                &views,
+                all_last,
+                &mut out[i],
+                &mut tracks[i],
+            );
         }
     }
     let paths: Vec<&[Vec2]> = out.iter().map(|o| o.nominal.as_slice()).collect();
     let min_sep = min_separation(&paths, grid.inner);
-    Ok(Outcome {
+    Outcome {
         converged: out.iter().all(|o| o.settled),
         rounds: k,
         agents: out,
         min_separation: min_sep,
-    })
+    }
 }
 
 #[cfg(test)]
@@ -358,17 +537,17 @@ mod tests {
                 p0: [0.0, 0.0],
                 v0: [0.0, 0.0],
                 goal: [400.0, 0.0],
-                start: None,
+                previous: None,
             },
             AgentInput {
                 importance: 1,
                 p0: [400.0, 2.0],
                 v0: [0.0, 0.0],
                 goal: [0.0, 2.0],
-                start: None,
+                previous: None,
             },
         ];
-        let out = plan_swarm(&g, &map, &agents, super::tests_settings()).unwrap();
+        let out = plan_swarm(&g, &map, &agents, super::tests_settings());
         assert!(
             out.converged,
             "{} rounds, separation {}",
@@ -398,7 +577,7 @@ mod crossing {
                     p0: [200.0 * c, 200.0 * s],
                     v0: [0.0, 0.0],
                     goal: [-200.0 * c, -200.0 * s],
-                    start: None,
+                    previous: None,
                 }
             })
             .collect()
@@ -411,7 +590,7 @@ mod crossing {
         let g = Grid::new(0.0, 60.0, 60.0, 1.0, 10.0);
         let map = ObstacleMap::new(&[]);
         for n in [3, 4, 6, 8] {
-            let out = plan_swarm(&g, &map, &ring(n), super::tests_settings()).unwrap();
+            let out = plan_swarm(&g, &map, &ring(n), super::tests_settings());
             assert!(
                 out.converged,
                 "{n} agents: {} rounds, separation {}",
@@ -453,5 +632,6 @@ fn tests_settings() -> Settings {
         slack_weight: SLACK_WEIGHT,
         proximal: PROXIMAL,
         max_iters: 30,
+        max_total: 120,
     }
 }

@@ -1,0 +1,1171 @@
+//! Algorithm 4: the integrated loop over a moving horizon, for a whole mission in the
+//! in-process driver.
+//!
+//! **Rounds and pipelining (Sec. 8.2).** Round r decides for the window that starts at
+//! t_r = r·Δ_replan: coalition formation and position allocation ([`crate::allocate`]) on the
+//! agents' states predicted at t_r, then Algorithm 3 ([`crate::planner::agent`], one state
+//! machine per agent, driven by [`crate::sim`]) from those states to t_f. As in the paper
+//! the first round is done before t = 0, and round r + 1 is computed while window r is
+//! flown, from the states the current plans predict at t_{r+1}. Agents follow their plans
+//! exactly (the exact discretisation of Eq. 51), so predicted and flown states agree; in
+//! lockstep the computing time does not advance the mission clock.
+//!
+//! **Failures.** At a scheduled failure time the chosen agents stop and leave the network:
+//! they are removed from the airspace and from every later check (they are no obstacle).
+//! The survivors notice at once (Sec. 8.2: "shortly"); the round in flight for the next
+//! window was computed with the failed agents, so it is restarted (epoch + 1) with the
+//! survivors, from the same predicted states. Until that window starts the survivors fly the
+//! plans they have; those kept r_col from everyone, the failed included.
+//!
+//! **Resources.** An agent's k^A falls with the distance it flew (the straight segments
+//! between its 1 s samples, f_c of Sec. 8.1); each round's abstraction uses the predicted
+//! k^A at the window's start.
+//!
+//! **Keep or adopt.** Every round runs coalition formation, but the max-min game has many
+//! near-ties, so on slowly changing states it returns a different, barely better partition
+//! each time and agents would be shuffled between tasks and positions all mission long
+//! (measured on jamming-50: 26–37 of 50 goals changed every round). The agents therefore
+//! adopt the new partition only when the set of live agents changed, the partition in
+//! force no longer satisfies every task (min RSI < 1), or the new one raises the minimum
+//! RSI by more than ε_CF (relative); otherwise they keep their coalitions and positions.
+//! A task whose members did not change keeps its positions, except once its members are
+//! near (Assumption 6 fails): then the exact assignment from where they are replaces the
+//! kept one when it is better by Eq. 1's true weights (it shortens the remaining paths and
+//! untangles approaches into the ring). Every agent evaluates the same
+//! rule on the same instance, so the choice stays decentralised (the paper allows the
+//! allocation modules a longer cycle than path planning, Sec. 7).
+//!
+//! **Void agents** (the void coalition S_0) hold their position: their goal is where they are
+//! at the window's start, at rest. They still plan, and are avoided, like everyone.
+//!
+//! **Fallbacks** (all recorded as events): an agent whose problem has no solution keeps its
+//! previous plan (Alg. 3, lines 7–12); one stopped by the iteration bound with a plan closer
+//! than r_col to a more important neighbour takes its previous plan when that one keeps
+//! r_col ([`crate::planner::swarm::fall_back`]); an agent with no plan at all in the first
+//! round (its goal cannot be reached by t_f) ends the mission with an error naming it.
+
+use std::time::Instant;
+
+use protocol::{AgentId, RoundTag};
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::allocate::{self, AllocError};
+use crate::geometry::{dist, norm, ObstacleMap, Vec2};
+use crate::mission::costs::AgentState;
+use crate::mission::Scenario;
+use crate::partition::{slot_task, Partition, VOID};
+use crate::planner::agent::{Member, PlannerAgent};
+use crate::planner::check::{self, Sampled};
+use crate::planner::convex::Plan;
+use crate::planner::grid::{self, Grid};
+use crate::planner::swarm::{self, AgentInput};
+use crate::position;
+use crate::sim::{self, Network, Topology};
+
+/// Schema tag of [`Results`].
+pub const RESULTS_SCHEMA: &str = "swarm-decide/results/v1";
+/// Schema tag of [`Timings`].
+pub const TIMINGS_SCHEMA: &str = "swarm-decide/timings/v1";
+
+/// How to run a mission.
+#[derive(Debug, Clone)]
+pub struct Options {
+    pub alloc: allocate::Options,
+    pub plan: swarm::Settings,
+    /// Message delivery of the planning rounds.
+    pub plan_net: Network,
+    /// Tolerance of the acceptance checks (m, m/s, m/s²).
+    pub tolerance: f64,
+}
+
+impl Options {
+    pub fn for_scenario(s: &Scenario) -> Options {
+        Options {
+            alloc: allocate::Options::for_scenario(s),
+            plan: swarm::Settings::for_scenario(s),
+            plan_net: Network::ideal(s.mission_id(), s.seed ^ 0x9e37_79b9),
+            tolerance: 1e-3,
+        }
+    }
+}
+
+/// Why a mission stopped before t_f.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MissionError {
+    #[error("round {round} (t = {t} s): {source}")]
+    Alloc {
+        round: u32,
+        t: f64,
+        source: AllocError,
+    },
+    #[error("agent {agent} cannot be flown (round {round}, t = {t} s): {reason}")]
+    Unflyable {
+        agent: AgentId,
+        round: u32,
+        t: f64,
+        reason: String,
+    },
+    #[error("horizon.replan_every = {0} s is not a whole number of dt_inner steps")]
+    Grid(f64),
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TaskInfo {
+    pub name: String,
+    pub center: Vec2,
+    /// R_j (Eq. 45).
+    pub requirement: f64,
+    pub d_min: f64,
+    pub positions: Vec<Vec2>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ObstacleInfo {
+    pub center: Vec2,
+    pub radius: f64,
+}
+
+/// One agent's state at one sample time.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Sample {
+    pub t: f64,
+    pub p: Vec2,
+    pub v: Vec2,
+    /// Control applied over the next step (zero at the end).
+    pub u: Vec2,
+    /// Current k^A.
+    pub k_a: f64,
+    /// Current work resource w_i0 (Eq. 43) for the current k^A.
+    pub resource: f64,
+    pub task: Option<usize>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AgentTrack {
+    pub id: AgentId,
+    pub importance: u32,
+    pub k_a0: f64,
+    /// Failure time, if the agent failed.
+    pub failed_at: Option<f64>,
+    /// Samples every dt_inner from t = 0 until t_f or the failure.
+    pub samples: Vec<Sample>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Assigned {
+    pub agent: AgentId,
+    pub task: Option<usize>,
+    pub position_index: Option<usize>,
+    /// Where the agent plans to be at rest at t_f.
+    pub goal: Vec2,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PlanningRecord {
+    /// Largest SCP iteration of any agent.
+    pub iterations: u32,
+    /// Agents stopped by the test (the others by the bound).
+    pub settled: usize,
+    pub solves: u32,
+    pub fell_back: Vec<AgentId>,
+    /// Agents whose last solve failed, with the reason.
+    pub errors: Vec<(AgentId, String)>,
+    /// Smallest distance between two accepted plans inside the horizon (samples and steps).
+    pub min_separation: f64,
+    pub messages: u64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RoundRecord {
+    pub index: u32,
+    pub epoch: u32,
+    /// Mission time at which the round was computed (window start minus Δ_replan, or the
+    /// failure that restarted it; 0 for the first round).
+    pub computed_at: f64,
+    pub window_start: f64,
+    pub members: Vec<AgentId>,
+    pub assignment: Vec<Assigned>,
+    /// Abstracted RSI of every task (Eq. 17 costs) for the partition.
+    pub rsi: Vec<f64>,
+    pub min_rsi: f64,
+    /// J_LHR (Eq. 32) and the dummy problem's J*_LHR (Prop. 6) for the round's states.
+    pub lhr: f64,
+    pub dummy_lhr: f64,
+    pub alg1_iterations: u32,
+    pub guard: bool,
+    /// Whether this round's partition replaced the one in force (else the agents kept their
+    /// coalitions and positions; see the module docs).
+    pub adopted: bool,
+    /// Minimum RSI of the partition in force, on this round's instance (none in round 0).
+    pub kept_min_rsi: Option<f64>,
+    pub coalition_messages: u64,
+    pub planning: PlanningRecord,
+}
+
+/// Values of the swarm at one sample time.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SeriesPoint {
+    pub t: f64,
+    /// Each task's achieved J/S over its burn-through value: Σ k^A·G/d² of its live members
+    /// at their current positions over R_j (Eq. 40, 42, 45).
+    pub rsi: Vec<f64>,
+    /// Smallest distance between two live agents at this sample (m).
+    pub min_separation: f64,
+    /// Smallest distance of a live agent to an obstacle's edge at this sample (m).
+    pub min_obstacle_clearance: f64,
+    /// Each agent's distance to its nearest live neighbour (aligned with `agents`; `None`
+    /// once failed).
+    pub nearest: Vec<Option<f64>>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Event {
+    pub t: f64,
+    pub agent: Option<AgentId>,
+    pub kind: String,
+    pub detail: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Parked {
+    pub agent: AgentId,
+    pub task: Option<usize>,
+    pub position_index: Option<usize>,
+    pub goal: Vec2,
+    /// Distance from the goal at t_f (m) and speed at t_f (m/s).
+    pub distance: f64,
+    pub speed: f64,
+}
+
+/// The hard check of the flown trajectories (Eq. 54–57), at the samples and on the straight
+/// segments between them, over live agents only.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FlightCheck {
+    pub min_separation: f64,
+    pub min_obstacle_clearance: f64,
+    pub max_speed: f64,
+    pub max_acceleration: f64,
+    pub tolerance: f64,
+    pub holds: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Outcome {
+    pub t_f: f64,
+    /// Achieved RSI of every task at t_f (see [`SeriesPoint::rsi`]).
+    pub rsi: Vec<f64>,
+    /// J_A: the smallest of them (the objective of Problem 1).
+    pub j_a: f64,
+    /// J*_LHR of the dummy problem (Prop. 6) for the survivors' start states, and the
+    /// bound J_A / J*_LHR it gives.
+    pub dummy_lhr_survivors: f64,
+    pub bound: f64,
+    /// J*_LHR for every agent's start state (failures ignored).
+    pub dummy_lhr_all: f64,
+    pub every_task_satisfied: bool,
+    /// Survivors on distinct work positions of their task (or held, if void), at rest.
+    pub all_parked: bool,
+    pub parked: Vec<Parked>,
+    pub check: FlightCheck,
+}
+
+/// `DIR/results.json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Results {
+    pub schema: &'static str,
+    pub scenario: String,
+    pub mission_id: String,
+    pub seed: u64,
+    pub t_f: f64,
+    pub dt_sample: f64,
+    pub replan_every: f64,
+    pub r_col: f64,
+    pub v_max: f64,
+    pub u_max: f64,
+    pub tasks: Vec<TaskInfo>,
+    pub obstacles: Vec<ObstacleInfo>,
+    pub agents: Vec<AgentTrack>,
+    pub rounds: Vec<RoundRecord>,
+    pub series: Vec<SeriesPoint>,
+    pub events: Vec<Event>,
+    pub outcome: Outcome,
+}
+
+/// CPU time of one agent in one round, ms.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AgentTimes {
+    pub agent: AgentId,
+    pub costs_ms: f64,
+    pub coalition_ms: f64,
+    pub position_ms: f64,
+    pub planning_ms: f64,
+    pub solves: u32,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RoundTimes {
+    pub index: u32,
+    pub epoch: u32,
+    pub computed_at: f64,
+    pub agents: Vec<AgentTimes>,
+    /// Sums over the agents (the swarm's CPU time per stage), ms.
+    pub swarm_costs_ms: f64,
+    pub swarm_coalition_ms: f64,
+    pub swarm_position_ms: f64,
+    pub swarm_planning_ms: f64,
+    /// Wall time of the whole round in this process (all agents, one after another), ms.
+    pub wall_ms: f64,
+}
+
+/// `DIR/timings.json`: measured, so it differs between runs (results.json does not).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Timings {
+    pub schema: &'static str,
+    pub scenario: String,
+    pub rounds: Vec<RoundTimes>,
+    pub mission_wall_ms: f64,
+}
+
+/// What the mission loop reports after each round (for a progress display).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Progress {
+    pub round: u32,
+    pub rounds: u32,
+    pub t: f64,
+    pub live: usize,
+    pub min_rsi: f64,
+}
+
+struct Flyer {
+    idx: usize,
+    id: AgentId,
+    importance: u32,
+    alive: bool,
+    p: Vec2,
+    v: Vec2,
+    k_a: f64,
+    plan: Option<Plan>,
+    assigned: Option<Assigned>,
+}
+
+const EPS_T: f64 = 1e-6;
+
+/// Runs the whole mission (see the module docs).
+pub fn run(
+    s: &Scenario,
+    opts: &Options,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<(Results, Timings), MissionError> {
+    let wall = Instant::now();
+    let h = s.horizon;
+    let dt = h.dt_inner;
+    let per_window = (h.replan_every / dt).round();
+    if (per_window * dt - h.replan_every).abs() > 1e-9 || per_window < 1.0 {
+        return Err(MissionError::Grid(h.replan_every));
+    }
+    let map = ObstacleMap::new(&s.circles());
+    let req = s.requirements();
+    let centers = crate::mission::costs::centers(s);
+    let n_rounds = (h.t_f / h.replan_every - EPS_T).ceil().max(1.0) as u32;
+
+    let mut fl: Vec<Flyer> = s
+        .agents
+        .iter()
+        .enumerate()
+        .map(|(idx, a)| Flyer {
+            idx,
+            id: a.id,
+            importance: a.importance(),
+            alive: true,
+            p: a.position,
+            v: a.velocity,
+            k_a: a.k_a,
+            plan: None,
+            assigned: None,
+        })
+        .collect();
+    let mut tracks: Vec<AgentTrack> = s
+        .agents
+        .iter()
+        .map(|a| AgentTrack {
+            id: a.id,
+            importance: a.importance(),
+            k_a0: a.k_a,
+            failed_at: None,
+            samples: Vec::new(),
+        })
+        .collect();
+    let mut rounds = Vec::new();
+    let mut round_times = Vec::new();
+    let mut series = Vec::new();
+    let mut events = Vec::new();
+    let mut failures: Vec<(f64, usize)> = s
+        .failures
+        .iter()
+        .enumerate()
+        .map(|(k, f)| (f.at, k))
+        .collect();
+    failures.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let mut next_failure = 0;
+    let mut previous: Option<Partition> = None;
+
+    // Round 0: before t = 0.
+    let decide = |fl: &mut [Flyer],
+                  index: u32,
+                  epoch: u32,
+                  computed_at: f64,
+                  t: f64,
+                  previous: &mut Option<Partition>,
+                  events: &mut Vec<Event>|
+     -> Result<(RoundRecord, RoundTimes), MissionError> {
+        decide_round(
+            s,
+            opts,
+            &map,
+            fl,
+            index,
+            epoch,
+            computed_at,
+            t,
+            previous,
+            events,
+        )
+    };
+    let (rec, times) = decide(&mut fl, 0, 0, 0.0, 0.0, &mut previous, &mut events)?;
+    progress(Progress {
+        round: 0,
+        rounds: n_rounds,
+        t: 0.0,
+        live: rec.members.len(),
+        min_rsi: rec.min_rsi,
+    });
+    rounds.push(rec);
+    round_times.push(times);
+
+    let mut t = 0.0;
+    let mut index = 0u32;
+    loop {
+        let t_next = (t + h.replan_every).min(h.t_f);
+        let last_window = t_next >= h.t_f - EPS_T;
+        // Fly the window sample by sample.
+        let mut failed_in_window: Option<f64> = None;
+        let mut k = 0usize;
+        loop {
+            let now = t + k as f64 * dt;
+            let at_end = now >= t_next - EPS_T;
+            // Record the sample at `now` (the window's end belongs to the next window,
+            // except at t_f).
+            if !at_end || last_window {
+                record_sample(
+                    s,
+                    &centers,
+                    &req,
+                    &map,
+                    &fl,
+                    &mut tracks,
+                    &mut series,
+                    now,
+                    k,
+                );
+            }
+            // Failures at or before `now` take effect after its sample.
+            while next_failure < failures.len() && failures[next_failure].0 <= now + EPS_T {
+                let spec = &s.failures[failures[next_failure].1];
+                let chosen = choose_failed(s, spec, &fl, failures[next_failure].1);
+                for &i in &chosen {
+                    fl[i].alive = false;
+                    tracks[i].failed_at = Some(spec.at);
+                    events.push(Event {
+                        t: spec.at,
+                        agent: Some(fl[i].id),
+                        kind: "failure".into(),
+                        detail: format!(
+                            "agent {} stopped and left the network (scheduled failure {})",
+                            fl[i].id, failures[next_failure].1
+                        ),
+                    });
+                }
+                if !chosen.is_empty() {
+                    failed_in_window = Some(spec.at);
+                }
+                next_failure += 1;
+            }
+            if at_end {
+                break;
+            }
+            // Advance every live agent one step along its plan.
+            for f in fl.iter_mut().filter(|f| f.alive) {
+                let plan = f.plan.as_ref().expect("live agents have plans");
+                let (p, v) = (plan.p[k + 1], plan.v[k + 1]);
+                let flown = dist(f.p, p);
+                f.k_a = s.model.k_a_after(f.k_a, flown);
+                f.p = p;
+                f.v = v;
+            }
+            k += 1;
+        }
+        if last_window {
+            break;
+        }
+        // The round for the next window: computed at t while this window was flown, or
+        // restarted after a failure in it.
+        index += 1;
+        for f in fl.iter_mut().filter(|f| f.alive) {
+            let g = Grid::from_horizon(&h, t_next);
+            f.plan = f.plan.as_ref().and_then(|p| grid::resample(p, &g));
+        }
+        let (epoch, computed_at) = match failed_in_window {
+            Some(at) => (1, at),
+            None => (0, t),
+        };
+        let (rec, times) = decide(
+            &mut fl,
+            index,
+            epoch,
+            computed_at,
+            t_next,
+            &mut previous,
+            &mut events,
+        )?;
+        progress(Progress {
+            round: index,
+            rounds: n_rounds,
+            t: t_next,
+            live: rec.members.len(),
+            min_rsi: rec.min_rsi,
+        });
+        rounds.push(rec);
+        round_times.push(times);
+        t = t_next;
+    }
+
+    let outcome = assess(s, opts, &map, &fl, &tracks, &series)?;
+    let results = Results {
+        schema: RESULTS_SCHEMA,
+        scenario: s.name.clone(),
+        mission_id: format!("{:016x}", s.mission_id()),
+        seed: s.seed,
+        t_f: h.t_f,
+        dt_sample: dt,
+        replan_every: h.replan_every,
+        r_col: s.dynamics.r_col,
+        v_max: s.dynamics.v_max,
+        u_max: s.dynamics.u_max,
+        tasks: s
+            .tasks
+            .iter()
+            .enumerate()
+            .map(|(j, t)| TaskInfo {
+                name: t.name.clone(),
+                center: t.center,
+                requirement: req[j],
+                d_min: s.model.d_min,
+                positions: s.positions(j),
+            })
+            .collect(),
+        obstacles: s
+            .circles()
+            .iter()
+            .map(|c| ObstacleInfo {
+                center: c.center,
+                radius: c.radius,
+            })
+            .collect(),
+        agents: tracks,
+        rounds,
+        series,
+        events,
+        outcome,
+    };
+    let timings = Timings {
+        schema: TIMINGS_SCHEMA,
+        scenario: s.name.clone(),
+        rounds: round_times,
+        mission_wall_ms: wall.elapsed().as_secs_f64() * 1e3,
+    };
+    Ok((results, timings))
+}
+
+/// The agents a scheduled failure stops: the listed ones, or `fraction` (rounded, at least
+/// one) of the live agents assigned to the named task, chosen with the scenario seed.
+fn choose_failed(
+    s: &Scenario,
+    spec: &crate::mission::scenario::FailureSpec,
+    fl: &[Flyer],
+    k: usize,
+) -> Vec<usize> {
+    let mut out: Vec<usize> = fl
+        .iter()
+        .enumerate()
+        .filter(|(_, f)| f.alive && spec.agents.contains(&f.id))
+        .map(|(i, _)| i)
+        .collect();
+    if let (Some(name), Some(frac)) = (&spec.task, spec.fraction) {
+        if let Some(j) = s.tasks.iter().position(|t| &t.name == name) {
+            let mut pool: Vec<usize> = fl
+                .iter()
+                .enumerate()
+                .filter(|(_, f)| f.alive && f.assigned.as_ref().and_then(|a| a.task) == Some(j))
+                .map(|(i, _)| i)
+                .collect();
+            let count = ((frac * pool.len() as f64).round() as usize)
+                .max(usize::from(frac > 0.0))
+                .min(pool.len());
+            let mut rng = ChaCha8Rng::seed_from_u64(s.seed ^ 0xfa11_0000 ^ k as u64);
+            pool.shuffle(&mut rng);
+            out.extend(pool.into_iter().take(count));
+        }
+    }
+    out.sort_unstable();
+    out.dedup();
+    out
+}
+
+#[allow(clippy::too_many_arguments)]
+fn record_sample(
+    s: &Scenario,
+    centers: &[Vec2],
+    req: &[f64],
+    map: &ObstacleMap,
+    fl: &[Flyer],
+    tracks: &mut [AgentTrack],
+    series: &mut Vec<SeriesPoint>,
+    t: f64,
+    k: usize,
+) {
+    let mut rsi = vec![0.0; req.len()];
+    let live: Vec<usize> = (0..fl.len()).filter(|&i| fl[i].alive).collect();
+    for &i in &live {
+        let f = &fl[i];
+        let task = f.assigned.as_ref().and_then(|a| a.task);
+        let u = f
+            .plan
+            .as_ref()
+            .and_then(|p| p.u.get(k).copied())
+            .unwrap_or([0.0, 0.0]);
+        if let Some(j) = task {
+            let d = dist(f.p, centers[j]);
+            rsi[j] += s.model.initial_resource(f.k_a) * s.model.efficiency(d) / req[j];
+        }
+        tracks[i].samples.push(Sample {
+            t,
+            p: f.p,
+            v: f.v,
+            u,
+            k_a: f.k_a,
+            resource: s.model.initial_resource(f.k_a),
+            task,
+        });
+    }
+    let mut nearest: Vec<Option<f64>> = vec![None; fl.len()];
+    let mut min_sep = f64::INFINITY;
+    for (a, &i) in live.iter().enumerate() {
+        for &l in &live[a + 1..] {
+            let d = dist(fl[i].p, fl[l].p);
+            min_sep = min_sep.min(d);
+            for x in [i, l] {
+                nearest[x] = Some(nearest[x].map_or(d, |n: f64| n.min(d)));
+            }
+        }
+    }
+    let min_obs = live
+        .iter()
+        .flat_map(|&i| {
+            map.circles()
+                .iter()
+                .map(move |c| dist(fl[i].p, c.center) - c.radius)
+        })
+        .fold(f64::INFINITY, f64::min);
+    series.push(SeriesPoint {
+        t,
+        rsi,
+        min_separation: min_sep,
+        min_obstacle_clearance: min_obs,
+        nearest,
+    });
+}
+
+/// One round: coalition formation and position allocation on the live agents' states, then
+/// Algorithm 3 for every live agent, from `t` to t_f.
+#[allow(clippy::too_many_arguments)]
+fn decide_round(
+    s: &Scenario,
+    opts: &Options,
+    map: &ObstacleMap,
+    fl: &mut [Flyer],
+    index: u32,
+    epoch: u32,
+    computed_at: f64,
+    t: f64,
+    previous: &mut Option<Partition>,
+    events: &mut Vec<Event>,
+) -> Result<(RoundRecord, RoundTimes), MissionError> {
+    let wall = Instant::now();
+    let tag = RoundTag {
+        round: index,
+        epoch,
+    };
+    let live: Vec<usize> = (0..fl.len()).filter(|&i| fl[i].alive).collect();
+    let states: Vec<AgentState> = live
+        .iter()
+        .map(|&i| AgentState {
+            position: fl[i].p,
+            k_a: fl[i].k_a,
+        })
+        .collect();
+    let members: Vec<usize> = live.iter().map(|&i| fl[i].idx).collect();
+    // The previous partition of the agents still live, as the game's start (sorted by id,
+    // the order `run_round` uses).
+    let mut by_id: Vec<usize> = live.clone();
+    by_id.sort_by_key(|&i| fl[i].id);
+    let initial: Option<Partition> = previous.as_ref().map(|_| {
+        by_id
+            .iter()
+            .map(|&i| {
+                fl[i]
+                    .assigned
+                    .as_ref()
+                    .and_then(|a| a.task)
+                    .map_or(VOID, crate::partition::task_slot)
+            })
+            .collect()
+    });
+    let members_changed = previous.as_ref().is_some_and(|p| p.len() != by_id.len());
+    let round = allocate::run_round(s, &members, &states, tag, initial.clone(), &opts.alloc)
+        .map_err(|source| MissionError::Alloc {
+            round: index,
+            t,
+            source,
+        })?;
+    // Keep or adopt (see the module docs): the partition in force, evaluated on this
+    // round's instance, against the one coalition formation just found.
+    let current: Option<Partition> = initial.clone();
+    let kept_rsi = current.as_ref().map(|p| round.instance.min_rsi(p));
+    let adopt = match (kept_rsi, previous.as_ref()) {
+        (Some(kept), Some(_)) if !members_changed => {
+            kept < 1.0 || round.min_rsi > kept * (1.0 + s.algorithm.eps_cf)
+        }
+        _ => true,
+    };
+    let partition = if adopt {
+        round.decision.partition.clone()
+    } else {
+        current.clone().expect("kept partition")
+    };
+    *previous = Some(partition.clone());
+    // Position allocation (Sec. 5) for the partition in force: a task whose members did
+    // not change keeps its positions, unless its members are near (Assumption 6 fails,
+    // the exact assignment applies) and the exact assignment from where they are now is
+    // better (see the module docs); a changed coalition is allocated afresh.
+    let position_t0 = Instant::now();
+    let nb = by_id.len();
+    let mut assignment: Vec<Option<Assigned>> = vec![None; nb];
+    for j in 0..s.tasks.len() {
+        let ks: Vec<usize> = (0..nb)
+            .filter(|&q| slot_task(partition[q]) == Some(j))
+            .collect();
+        if ks.is_empty() {
+            continue;
+        }
+        let before: Vec<usize> = (0..nb)
+            .filter(|&q| current.as_ref().is_some_and(|c| slot_task(c[q]) == Some(j)))
+            .collect();
+        let unchanged = !members_changed && ks == before;
+        let positions = s.positions(j);
+        if positions.len() < ks.len() {
+            return Err(MissionError::Alloc {
+                round: index,
+                t,
+                source: AllocError::TooFewPositions {
+                    task: j,
+                    agents: ks.len(),
+                    positions: positions.len(),
+                },
+            });
+        }
+        let members: Vec<position::Member> = ks
+            .iter()
+            .map(|&q| position::Member {
+                key: q,
+                position: fl[by_id[q]].p,
+                w_bar: round.instance.w(q, j),
+                w0: s.model.initial_resource(fl[by_id[q]].k_a),
+                reach: position::reach(s.dynamics.v_max, s.dynamics.u_max, s.horizon.t_f - t),
+            })
+            .collect();
+        let path_err = |q: usize, e| MissionError::Alloc {
+            round: index,
+            t,
+            source: AllocError::Path {
+                agent: fl[by_id[q]].id,
+                source: e,
+            },
+        };
+        let alloc = position::allocate_task(
+            opts.alloc.method,
+            &s.model,
+            map,
+            s.tasks[j].center,
+            &positions,
+            &members,
+        )
+        .map_err(|e| path_err(ks[0], e))?;
+        let fresh: Vec<usize> = alloc.positions.clone();
+        let chosen = if unchanged && alloc.method != position::Method::Exact {
+            None
+        } else if unchanged {
+            // True weights (Eq. 1) of the kept and of the fresh assignment.
+            let weight = |q: usize, m: usize| -> Result<f64, MissionError> {
+                let d = map
+                    .path_length(fl[by_id[q]].p, positions[m])
+                    .map_err(|e| path_err(q, e))?;
+                let eta = s.model.efficiency(dist(positions[m], s.tasks[j].center));
+                Ok(eta * (s.model.initial_resource(fl[by_id[q]].k_a) - s.model.cost(d)))
+            };
+            let mut kept_w = 0.0;
+            let mut fresh_w = 0.0;
+            for (r, &q) in ks.iter().enumerate() {
+                let old = fl[by_id[q]]
+                    .assigned
+                    .as_ref()
+                    .and_then(|a| a.position_index)
+                    .expect("kept position");
+                kept_w += weight(q, old)?;
+                fresh_w += weight(q, fresh[r])?;
+            }
+            (fresh_w > kept_w + 1e-9 * kept_w.abs()).then_some(fresh)
+        } else {
+            Some(fresh)
+        };
+        for (r, &q) in ks.iter().enumerate() {
+            let f = &fl[by_id[q]];
+            assignment[q] = Some(match &chosen {
+                Some(c) => Assigned {
+                    agent: f.id,
+                    task: Some(j),
+                    position_index: Some(c[r]),
+                    goal: positions[c[r]],
+                },
+                None => f.assigned.clone().expect("kept assignment"),
+            });
+        }
+    }
+    let position_ns = position_t0.elapsed().as_nanos() as u64;
+    let assignment: Vec<Assigned> = assignment
+        .into_iter()
+        .enumerate()
+        .map(|(q, a)| {
+            let f = &fl[by_id[q]];
+            a.unwrap_or_else(|| match &f.assigned {
+                // A void agent keeps holding where it held.
+                Some(o) if o.task.is_none() => o.clone(),
+                _ => Assigned {
+                    agent: f.id,
+                    task: None,
+                    position_index: None,
+                    goal: f.p,
+                },
+            })
+        })
+        .collect();
+    for (q, a) in assignment.iter().enumerate() {
+        fl[by_id[q]].assigned = Some(a.clone());
+    }
+
+    // Algorithm 3 for every live agent, one state machine each.
+    let grid = std::sync::Arc::new(Grid::from_horizon(&s.horizon, t));
+    let map_arc = std::sync::Arc::new(map.clone());
+    let plan_members: Vec<Member> = by_id
+        .iter()
+        .map(|&i| Member {
+            id: fl[i].id,
+            importance: fl[i].importance,
+            p0: fl[i].p,
+        })
+        .collect();
+    let mut nodes = Vec::with_capacity(by_id.len());
+    let mut setup_ns = Vec::with_capacity(by_id.len());
+    for (k, &i) in by_id.iter().enumerate() {
+        let f = &fl[i];
+        let t0 = Instant::now();
+        let input = AgentInput {
+            importance: f.importance,
+            p0: f.p,
+            v0: f.v,
+            goal: assignment[k].goal,
+            previous: f.plan.clone(),
+        };
+        nodes.push(PlannerAgent::new(
+            f.id,
+            tag,
+            opts.plan_net.mission,
+            grid.clone(),
+            map_arc.clone(),
+            input,
+            &plan_members,
+            opts.plan,
+            None,
+        ));
+        setup_ns.push(t0.elapsed().as_nanos() as u64);
+    }
+    let topo = match s.algorithm.r_comm {
+        Some(r) => Topology::by_radius(&plan_members.iter().map(|m| m.p0).collect::<Vec<_>>(), r),
+        None => Topology::Complete,
+    };
+    let mut net = opts.plan_net.clone();
+    net.seed ^= u64::from(index) << 32 | u64::from(epoch);
+    let report = sim::run(
+        &mut nodes,
+        &topo,
+        &net,
+        opts.alloc.limit_us,
+        opts.alloc.max_events,
+    );
+    let mut planning = PlanningRecord {
+        iterations: 0,
+        settled: 0,
+        solves: 0,
+        fell_back: Vec::new(),
+        errors: Vec::new(),
+        min_separation: f64::INFINITY,
+        messages: report.broadcasts,
+    };
+    let mut agent_times = Vec::with_capacity(by_id.len());
+    let mut new_plans: Vec<Plan> = Vec::with_capacity(by_id.len());
+    for (k, node) in nodes.iter().enumerate() {
+        let id = node.id();
+        let Some(out) = node.outcome() else {
+            return Err(MissionError::Unflyable {
+                agent: id,
+                round: index,
+                t,
+                reason: "path planning did not finish within the simulator's limits".into(),
+            });
+        };
+        planning.iterations = planning.iterations.max(out.iters);
+        planning.settled += usize::from(out.settled);
+        planning.solves += out.solves;
+        if out.fell_back {
+            planning.fell_back.push(id);
+            events.push(Event {
+                t,
+                agent: Some(id),
+                kind: "fallback".into(),
+                detail: format!(
+                    "no plan keeping r_col from its more important neighbours after {} iterations: kept its previous plan",
+                    out.iters
+                ),
+            });
+        } else if !out.settled {
+            events.push(Event {
+                t,
+                agent: Some(id),
+                kind: "unsettled".into(),
+                detail: format!(
+                    "stopped by the iteration bound ({}) and no safe previous plan: flies the last plan",
+                    out.iters
+                ),
+            });
+        }
+        if let Some(e) = &out.error {
+            planning.errors.push((id, e.to_string()));
+            events.push(Event {
+                t,
+                agent: Some(id),
+                kind: "solve_error".into(),
+                detail: format!("{e}; kept the previous nominal (Alg. 3, lines 7-12)"),
+            });
+        }
+        let Some(plan) = out.plan.clone() else {
+            return Err(MissionError::Unflyable {
+                agent: id,
+                round: index,
+                t,
+                reason: format!(
+                    "no trajectory from ({:.1}, {:.1}) to its goal ({:.1}, {:.1}) at rest by t_f = {} s: {}",
+                    fl[by_id[k]].p[0],
+                    fl[by_id[k]].p[1],
+                    assignment[k].goal[0],
+                    assignment[k].goal[1],
+                    s.horizon.t_f,
+                    out.error.as_ref().map_or("no solution".into(), |e| e.to_string())
+                ),
+            });
+        };
+        let r = &round;
+        agent_times.push(AgentTimes {
+            agent: id,
+            costs_ms: r.costs_ns[k] as f64 / 1e6,
+            coalition_ms: r.sim.compute_ns[k] as f64 / 1e6,
+            // One pure function per coalition that every member computes; charged to each
+            // member as the time of the whole swarm's allocation (an upper bound).
+            position_ms: position_ns as f64 / 1e6,
+            planning_ms: (report.compute_ns[k] + setup_ns[k]) as f64 / 1e6,
+            solves: out.solves,
+        });
+        new_plans.push(plan);
+    }
+    let paths: Vec<&[Vec2]> = new_plans.iter().map(|p| p.p.as_slice()).collect();
+    planning.min_separation = swarm::min_separation(&paths, grid.inner);
+    if planning.min_separation < s.dynamics.r_col - opts.tolerance {
+        events.push(Event {
+            t,
+            agent: None,
+            kind: "conflict".into(),
+            detail: format!(
+                "accepted plans come {:.3} m close inside the horizon (r_col = {} m)",
+                planning.min_separation, s.dynamics.r_col
+            ),
+        });
+    }
+    for (k, &i) in by_id.iter().enumerate() {
+        fl[i].plan = Some(new_plans[k].clone());
+    }
+    let sum = |f: &dyn Fn(&AgentTimes) -> f64| agent_times.iter().map(f).sum::<f64>();
+    let times = RoundTimes {
+        index,
+        epoch,
+        computed_at,
+        swarm_costs_ms: sum(&|a| a.costs_ms),
+        swarm_coalition_ms: sum(&|a| a.coalition_ms),
+        swarm_position_ms: sum(&|a| a.position_ms),
+        swarm_planning_ms: sum(&|a| a.planning_ms),
+        agents: agent_times,
+        wall_ms: wall.elapsed().as_secs_f64() * 1e3,
+    };
+    let rec = RoundRecord {
+        index,
+        epoch,
+        computed_at,
+        window_start: t,
+        members: round.members.clone(),
+        assignment,
+        rsi: round.instance.rsi(&partition),
+        min_rsi: round.instance.min_rsi(&partition),
+        lhr: round.lhr,
+        dummy_lhr: round.dummy_lhr,
+        alg1_iterations: round.decision.iterations,
+        guard: round.decision.guard,
+        adopted: adopt,
+        kept_min_rsi: kept_rsi,
+        coalition_messages: round.sim.broadcasts,
+        planning,
+    };
+    Ok((rec, times))
+}
+
+/// The acceptance checks on what was flown.
+fn assess(
+    s: &Scenario,
+    opts: &Options,
+    map: &ObstacleMap,
+    fl: &[Flyer],
+    tracks: &[AgentTrack],
+    series: &[SeriesPoint],
+) -> Result<Outcome, MissionError> {
+    let tol = opts.tolerance;
+    let last = series.last().expect("at least one sample");
+    let rsi = last.rsi.clone();
+    let j_a = rsi.iter().copied().fold(f64::INFINITY, f64::min);
+    let start = crate::mission::costs::start_states(s);
+    let survivors: Vec<AgentState> = fl
+        .iter()
+        .filter(|f| f.alive)
+        .map(|f| start[f.idx])
+        .collect();
+    let path_err = |agent: AgentId, e: crate::geometry::PathError| MissionError::Unflyable {
+        agent,
+        round: 0,
+        t: 0.0,
+        reason: e.to_string(),
+    };
+    let dummy_lhr_survivors =
+        crate::mission::costs::dummy_lhr(s, map, &survivors).map_err(|e| path_err(fl[0].id, e))?;
+    let dummy_lhr_all =
+        crate::mission::costs::dummy_lhr(s, map, &start).map_err(|e| path_err(fl[0].id, e))?;
+    let mut parked = Vec::new();
+    let mut taken = std::collections::BTreeSet::new();
+    let mut all_parked = true;
+    for f in fl.iter().filter(|f| f.alive) {
+        let a = f.assigned.clone().expect("assigned");
+        let d = dist(f.p, a.goal);
+        let sp = norm(f.v);
+        let distinct = match (a.task, a.position_index) {
+            (Some(j), Some(m)) => taken.insert((j, m)),
+            _ => true,
+        };
+        all_parked &= d <= tol && sp <= tol && distinct;
+        parked.push(Parked {
+            agent: f.id,
+            task: a.task,
+            position_index: a.position_index,
+            goal: a.goal,
+            distance: d,
+            speed: sp,
+        });
+    }
+    // The hard check over live agents, on the common sample lattice.
+    let mut pos: Vec<Vec<Vec2>> = Vec::new();
+    let mut vel: Vec<Vec<Vec2>> = Vec::new();
+    let mut acc: Vec<Vec<Vec2>> = Vec::new();
+    for tr in tracks {
+        pos.push(tr.samples.iter().map(|x| x.p).collect());
+        vel.push(tr.samples.iter().map(|x| x.v).collect());
+        acc.push(tr.samples.iter().map(|x| x.u).collect());
+    }
+    let mut min_sep = f64::INFINITY;
+    for a in 0..tracks.len() {
+        for b in a + 1..tracks.len() {
+            let upto = pos[a].len().min(pos[b].len());
+            if upto == 0 {
+                continue;
+            }
+            min_sep = min_sep.min(swarm::min_separation(
+                &[&pos[a][..upto], &pos[b][..upto]],
+                upto - 1,
+            ));
+        }
+    }
+    let singles: Vec<Sampled> = (0..tracks.len())
+        .map(|a| Sampled {
+            p: &pos[a],
+            v: &vel[a],
+            u: &acc[a],
+        })
+        .collect();
+    let mut rep = check::Report {
+        min_separation: min_sep,
+        min_obstacle_clearance: f64::INFINITY,
+        max_speed: 0.0,
+        max_acceleration: 0.0,
+    };
+    for one in &singles {
+        let r = check::check(std::slice::from_ref(one), map.circles(), 0);
+        rep.min_obstacle_clearance = rep.min_obstacle_clearance.min(r.min_obstacle_clearance);
+        rep.max_speed = rep.max_speed.max(r.max_speed);
+        rep.max_acceleration = rep.max_acceleration.max(r.max_acceleration);
+    }
+    let holds = rep.holds(s.dynamics.r_col, s.dynamics.v_max, s.dynamics.u_max, tol);
+    Ok(Outcome {
+        t_f: s.horizon.t_f,
+        every_task_satisfied: rsi.iter().all(|&r| r >= 1.0),
+        rsi,
+        j_a,
+        bound: j_a / dummy_lhr_survivors,
+        dummy_lhr_survivors,
+        dummy_lhr_all,
+        all_parked,
+        parked,
+        check: FlightCheck {
+            min_separation: rep.min_separation,
+            min_obstacle_clearance: rep.min_obstacle_clearance,
+            max_speed: rep.max_speed,
+            max_acceleration: rep.max_acceleration,
+            tolerance: tol,
+            holds,
+        },
+    })
+}
