@@ -760,10 +760,11 @@ fn decide_round(
     // not change keeps its positions, unless its members are near (Assumption 6 fails,
     // the exact assignment applies) and the exact assignment from where they are now is
     // better (see the module docs); a changed coalition is allocated afresh.
-    let position_t0 = Instant::now();
     let nb = by_id.len();
     let mut assignment: Vec<Option<Assigned>> = vec![None; nb];
+    let mut position_ns = vec![0u64; nb];
     for j in 0..s.tasks.len() {
+        let task_t0 = Instant::now();
         let ks: Vec<usize> = (0..nb)
             .filter(|&q| slot_task(partition[q]) == Some(j))
             .collect();
@@ -852,8 +853,12 @@ fn decide_round(
                 None => f.assigned.clone().expect("kept assignment"),
             });
         }
+        // Every member of the coalition computes this same pure function.
+        let ns = task_t0.elapsed().as_nanos() as u64;
+        for &q in &ks {
+            position_ns[q] = ns;
+        }
     }
-    let position_ns = position_t0.elapsed().as_nanos() as u64;
     let assignment: Vec<Assigned> = assignment
         .into_iter()
         .enumerate()
@@ -1000,9 +1005,7 @@ fn decide_round(
             agent: id,
             costs_ms: r.costs_ns[k] as f64 / 1e6,
             coalition_ms: r.sim.compute_ns[k] as f64 / 1e6,
-            // One pure function per coalition that every member computes; charged to each
-            // member as the time of the whole swarm's allocation (an upper bound).
-            position_ms: position_ns as f64 / 1e6,
+            position_ms: position_ns[k] as f64 / 1e6,
             planning_ms: (report.compute_ns[k] + setup_ns[k]) as f64 / 1e6,
             solves: out.solves,
         });

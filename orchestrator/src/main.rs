@@ -35,6 +35,12 @@ enum Cmd {
     /// state machines in one process, and writes DIR/results.json, DIR/timings.json, SVG
     /// figures and DIR/summary.md.
     Sim(sim_cmd::Args),
+    /// Redraws the figures and summary.md of a mission directory from its results.json
+    /// (and timings.json).
+    Report {
+        /// Directory written by `sim`.
+        dir: PathBuf,
+    },
     /// Checks a scenario file and prints what it holds, or every problem found.
     Check {
         /// Scenario file (TOML).
@@ -77,6 +83,7 @@ fn main() -> ExitCode {
     let r = match cli.cmd {
         Cmd::Allocate(a) => allocate_cmd::run(a),
         Cmd::Sim(a) => sim_cmd::run(a),
+        Cmd::Report { dir } => report::draw(&dir),
         Cmd::Check { scenario } => check(&scenario),
         Cmd::Generate {
             agents,

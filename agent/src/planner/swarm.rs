@@ -229,11 +229,14 @@ pub fn iterate(
     own: &[Vec2],
     higher: &[&[Vec2]],
     s: &Settings,
+    hold: bool,
 ) -> Result<Plan, SolveError> {
     let mut planes = obstacle_planes(grid, own, map.circles(), s.v_max);
     let soft_from = planes.len();
     for other in higher {
-        planes.extend(pair_planes(own, other, grid.inner, |k| radius(grid, s, k)));
+        planes.extend(pair_planes(own, other, grid.inner, hold, |k| {
+            radius(grid, s, k)
+        }));
     }
     convex::solve(&Problem {
         grid,
@@ -258,7 +261,7 @@ pub fn settles(grid: &Grid, s: &Settings, change: f64, own: &[Vec2], higher: &[&
             .all(|o| min_separation(&[own, o], grid.inner) >= s.r_col)
 }
 
-/// Restarts from a slower nominal (Remark 3) allowed per agent and round.
+/// Restarts of a stuck agent per round (see [`step`]).
 pub const MAX_RESTARTS: u32 = 2;
 /// Time scale of the slower nominal inside the horizon.
 pub const SLOWER: f64 = 0.5;
@@ -324,7 +327,7 @@ pub fn step(
     out: &mut AgentOutcome,
     track: &mut Track,
 ) -> bool {
-    let res = iterate(grid, map, a, &out.nominal, higher, s);
+    let res = iterate(grid, map, a, &out.nominal, higher, s, true);
     out.iters = k;
     out.solves += 1;
     let delta = match res {
@@ -357,6 +360,22 @@ pub fn step(
     }
     let bound = k >= s.max_total || track.higher_done_at.is_some_and(|h| k - h >= s.max_iters);
     if bound {
+        if tracing::enabled!(tracing::Level::DEBUG) {
+            let (worst, at) = higher
+                .iter()
+                .enumerate()
+                .map(|(q, o)| (min_separation(&[&out.nominal, o], grid.inner), q))
+                .fold((f64::INFINITY, 0), |b, x| if x.0 < b.0 { x } else { b });
+            tracing::debug!(
+                k,
+                delta,
+                worst,
+                neighbour = at,
+                restarts = track.restarts,
+                violation = out.plan.as_ref().map(|p| p.max_violation),
+                "planning stopped by the bound"
+            );
+        }
         out.settled = false;
         fall_back(grid, s, a, out, higher);
         return true;
@@ -411,11 +430,14 @@ pub fn min_separation(paths: &[&[Vec2]], upto: usize) -> f64 {
 /// nominals come closer than r(k) that direction is unreliable (it flips sign across a
 /// crossing, NOTES.md) and the normal of the previous state is held instead: the passing side
 /// the pair had where it was still apart. State 0 is the measured start, where agents are
-/// apart. Steps where the nominals are farther than `r(k) + PRUNE` apart are left out.
+/// apart. With `hold` false, Eq. 37's normal is used at every state (measured on
+/// jamming-50 as a restart variant: more conflicts than holding). Steps where the nominals are farther than `r(k) + PRUNE`
+/// apart are left out.
 pub fn pair_planes(
     own: &[Vec2],
     other: &[Vec2],
     upto: usize,
+    hold: bool,
     r: impl Fn(usize) -> f64,
 ) -> Vec<HalfPlane> {
     let mut out = Vec::new();
@@ -432,7 +454,7 @@ pub fn pair_planes(
     for k in 1..=end {
         let (len, n) = dir(k);
         let rk = r(k);
-        if len >= rk {
+        if len >= rk || (!hold && len > 1e-9) {
             normal = n;
         }
         if len > rk + PRUNE {
