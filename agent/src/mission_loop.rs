@@ -176,6 +176,8 @@ pub struct PlanningRecord {
     /// Smallest distance between two accepted plans inside the horizon (samples and steps).
     pub min_separation: f64,
     pub messages: u64,
+    /// Mean size of K_i (the more important neighbours each agent avoids).
+    pub mean_neighbours: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -371,22 +373,7 @@ pub fn run(
     let centers = crate::mission::costs::centers(s);
     let n_rounds = (h.t_f / h.replan_every - EPS_T).ceil().max(1.0) as u32;
 
-    let mut fl: Vec<Flyer> = s
-        .agents
-        .iter()
-        .enumerate()
-        .map(|(idx, a)| Flyer {
-            idx,
-            id: a.id,
-            importance: a.importance(),
-            alive: true,
-            p: a.position,
-            v: a.velocity,
-            k_a: a.k_a,
-            plan: None,
-            assigned: None,
-        })
-        .collect();
+    let mut fl = flyers(s);
     let mut tracks: Vec<AgentTrack> = s
         .agents
         .iter()
@@ -587,6 +574,46 @@ pub fn run(
         mission_wall_ms: wall.elapsed().as_secs_f64() * 1e3,
     };
     Ok((results, timings))
+}
+
+fn flyers(s: &Scenario) -> Vec<Flyer> {
+    s.agents
+        .iter()
+        .enumerate()
+        .map(|(idx, a)| Flyer {
+            idx,
+            id: a.id,
+            importance: a.importance(),
+            alive: true,
+            p: a.position,
+            v: a.velocity,
+            k_a: a.k_a,
+            plan: None,
+            assigned: None,
+        })
+        .collect()
+}
+
+/// Only the first round (before t = 0): allocation and path planning from the start state,
+/// for benchmarks.
+pub fn first_round(
+    s: &Scenario,
+    opts: &Options,
+) -> Result<(RoundRecord, RoundTimes), MissionError> {
+    let mut fl = flyers(s);
+    let map = ObstacleMap::new(&s.circles());
+    decide_round(
+        s,
+        opts,
+        &map,
+        &mut fl,
+        0,
+        0,
+        0.0,
+        0.0,
+        &mut None,
+        &mut Vec::new(),
+    )
 }
 
 /// The agents a scheduled failure stops: the listed ones, or `fraction` (rounded, at least
@@ -937,6 +964,8 @@ fn decide_round(
         errors: Vec::new(),
         min_separation: f64::INFINITY,
         messages: report.broadcasts,
+        mean_neighbours: nodes.iter().map(|n| n.neighbours().count()).sum::<usize>() as f64
+            / nodes.len().max(1) as f64,
     };
     let mut agent_times = Vec::with_capacity(by_id.len());
     let mut new_plans: Vec<Plan> = Vec::with_capacity(by_id.len());

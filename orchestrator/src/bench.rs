@@ -5,6 +5,7 @@
 //!   max-min improvement phase.
 //! - `speed`: coalition formation + position allocation on a scenario (default: the paper's)
 //!   repeated, medians; and how time, evolutions and messages grow with agents and tasks.
+//! - `plan`: path planning over a whole mission, and its growth with agents.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -53,14 +54,18 @@ enum What {
         #[arg(long, value_delimiter = ',', default_value = "3,10")]
         tasks: Vec<usize>,
     },
-    /// Path-planning building blocks on a scenario's first round: every agent's SCP alone
-    /// among the obstacles (Alg. 3, line 1), then the synchronous swarm reference of Alg. 3.
+    /// Path planning (Alg. 3) over the whole mission of a scenario: time per agent per
+    /// horizon, solves, time per solve, the swarm, the mission's wall time, path quality;
+    /// then its growth with agents on the first round of generated scenarios.
     Plan {
         #[arg(long, default_value = "scenarios/jamming-50.toml")]
         scenario: PathBuf,
-        /// Repetitions (medians are reported).
+        /// Repetitions of the mission (medians are reported).
         #[arg(long, default_value_t = 3)]
         repeat: usize,
+        /// Agent counts of the growth table.
+        #[arg(long, value_delimiter = ',', default_value = "10,50,100,200")]
+        agents: Vec<usize>,
     },
 }
 
@@ -84,7 +89,11 @@ pub fn run(a: Args) -> Result<(), String> {
             agents,
             tasks,
         } => speed(&scenario, repeat, &agents, &tasks),
-        What::Plan { scenario, repeat } => plan(&scenario, repeat),
+        What::Plan {
+            scenario,
+            repeat,
+            agents,
+        } => plan(&scenario, repeat, &agents),
     }
 }
 
@@ -349,88 +358,105 @@ fn percentile(v: &mut [f64], q: f64) -> f64 {
     v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
-fn plan(path: &std::path::Path, repeat: usize) -> Result<(), String> {
-    use agent::geometry::ObstacleMap;
-    use agent::planner::{grid::Grid, scp, swarm};
+fn plan(path: &std::path::Path, repeat: usize, agents: &[usize]) -> Result<(), String> {
+    use agent::geometry::{dist, ObstacleMap};
+    use agent::mission_loop::{self, Options};
     let s = Scenario::load(path).map_err(|e| e.to_string())?;
-    let round = run_start(&s, &Options::for_scenario(&s)).map_err(|e| e.to_string())?;
-    let map = ObstacleMap::new(&s.circles());
-    let h = s.horizon;
-    let grid = Grid::from_horizon(&h, 0.0);
-    let settings = scp::Settings::for_scenario(&s);
-    let agents: Vec<swarm::AgentInput> = round
-        .members
-        .iter()
-        .enumerate()
-        .map(|(k, id)| {
-            let a = s.agents.iter().find(|a| a.id == *id).expect("member");
-            swarm::AgentInput {
-                importance: a.importance(),
-                p0: a.position,
-                v0: a.velocity,
-                goal: round.placements[k]
-                    .as_ref()
-                    .map_or(a.position, |p| p.position),
-                previous: None,
-            }
-        })
-        .collect();
-    let (mut per_agent_ms, mut per_solve_ms, mut solves) = (Vec::new(), Vec::new(), Vec::new());
-    let mut swarm_ms = Vec::new();
+    let opts = Options::for_scenario(&s);
+    let (mut per_agent, mut per_solve, mut solves, mut swarm, mut wall) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut last = None;
     for _ in 0..repeat.max(1) {
-        for a in &agents {
-            let t0 = Instant::now();
-            let out = scp::plan_alone(
-                &grid,
-                &map,
-                a.p0,
-                a.v0,
-                a.goal,
-                s.dynamics.v_max,
-                s.dynamics.u_max,
-                None,
-                settings,
-            )
-            .map_err(|e| e.to_string())?;
-            let ms = t0.elapsed().as_secs_f64() * 1e3;
-            per_agent_ms.push(ms);
-            per_solve_ms.push(ms / f64::from(out.solves));
-            solves.push(f64::from(out.solves));
-        }
-        let sw = swarm::Settings::for_scenario(&s);
         let t0 = Instant::now();
-        let out = swarm::plan_swarm(&grid, &map, &agents, sw);
-        swarm_ms.push(t0.elapsed().as_secs_f64() * 1e3);
-        last = Some(out);
+        let (res, tim) = mission_loop::run(&s, &opts, &mut |_| {}).map_err(|e| e.to_string())?;
+        wall.push(t0.elapsed().as_secs_f64());
+        for rd in &tim.rounds {
+            swarm.push(rd.swarm_planning_ms);
+            for a in &rd.agents {
+                per_agent.push(a.planning_ms);
+                solves.push(f64::from(a.solves));
+                if a.solves > 0 {
+                    per_solve.push(a.planning_ms / f64::from(a.solves));
+                }
+            }
+        }
+        last = Some(res);
     }
-    let out = last.expect("one run");
+    let res = last.expect("one run");
+    // Path quality: flown length against the shortest obstacle-avoiding path from the start
+    // to where the agent ended (survivors only).
+    let map = ObstacleMap::new(&s.circles());
+    let mut ratios = Vec::new();
+    for tr in res.agents.iter().filter(|a| a.failed_at.is_none()) {
+        let p: Vec<[f64; 2]> = tr.samples.iter().map(|x| x.p).collect();
+        let flown: f64 = p.windows(2).map(|w| dist(w[0], w[1])).sum();
+        let best = map
+            .path_length(p[0], *p.last().expect("samples"))
+            .map_err(|e| e.to_string())?;
+        if best > 1.0 {
+            ratios.push(flown / best);
+        }
+    }
     println!(
-        "Path planning on {} ({} agents, {} steps: {} of {} s, then {} s), {} runs:",
+        "Path planning over the whole mission of {} ({} agents, {} rounds), {} run(s), medians:",
         s.name,
-        agents.len(),
-        grid.steps(),
-        grid.inner,
-        h.dt_inner,
-        h.dt_outer,
+        s.agents.len(),
+        res.rounds.len(),
         repeat.max(1)
     );
     println!(
-        "  alone among obstacles (Alg. 3 line 1): per agent median {:.2} ms, p95 {:.2} ms; solves per agent median {}; time per SOCP solve median {:.2} ms, p95 {:.2} ms",
-        percentile(&mut per_agent_ms.clone(), 0.5),
-        percentile(&mut per_agent_ms, 0.95),
-        percentile(&mut solves, 0.5),
-        percentile(&mut per_solve_ms.clone(), 0.5),
-        percentile(&mut per_solve_ms, 0.95)
+        "  per agent per horizon: median {:.2} ms, p95 {:.2} ms; SOCP solves per agent per horizon median {}, p95 {}; time per solve median {:.2} ms",
+        percentile(&mut per_agent.clone(), 0.5),
+        percentile(&mut per_agent, 0.95),
+        percentile(&mut solves.clone(), 0.5),
+        percentile(&mut solves, 0.95),
+        percentile(&mut per_solve, 0.5)
     );
-    let total_solves: u32 = out.agents.iter().map(|a| a.solves).sum();
     println!(
-        "  synchronous swarm reference of Alg. 3 (one process, sequential): median {:.1} ms for the swarm; {} rounds, {} solves in all, converged {}, min separation in the horizon {:.2} m",
-        percentile(&mut swarm_ms, 0.5),
-        out.rounds,
-        total_solves,
-        out.converged,
-        out.min_separation
+        "  swarm per horizon (every agent's state machine in one process, one after another): median {:.1} ms, max {:.1} ms",
+        percentile(&mut swarm.clone(), 0.5),
+        swarm.iter().copied().fold(0.0, f64::max)
     );
+    println!(
+        "  whole {} s mission in process: median {:.2} s wall",
+        s.horizon.t_f,
+        percentile(&mut wall, 0.5)
+    );
+    println!(
+        "  path quality (flown / shortest obstacle-avoiding path to the final position, {} survivors): median {:.4}, max {:.4}",
+        ratios.len(),
+        percentile(&mut ratios.clone(), 0.5),
+        ratios.iter().copied().fold(0.0, f64::max)
+    );
+    println!("\nGrowth: first round (allocation + Alg. 3 from the start) of generated scenarios, 3 tasks, 2 obstacles, R_comm 615 m:");
+    println!("| agents | mean |K_i| | SCP iterations | solves per agent | per agent median (ms) | per agent max (ms) | swarm (ms) | settled | min separation (m) |");
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for &n in agents {
+        let g = family(FamilyParams {
+            agents: n,
+            tasks: 3,
+            obstacles: 2,
+            seed: 1,
+            r_comm: Some(615.0),
+            failure: false,
+        });
+        let o = Options::for_scenario(&g);
+        let (rec, tim) =
+            mission_loop::first_round(&g, &o).map_err(|e| format!("{n} agents: {e}"))?;
+        let mut ms: Vec<f64> = tim.agents.iter().map(|a| a.planning_ms).collect();
+        let max = ms.iter().copied().fold(0.0, f64::max);
+        println!(
+            "| {n} | {:.1} | {} | {:.1} | {:.2} | {:.2} | {:.0} | {}/{} | {:.2} |",
+            rec.planning.mean_neighbours,
+            rec.planning.iterations,
+            f64::from(rec.planning.solves) / n as f64,
+            percentile(&mut ms, 0.5),
+            max,
+            tim.swarm_planning_ms,
+            rec.planning.settled,
+            n,
+            rec.planning.min_separation
+        );
+    }
     Ok(())
 }

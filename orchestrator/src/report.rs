@@ -1,7 +1,8 @@
 //! Figures and the summary of a mission directory, drawn from `results.json` and
 //! `timings.json` alone (so `orchestrator report DIR` redraws them for any run):
 //!
-//! - `snapshot-tXXX.svg`: the mission at chosen times, like the paper's Fig. 6: tasks as
+//! - `snapshot-tXXX.svg`: the mission at 0, 20, 60 and 120 s, at every failure time and at
+//!   t_f, like the paper's Fig. 6: tasks as
 //!   discs sized by their requirement, d_min circles (dashed), work positions (grey),
 //!   obstacles (black), agents coloured by task and sized by their resource with their r_col
 //!   circle, trails, failed agents as black crosses with black trails;
@@ -16,8 +17,8 @@ use std::path::Path;
 use plotters::prelude::*;
 use serde_json::Value;
 
-/// Times of the snapshots (s), clipped to the mission.
-const SNAPSHOTS: [f64; 6] = [0.0, 20.0, 35.0, 60.0, 120.0, 180.0];
+/// Times of the snapshots (s) besides every failure time and t_f, when inside the mission.
+const SNAPSHOTS: [f64; 4] = [0.0, 20.0, 60.0, 120.0];
 
 fn palette(j: usize) -> RGBColor {
     const C: [RGBColor; 8] = [
@@ -83,7 +84,16 @@ pub fn draw(dir: &Path) -> Result<(), String> {
     let timings = load(dir, "timings.json").ok();
     let t_f = f(&r, "t_f")?;
     let mut made = Vec::new();
-    for &t in SNAPSHOTS.iter().filter(|&&t| t <= t_f + 1e-9) {
+    let mut times: Vec<f64> = SNAPSHOTS.iter().copied().filter(|&t| t < t_f).collect();
+    times.extend(
+        arr(&r, "agents")?
+            .iter()
+            .filter_map(|a| a["failed_at"].as_f64()),
+    );
+    times.push(t_f);
+    times.sort_by(f64::total_cmp);
+    times.dedup_by(|a, b| (*a - *b).abs() < 0.5);
+    for &t in &times {
         let name = format!("snapshot-t{:03}.svg", t.round() as i64);
         snapshot(&r, t, &dir.join(&name))?;
         made.push(name);

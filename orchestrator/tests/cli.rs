@@ -155,3 +155,85 @@ fn exact_optimum_bounds_the_answer_and_matches_its_partition() {
         .fold(f64::INFINITY, f64::min);
     assert!((min - opt).abs() < 1e-9, "{min} vs {opt}");
 }
+
+/// A fresh, empty directory under the target dir for one test.
+fn scratch(name: &str) -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn sim_writes_results_figures_and_summary() {
+    let dir = scratch("sim-small-8");
+    let out = run_ok(&[
+        "sim",
+        repo("scenarios/small-8.toml").to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("J_A"), "{stdout}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).unwrap()).unwrap();
+    assert_eq!(r["schema"], "swarm-decide/results/v1");
+    let t: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("timings.json")).unwrap()).unwrap();
+    assert_eq!(t["schema"], "swarm-decide/timings/v1");
+    // The final RSIs recomputed from the file alone: k_a·G/d² of each task's survivors at
+    // their last sample over R_j, with G = d_min²·w_i0/k_a taken from the samples.
+    let tasks = r["tasks"].as_array().unwrap();
+    let mut sums = vec![0.0; tasks.len()];
+    for a in r["agents"].as_array().unwrap() {
+        if !a["failed_at"].is_null() {
+            continue;
+        }
+        let last = a["samples"].as_array().unwrap().last().unwrap();
+        if let Some(j) = last["task"].as_u64() {
+            let c = floats(&tasks[j as usize]["center"]);
+            let p = floats(&last["p"]);
+            let d2 = (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2);
+            let d_min = tasks[j as usize]["d_min"].as_f64().unwrap();
+            let jam = last["resource"].as_f64().unwrap() * d_min * d_min / d2.max(d_min * d_min);
+            sums[j as usize] += jam / tasks[j as usize]["requirement"].as_f64().unwrap();
+        }
+    }
+    let rsi = floats(&r["outcome"]["rsi"]);
+    for (a, b) in sums.iter().zip(&rsi) {
+        assert!((a - b).abs() <= 1e-9 * b.abs(), "{sums:?} vs {rsi:?}");
+    }
+    let last = format!(
+        "snapshot-t{:03}.svg",
+        r["t_f"].as_f64().unwrap().round() as i64
+    );
+    for f in [
+        "summary.md",
+        "separation.svg",
+        "rsi.svg",
+        "snapshot-t000.svg",
+        &last,
+    ] {
+        let text = std::fs::read_to_string(dir.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+        assert!(!text.is_empty(), "{f} is empty");
+    }
+    // `report` redraws from the files alone.
+    std::fs::remove_file(dir.join("rsi.svg")).unwrap();
+    std::fs::remove_file(dir.join("summary.md")).unwrap();
+    run_ok(&["report", dir.to_str().unwrap()]);
+    assert!(dir.join("rsi.svg").exists() && dir.join("summary.md").exists());
+}
+
+#[test]
+fn sim_and_report_fail_clearly_on_bad_input() {
+    let out = bin().args(["sim", "no/such/file.toml"]).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no/such/file.toml"));
+    let dir = scratch("report-empty");
+    let out = bin()
+        .args(["report", dir.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("results.json"));
+}

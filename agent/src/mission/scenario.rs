@@ -313,6 +313,17 @@ impl Scenario {
         if h.replan_every > h.t_h {
             e.push("horizon.replan_every", format!("{} s is longer than the horizon t_h = {} s: agents would fly beyond their collision-checked plan", h.replan_every, h.t_h));
         }
+        if h.dt_inner > 0.0
+            && ((h.replan_every / h.dt_inner).round() * h.dt_inner - h.replan_every).abs() > 1e-9
+        {
+            e.push(
+                "horizon.replan_every",
+                format!(
+                    "{} s is not a multiple of dt_inner = {} s: agents fly the plan's samples between replans",
+                    h.replan_every, h.dt_inner
+                ),
+            );
+        }
         if h.t_h > h.t_f {
             e.push(
                 "horizon.t_h",

@@ -229,14 +229,11 @@ pub fn iterate(
     own: &[Vec2],
     higher: &[&[Vec2]],
     s: &Settings,
-    hold: bool,
 ) -> Result<Plan, SolveError> {
     let mut planes = obstacle_planes(grid, own, map.circles(), s.v_max);
     let soft_from = planes.len();
     for other in higher {
-        planes.extend(pair_planes(own, other, grid.inner, hold, |k| {
-            radius(grid, s, k)
-        }));
+        planes.extend(pair_planes(own, other, grid.inner, |k| radius(grid, s, k)));
     }
     convex::solve(&Problem {
         grid,
@@ -327,7 +324,7 @@ pub fn step(
     out: &mut AgentOutcome,
     track: &mut Track,
 ) -> bool {
-    let res = iterate(grid, map, a, &out.nominal, higher, s, true);
+    let res = iterate(grid, map, a, &out.nominal, higher, s);
     out.iters = k;
     out.solves += 1;
     let delta = match res {
@@ -430,31 +427,32 @@ pub fn min_separation(paths: &[&[Vec2]], upto: usize) -> f64 {
 /// nominals come closer than r(k) that direction is unreliable (it flips sign across a
 /// crossing, NOTES.md) and the normal of the previous state is held instead: the passing side
 /// the pair had where it was still apart. State 0 is the measured start, where agents are
-/// apart. With `hold` false, Eq. 37's normal is used at every state (measured on
-/// jamming-50 as a restart variant: more conflicts than holding). Steps where the nominals are farther than `r(k) + PRUNE`
+/// apart (measured on jamming-50: Eq. 37's normal at every state, even only as a restart
+/// variant, left more conflicts). Steps where the nominals are farther than `r(k) + PRUNE`
 /// apart are left out.
 pub fn pair_planes(
     own: &[Vec2],
     other: &[Vec2],
     upto: usize,
-    hold: bool,
     r: impl Fn(usize) -> f64,
 ) -> Vec<HalfPlane> {
     let mut out = Vec::new();
-    let dir = |k: usize| {
-        let d = [own[k][0] - other[k][0], own[k][1] - other[k][1]];
+    let dir = |a: Vec2, b: Vec2| {
+        let d = [a[0] - b[0], a[1] - b[1]];
         let len = crate::geometry::norm(d);
         (len, [d[0] / len.max(1e-12), d[1] / len.max(1e-12)])
     };
-    let (len0, mut normal) = dir(0);
+    let (Some(&a0), Some(&b0)) = (own.first(), other.first()) else {
+        return out;
+    };
+    let (len0, mut normal) = dir(a0, b0);
     if len0 < 1e-9 {
         return out;
     }
-    let end = upto.min(own.len() - 1).min(other.len() - 1);
-    for k in 1..=end {
-        let (len, n) = dir(k);
+    for (k, (&a, &c)) in own.iter().zip(other).enumerate().take(upto + 1).skip(1) {
+        let (len, n) = dir(a, c);
         let rk = r(k);
-        if len >= rk || (!hold && len > 1e-9) {
+        if len >= rk {
             normal = n;
         }
         if len > rk + PRUNE {
@@ -463,7 +461,7 @@ pub fn pair_planes(
         out.push(HalfPlane {
             step: k,
             normal,
-            offset: rk + normal[0] * other[k][0] + normal[1] * other[k][1],
+            offset: rk + normal[0] * c[0] + normal[1] * c[1],
         });
     }
     out
