@@ -104,6 +104,13 @@ pub struct Round {
     pub position_ns: Vec<u64>,
 }
 
+/// The seed of agent `id`'s random time stamps in round `tag` (every driver uses this).
+pub fn agent_seed(s: &Scenario, id: AgentId, tag: RoundTag) -> u64 {
+    crate::coalition::mutex::mix(
+        s.seed ^ (u64::from(id) << 20) ^ u64::from(tag.round) << 40 ^ u64::from(tag.epoch),
+    )
+}
+
 /// Runs coalition formation and position allocation for `members` (scenario agent indices)
 /// in states `states` (aligned with `members`).
 pub fn run_round(
@@ -148,9 +155,7 @@ pub fn run_round(
             source: e,
         })?;
         costs_ns.push(t0.elapsed().as_nanos() as u64);
-        let seed = crate::coalition::mutex::mix(
-            s.seed ^ (u64::from(id) << 20) ^ u64::from(tag.round) << 40 ^ u64::from(tag.epoch),
-        );
+        let seed = agent_seed(s, id, tag);
         let node = CoalitionAgent::new(
             opts.cfg,
             opts.net.mission,

@@ -27,4 +27,6 @@ pub mod mission_loop;
 pub mod partition;
 pub mod planner;
 pub mod position;
+#[cfg(feature = "runtime")]
+pub mod runtime;
 pub mod sim;

@@ -9,6 +9,7 @@ mod allocate_cmd;
 mod bench;
 mod report;
 mod report_json;
+mod run_cmd;
 mod sim_cmd;
 
 /// swarm-decide: decentralised coalition formation, position allocation and path planning
@@ -35,6 +36,9 @@ enum Cmd {
     /// state machines in one process, and writes DIR/results.json, DIR/timings.json, SVG
     /// figures and DIR/summary.md.
     Sim(sim_cmd::Args),
+    /// The real deployment: embeds the Zenoh router, (with --spawn) launches one agent
+    /// process per agent, and runs the decision round at t = 0 across the processes.
+    Run(run_cmd::Args),
     /// Redraws the figures and summary.md of a mission directory from its results.json
     /// (and timings.json).
     Report {
@@ -83,6 +87,7 @@ fn main() -> ExitCode {
     let r = match cli.cmd {
         Cmd::Allocate(a) => allocate_cmd::run(a),
         Cmd::Sim(a) => sim_cmd::run(a),
+        Cmd::Run(a) => run_cmd::run(a),
         Cmd::Report { dir } => report::draw(&dir),
         Cmd::Check { scenario } => check(&scenario),
         Cmd::Generate {

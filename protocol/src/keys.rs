@@ -16,7 +16,49 @@ pub fn all_agent_frames(mission: MissionId) -> String {
     format!("{ROOT}/{mission:016x}/frames/*")
 }
 
-/// Parses the agent id out of a key produced by [`agent_frames`].
+/// The orchestrator's queryable that answers with the mission's scenario (TOML). One
+/// mission per router: agents learn the mission id from the scenario itself.
+pub fn scenario() -> String {
+    format!("{ROOT}/mission/scenario")
+}
+
+/// Control messages from the orchestrator to every agent (JSON, see the runtime docs).
+pub fn control(mission: MissionId) -> String {
+    format!("{ROOT}/{mission:016x}/control")
+}
+
+/// Liveliness token of agent `id`: its loss is that agent's failure.
+pub fn alive(mission: MissionId, id: AgentId) -> String {
+    format!("{ROOT}/{mission:016x}/alive/{id}")
+}
+
+/// Every agent's liveliness token of a mission.
+pub fn all_alive(mission: MissionId) -> String {
+    format!("{ROOT}/{mission:016x}/alive/*")
+}
+
+/// The orchestrator's liveliness token: agents exit when it is gone.
+pub fn orchestrator_alive(mission: MissionId) -> String {
+    format!("{ROOT}/{mission:016x}/orchestrator")
+}
+
+/// Telemetry of agent `id` (JSON: its state and decisions), for any Zenoh client.
+pub fn telemetry(mission: MissionId, id: AgentId) -> String {
+    format!("{ROOT}/{mission:016x}/telemetry/{id}")
+}
+
+/// Every agent's telemetry of a mission.
+pub fn all_telemetry(mission: MissionId) -> String {
+    format!("{ROOT}/{mission:016x}/telemetry/*")
+}
+
+/// The final results (JSON) the orchestrator publishes at the end.
+pub fn results(mission: MissionId) -> String {
+    format!("{ROOT}/{mission:016x}/results")
+}
+
+/// Parses the agent id out of a key produced by [`agent_frames`], [`alive`] or
+/// [`telemetry`] (the last path segment).
 pub fn agent_of_frames_key(key: &str) -> Option<AgentId> {
     key.rsplit('/').next()?.parse().ok()
 }
@@ -31,5 +73,8 @@ mod tests {
         assert_eq!(agent_of_frames_key(&k), Some(17));
         assert!(all_agent_frames(0xabc).ends_with("/frames/*"));
         assert_eq!(agent_of_frames_key("swarm/x/frames/notanumber"), None);
+        assert_eq!(agent_of_frames_key(&alive(0xabc, 4)), Some(4));
+        assert_eq!(agent_of_frames_key(&telemetry(0xabc, 5)), Some(5));
+        assert!(all_alive(0xabc).ends_with("/alive/*"));
     }
 }

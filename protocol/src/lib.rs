@@ -8,6 +8,7 @@
 
 use serde::{Deserialize, Serialize};
 
+pub mod control;
 pub mod keys;
 
 /// Version of the wire format. Bump on any change of [`Body`] or of the header.

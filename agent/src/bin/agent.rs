@@ -1,0 +1,295 @@
+//! `agent --id I --connect tcp/HOST:PORT`: one swarm-decide agent, one OS process.
+//!
+//! It connects to the orchestrator's Zenoh router, fetches the mission (the scenario),
+//! declares its subscribers and then its liveliness token, waits for the orchestrator's
+//! start, and runs the decision round through the same state machines as the in-process
+//! simulator: coalition formation (Alg. 1, 2, 5 and the improvement phase) and position
+//! allocation for its coalition. It publishes its decision as telemetry, keeps answering
+//! until told to stop (or until the orchestrator's token is gone), and exits. Path planning
+//! and the moving horizon do not run in this binary yet (issue 4).
+//!
+//! Logs go to stderr through `tracing` (`RUST_LOG`).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use clap::Parser;
+use protocol::control::{Control, Decided, Telemetry};
+use protocol::{keys, AgentId, RoundTag};
+use swarm_agent::allocate::{agent_seed, Options};
+use swarm_agent::coalition::CoalitionAgent;
+use swarm_agent::geometry::ObstacleMap;
+use swarm_agent::mission::costs::{abstract_row, centers, start_states};
+use swarm_agent::mission::Scenario;
+use swarm_agent::partition::slot_task;
+use swarm_agent::position::{self, Member};
+use swarm_agent::runtime::{self, Clock, Mode, Stop};
+use zenoh::sample::SampleKind;
+
+/// One swarm-decide agent process.
+#[derive(Parser)]
+#[command(name = "agent", version, about, long_about)]
+struct Args {
+    /// This agent's id in the scenario.
+    #[arg(long)]
+    id: AgentId,
+    /// Zenoh endpoint(s) of the orchestrator's router, e.g. tcp/127.0.0.1:7447.
+    #[arg(long, required_unless_present = "config")]
+    connect: Vec<String>,
+    /// A Zenoh configuration file (JSON5) for anything else; --connect still applies.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// How long to wait for the mission and the start, s.
+    #[arg(long, default_value_t = 60.0)]
+    timeout: f64,
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let args = Args::parse();
+    let rt = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: cannot start the async runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match rt.block_on(run(args)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+async fn fetch_scenario(session: &zenoh::Session, deadline: Instant) -> Result<Scenario, String> {
+    loop {
+        let replies = session
+            .get(keys::scenario())
+            .timeout(Duration::from_secs(2))
+            .await
+            .map_err(|e| format!("asking for the mission: {e}"))?;
+        while let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result() {
+                let text = String::from_utf8(sample.payload().to_bytes().into_owned())
+                    .map_err(|_| "the mission is not UTF-8 text".to_string())?;
+                let s: Scenario = toml::from_str(&text)
+                    .map_err(|e| format!("the mission does not parse: {e}"))?;
+                let errors = s.validate();
+                if !errors.is_empty() {
+                    return Err(format!("the mission is not valid: {}", errors[0]));
+                }
+                return Ok(s);
+            }
+        }
+        if Instant::now() > deadline {
+            return Err(format!(
+                "no orchestrator answered on {} in time",
+                keys::scenario()
+            ));
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
+async fn run(args: Args) -> Result<(), String> {
+    let deadline = Instant::now() + Duration::from_secs_f64(args.timeout);
+    let cfg = runtime::config(
+        Mode::Client,
+        &[],
+        &args.connect,
+        args.config.as_deref(),
+        false,
+    )?;
+    let session = zenoh::open(cfg)
+        .await
+        .map_err(|e| format!("cannot open a Zenoh session: {e}"))?;
+    let s = fetch_scenario(&session, deadline).await?;
+    let mission = s.mission_id();
+    let me = s
+        .agents
+        .iter()
+        .position(|a| a.id == args.id)
+        .ok_or_else(|| format!("agent {} is not in mission {}", args.id, s.name))?;
+    tracing::info!(agent = args.id, mission = %format!("{mission:016x}"), "joined {}", s.name);
+
+    // Subscribers first, then the token (NOTES.md: no buffering before matching).
+    let frames = session
+        .declare_subscriber(keys::all_agent_frames(mission))
+        .await
+        .map_err(|e| e.to_string())?;
+    let control = session
+        .declare_subscriber(keys::control(mission))
+        .await
+        .map_err(|e| e.to_string())?;
+    let orchestrator = session
+        .liveliness()
+        .declare_subscriber(keys::orchestrator_alive(mission))
+        .history(true)
+        .await
+        .map_err(|e| e.to_string())?;
+    let _token = session
+        .liveliness()
+        .declare_token(keys::alive(mission, args.id))
+        .await
+        .map_err(|e| e.to_string())?;
+
+    // Control: Start, Stop, or a Fail naming this agent.
+    let mut started = false;
+    let check = |started: &mut bool| -> Option<String> {
+        while let Ok(Some(sample)) = control.try_recv() {
+            match Control::from_json(&sample.payload().to_bytes()) {
+                Ok(c) if c.mission() != mission => {}
+                Ok(Control::Start { .. }) => *started = true,
+                Ok(Control::Stop { .. }) => return Some("stopped by the orchestrator".into()),
+                Ok(Control::Fail { agents, .. }) if agents.contains(&args.id) => {
+                    return Some("failed by the orchestrator".into())
+                }
+                Ok(_) => {}
+                Err(e) => tracing::warn!("ignored a control message: {e}"),
+            }
+        }
+        while let Ok(Some(sample)) = orchestrator.try_recv() {
+            if sample.kind() == SampleKind::Delete {
+                return Some("the orchestrator is gone".into());
+            }
+        }
+        None
+    };
+    while !started {
+        if let Some(why) = check(&mut started) {
+            tracing::info!("{why} before the start");
+            let _ = session.close().await;
+            return Ok(());
+        }
+        if Instant::now() > deadline {
+            return Err("no start from the orchestrator in time".into());
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+
+    // The round at t = 0, exactly as the in-process driver sets each agent up.
+    let t_cpu = Instant::now();
+    let opts = Options::for_scenario(&s);
+    let tag = RoundTag { round: 0, epoch: 0 };
+    let map = ObstacleMap::new(&s.circles());
+    let states = start_states(&s);
+    let mut ids: Vec<AgentId> = s.agents.iter().map(|a| a.id).collect();
+    ids.sort_unstable();
+    let row = abstract_row(&s.model, &map, &centers(&s), &states[me])
+        .map_err(|e| format!("agent {}: {e}", args.id))?;
+    let mut node = CoalitionAgent::new(
+        opts.cfg,
+        mission,
+        tag,
+        args.id,
+        &ids,
+        true,
+        row.w,
+        row.c,
+        s.requirements(),
+        None,
+        agent_seed(&s, args.id, tag),
+    )?;
+    let setup_ns = t_cpu.elapsed().as_nanos() as u64;
+    let clock = Clock::start();
+    let (busy, why) = runtime::drive(
+        &session,
+        mission,
+        args.id,
+        &mut node,
+        clock,
+        &frames,
+        || check(&mut started),
+        true,
+    )
+    .await?;
+    if let Stop::Told(why) = why {
+        tracing::info!("{why} during coalition formation");
+        let _ = session.close().await;
+        return Ok(());
+    }
+    let decision = node.decision().cloned().ok_or("no decision")?;
+    // Position allocation for this agent's coalition: a pure function of the decision and
+    // the members' states (all known at t = 0).
+    let k_me = ids.iter().position(|&i| i == args.id).expect("member");
+    let my_task = slot_task(decision.partition[k_me]);
+    let t_pos = Instant::now();
+    let mut position = None;
+    if let (Some(j), Some(inst)) = (my_task, node.instance()) {
+        let ks: Vec<usize> = (0..ids.len())
+            .filter(|&k| slot_task(decision.partition[k]) == Some(j))
+            .collect();
+        let members: Vec<Member> = ks
+            .iter()
+            .map(|&k| {
+                let idx = s.agents.iter().position(|a| a.id == ids[k]).expect("agent");
+                Member {
+                    key: k,
+                    position: states[idx].position,
+                    w_bar: inst.w(k, j),
+                    w0: s.model.initial_resource(states[idx].k_a),
+                    reach: f64::INFINITY,
+                }
+            })
+            .collect();
+        let alloc = position::allocate_task(
+            opts.method,
+            &s.model,
+            &map,
+            s.tasks[j].center,
+            &s.positions(j),
+            &members,
+        )
+        .map_err(|e| e.to_string())?;
+        let q = ks.iter().position(|&k| k == k_me).expect("in coalition");
+        position = Some((j, alloc.positions[q]));
+    }
+    let compute_ms = (setup_ns + busy + t_pos.elapsed().as_nanos() as u64) as f64 / 1e6;
+    let stats = node.stats();
+    let t = Telemetry::Decided(Decided {
+        agent: args.id,
+        mission,
+        round: 0,
+        partition: decision.partition.iter().map(|&x| slot_task(x)).collect(),
+        members: ids.clone(),
+        iterations: decision.iterations,
+        guard: decision.guard,
+        position,
+        sent: stats.sent,
+        dropped: stats.dropped,
+        compute_ms,
+    });
+    session
+        .put(keys::telemetry(mission, args.id), t.to_json())
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .await
+        .map_err(|e| e.to_string())?;
+    tracing::info!(?my_task, ?position, "decided");
+    // Keep serving frames (late neighbours may still need ours) until told to stop.
+    let (_, why) = runtime::drive(
+        &session,
+        mission,
+        args.id,
+        &mut node,
+        clock,
+        &frames,
+        || check(&mut started),
+        false,
+    )
+    .await?;
+    tracing::info!("exiting: {why:?}");
+    let _ = session.close().await;
+    Ok(())
+}

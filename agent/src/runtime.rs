@@ -1,0 +1,160 @@
+//! The Zenoh process runtime: the second thin driver of the sans-IO cores, one agent per
+//! OS process (the in-process one is [`crate::sim`]).
+//!
+//! It owns the clock (microseconds since the driver started) and the sockets; the cores see
+//! only `handle_*` calls and hand back frames to publish. Every frame goes out with
+//! congestion control `Block` (nothing is dropped on a healthy link) on the sender's own
+//! key, and every agent subscribes to all agents' frame keys; its own frames are skipped.
+//! Anything on those keys that does not decode, or is of another mission or protocol
+//! version, is counted and dropped by the cores.
+//!
+//! Configuration ([`config`]): clients connect to the orchestrator's router; multicast
+//! scouting is off unless asked for (NOTES.md: it would send traffic beyond loopback).
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use protocol::{keys, AgentId, MissionId};
+use zenoh::qos::CongestionControl;
+
+/// Role of a session.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    Router,
+    Client,
+}
+
+/// A Zenoh configuration: from `file` if given (its settings win, except the ones passed
+/// here), else the defaults; then `mode`, `listen` and `connect` endpoints, and multicast
+/// scouting switched off unless `multicast`.
+pub fn config(
+    mode: Mode,
+    listen: &[String],
+    connect: &[String],
+    file: Option<&Path>,
+    multicast: bool,
+) -> Result<zenoh::Config, String> {
+    let mut c = match file {
+        Some(p) => {
+            zenoh::Config::from_file(p).map_err(|e| format!("Zenoh config {}: {e}", p.display()))?
+        }
+        None => zenoh::Config::default(),
+    };
+    let set = |c: &mut zenoh::Config, key: &str, value: String| {
+        c.insert_json5(key, &value)
+            .map_err(|e| format!("Zenoh config {key} = {value}: {e}"))
+    };
+    let m = match mode {
+        Mode::Router => "\"router\"",
+        Mode::Client => "\"client\"",
+    };
+    set(&mut c, "mode", m.into())?;
+    let list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
+    if !listen.is_empty() {
+        set(&mut c, "listen/endpoints", list(listen))?;
+    }
+    if !connect.is_empty() {
+        set(&mut c, "connect/endpoints", list(connect))?;
+    }
+    if file.is_none() || !multicast {
+        set(&mut c, "scouting/multicast/enabled", multicast.to_string())?;
+    }
+    Ok(c)
+}
+
+/// Microseconds since the driver started: the `now` the cores see.
+#[derive(Debug, Clone, Copy)]
+pub struct Clock(Instant);
+
+impl Clock {
+    pub fn start() -> Clock {
+        Clock(Instant::now())
+    }
+    pub fn now_us(&self) -> u64 {
+        self.0.elapsed().as_micros() as u64
+    }
+    pub fn at(&self, us: u64) -> tokio::time::Instant {
+        tokio::time::Instant::from_std(self.0 + Duration::from_micros(us))
+    }
+}
+
+/// Publishes everything `node` has to send as frames of agent `id`.
+pub async fn flush<N: crate::sim::Node>(
+    session: &zenoh::Session,
+    mission: MissionId,
+    id: AgentId,
+    node: &mut N,
+    now: u64,
+) -> Result<u64, String> {
+    let key = keys::agent_frames(mission, id);
+    let mut sent = 0;
+    while let Some(body) = node.poll_transmit(now) {
+        let bytes = protocol::encode(mission, id, &body);
+        session
+            .put(&key, bytes)
+            .congestion_control(CongestionControl::Block)
+            .await
+            .map_err(|e| format!("publishing a frame: {e}"))?;
+        sent += 1;
+    }
+    Ok(sent)
+}
+
+/// Why [`drive`] returned.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Stop {
+    /// The node reported done.
+    Done,
+    /// The orchestrator said so (control message or lost token), or the channel closed.
+    Told(String),
+}
+
+/// Runs `node` on the session until it is done or `interrupt` resolves: frames from other
+/// agents into `handle_bytes`, its timer into `handle_timeout`, its output published.
+/// Returns the CPU time spent inside the node (ns) and why it stopped.
+pub async fn drive<N: crate::sim::Node>(
+    session: &zenoh::Session,
+    mission: MissionId,
+    id: AgentId,
+    node: &mut N,
+    clock: Clock,
+    frames: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    mut interrupt: impl FnMut() -> Option<String>,
+    until_done: bool,
+) -> Result<(u64, Stop), String> {
+    let own = keys::agent_frames(mission, id);
+    let mut busy_ns = 0u64;
+    loop {
+        let now = clock.now_us();
+        flush(session, mission, id, node, now).await?;
+        if until_done && node.is_done() {
+            return Ok((busy_ns, Stop::Done));
+        }
+        if let Some(why) = interrupt() {
+            return Ok((busy_ns, Stop::Told(why)));
+        }
+        let wake = node
+            .poll_timeout()
+            .map(|t| clock.at(t))
+            .unwrap_or_else(|| tokio::time::Instant::now() + Duration::from_millis(100));
+        tokio::select! {
+            s = frames.recv_async() => {
+                let Ok(sample) = s else {
+                    return Ok((busy_ns, Stop::Told("the frame subscription closed".into())));
+                };
+                if sample.key_expr().as_str() == own {
+                    continue;
+                }
+                let bytes = sample.payload().to_bytes();
+                let t0 = Instant::now();
+                node.handle_bytes(clock.now_us(), &bytes);
+                busy_ns += t0.elapsed().as_nanos() as u64;
+            }
+            _ = tokio::time::sleep_until(wake) => {
+                let t0 = Instant::now();
+                node.handle_timeout(clock.now_us());
+                busy_ns += t0.elapsed().as_nanos() as u64;
+            }
+        }
+    }
+}

@@ -1,0 +1,335 @@
+//! `orchestrator run SCENARIO --spawn`: the real deployment, one agent per OS process over
+//! Zenoh. The orchestrator embeds the router (a session in router mode, loopback by
+//! default), answers the agents' request for the mission, waits for every expected agent's
+//! liveliness token (naming the missing ones on timeout), starts the round, collects every
+//! agent's decision, and writes `DIR/run.json`. With `--spawn` it launches the agent
+//! processes itself (one log file each in `DIR/logs/`) and kills every one of them on exit,
+//! Ctrl-C and error.
+//!
+//! What runs over the network today: the decision round at t = 0 (coalition formation and
+//! position allocation). The mission's moving horizon, path planning, failures by kill and
+//! the lockstep clock do not run across processes yet (issue 4).
+
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use agent::mission::Scenario;
+use agent::runtime::{self, Mode};
+use protocol::control::{Control, Telemetry};
+use protocol::{keys, AgentId};
+use zenoh::qos::CongestionControl;
+use zenoh::sample::SampleKind;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Scenario file (TOML).
+    pub scenario: PathBuf,
+    /// Launch one agent process per scenario agent (else wait for agents started by hand,
+    /// e.g. with scripts/launch.sh).
+    #[arg(long)]
+    pub spawn: bool,
+    /// Endpoint the embedded router listens on. On a LAN give the host's own address, e.g.
+    /// tcp/192.168.1.10:7447 (not 0.0.0.0).
+    #[arg(long, default_value = "tcp/127.0.0.1:7447")]
+    pub listen: String,
+    /// Connect to an existing router instead of embedding one (the orchestrator is then a
+    /// client).
+    #[arg(long)]
+    pub connect: Option<String>,
+    /// A Zenoh configuration file (JSON5) for anything else.
+    #[arg(long)]
+    pub zenoh_config: Option<PathBuf>,
+    /// The agent binary to spawn (default: `agent` next to this binary).
+    #[arg(long)]
+    pub agent_bin: Option<PathBuf>,
+    /// Seconds to wait for every agent's token, and then for every decision.
+    #[arg(long, default_value_t = 60.0)]
+    pub timeout: f64,
+    /// Output directory: run.json and logs/.
+    #[arg(long, default_value = "out/run")]
+    pub out: PathBuf,
+}
+
+/// Kills and reaps every spawned agent when dropped (normal exit, error, or panic).
+struct Fleet(Vec<(AgentId, Child)>);
+
+impl Drop for Fleet {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.0 {
+            let _ = c.kill();
+        }
+        for (_, c) in &mut self.0 {
+            let _ = c.wait();
+        }
+    }
+}
+
+pub fn run(a: Args) -> Result<(), String> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| format!("cannot start the async runtime: {e}"))?;
+    rt.block_on(async move {
+        tokio::select! {
+            r = deploy(a) => r,
+            _ = tokio::signal::ctrl_c() => Err("interrupted (Ctrl-C): every agent process was stopped".into()),
+        }
+    })
+}
+
+async fn deploy(a: Args) -> Result<(), String> {
+    let s = Scenario::load(&a.scenario).map_err(|e| e.to_string())?;
+    let text = std::fs::read_to_string(&a.scenario)
+        .map_err(|e| format!("cannot read {}: {e}", a.scenario.display()))?;
+    let mission = s.mission_id();
+    std::fs::create_dir_all(a.out.join("logs"))
+        .map_err(|e| format!("cannot create {}: {e}", a.out.display()))?;
+    let cfg = match &a.connect {
+        Some(c) => runtime::config(
+            Mode::Client,
+            &[],
+            std::slice::from_ref(c),
+            a.zenoh_config.as_deref(),
+            false,
+        )?,
+        None => runtime::config(
+            Mode::Router,
+            std::slice::from_ref(&a.listen),
+            &[],
+            a.zenoh_config.as_deref(),
+            false,
+        )?,
+    };
+    let session = zenoh::open(cfg)
+        .await
+        .map_err(|e| format!("cannot open the Zenoh session on {}: {e}", a.listen))?;
+    let endpoint = a.connect.clone().unwrap_or_else(|| a.listen.clone());
+    tracing::info!(%endpoint, mission = %format!("{mission:016x}"), "orchestrator up");
+
+    // The mission, for every agent that asks.
+    let queryable = session
+        .declare_queryable(keys::scenario())
+        .await
+        .map_err(|e| e.to_string())?;
+    let scenario_text = text.clone();
+    let serve = tokio::spawn(async move {
+        while let Ok(q) = queryable.recv_async().await {
+            let _ = q
+                .reply(keys::scenario(), scenario_text.clone().into_bytes())
+                .await;
+        }
+    });
+    let _token = session
+        .liveliness()
+        .declare_token(keys::orchestrator_alive(mission))
+        .await
+        .map_err(|e| e.to_string())?;
+    let alive = session
+        .liveliness()
+        .declare_subscriber(keys::all_alive(mission))
+        .history(true)
+        .await
+        .map_err(|e| e.to_string())?;
+    let telemetry = session
+        .declare_subscriber(keys::all_telemetry(mission))
+        .await
+        .map_err(|e| e.to_string())?;
+
+    let expected: Vec<AgentId> = s.agents.iter().map(|a| a.id).collect();
+    let started = Instant::now();
+    let mut fleet = Fleet(Vec::new());
+    if a.spawn {
+        let bin = match &a.agent_bin {
+            Some(b) => b.clone(),
+            None => std::env::current_exe()
+                .map_err(|e| e.to_string())?
+                .with_file_name(format!("agent{}", std::env::consts::EXE_SUFFIX)),
+        };
+        for &id in &expected {
+            let log = std::fs::File::create(a.out.join("logs").join(format!("agent-{id}.log")))
+                .map_err(|e| format!("cannot create the log of agent {id}: {e}"))?;
+            let child = Command::new(&bin)
+                .args(["--id", &id.to_string(), "--connect", &endpoint])
+                .args(["--timeout", &a.timeout.to_string()])
+                .stdin(Stdio::null())
+                .stdout(log.try_clone().map_err(|e| e.to_string())?)
+                .stderr(log)
+                .spawn()
+                .map_err(|e| format!("cannot start {}: {e}", bin.display()))?;
+            fleet.0.push((id, child));
+        }
+        tracing::info!("spawned {} agent processes", fleet.0.len());
+    }
+
+    // Wait for every expected token.
+    let deadline = Instant::now() + Duration::from_secs_f64(a.timeout);
+    let mut seen = std::collections::BTreeSet::new();
+    while seen.len() < expected.len() {
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            let missing: Vec<String> = expected
+                .iter()
+                .filter(|i| !seen.contains(*i))
+                .map(|i| i.to_string())
+                .collect();
+            return Err(format!(
+                "{} of {} agents never showed up within {} s: {}",
+                missing.len(),
+                expected.len(),
+                a.timeout,
+                missing.join(", ")
+            ));
+        }
+        if let Ok(Ok(sample)) = tokio::time::timeout(left, alive.recv_async()).await {
+            let Some(id) = keys::agent_of_frames_key(sample.key_expr().as_str()) else {
+                continue;
+            };
+            if !expected.contains(&id) {
+                tracing::warn!(id, "an agent that is not in the mission joined; ignored");
+                continue;
+            }
+            match sample.kind() {
+                SampleKind::Put => {
+                    seen.insert(id);
+                }
+                SampleKind::Delete => {
+                    return Err(format!("agent {id} left before the start"));
+                }
+            }
+        }
+    }
+    let startup_s = started.elapsed().as_secs_f64();
+    tracing::info!(startup_s, "every agent is live; starting");
+    session
+        .put(keys::control(mission), Control::Start { mission }.to_json())
+        .congestion_control(CongestionControl::Block)
+        .await
+        .map_err(|e| e.to_string())?;
+
+    // Collect every decision.
+    let t_round = Instant::now();
+    let deadline = Instant::now() + Duration::from_secs_f64(a.timeout);
+    let mut decided = std::collections::BTreeMap::new();
+    while decided.len() < expected.len() {
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            let missing: Vec<String> = expected
+                .iter()
+                .filter(|i| !decided.contains_key(*i))
+                .map(|i| i.to_string())
+                .collect();
+            return Err(format!(
+                "no decision within {} s from agents {}",
+                a.timeout,
+                missing.join(", ")
+            ));
+        }
+        tokio::select! {
+            r = tokio::time::timeout(left, telemetry.recv_async()) => {
+                if let Ok(Ok(sample)) = r {
+                    match Telemetry::from_json(&sample.payload().to_bytes()) {
+                        Ok(Telemetry::Decided(d)) if d.mission == mission => {
+                            decided.insert(d.agent, d);
+                        }
+                        Ok(_) => {}
+                        Err(e) => tracing::warn!("ignored telemetry: {e}"),
+                    }
+                }
+            }
+            r = alive.recv_async() => {
+                if let Ok(sample) = r {
+                    if sample.kind() == SampleKind::Delete {
+                        if let Some(id) = keys::agent_of_frames_key(sample.key_expr().as_str()) {
+                            if !decided.contains_key(&id) {
+                                return Err(format!("agent {id} was lost before deciding"));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let round_s = t_round.elapsed().as_secs_f64();
+    let first = decided.values().next().expect("decisions");
+    let agree = decided.values().all(|d| d.partition == first.partition);
+    // The same round in the in-process simulator, for comparison.
+    let local = agent::allocate::run_start(&s, &agent::allocate::Options::for_scenario(&s))
+        .map_err(|e| e.to_string())?;
+    let local_partition: Vec<Option<usize>> = local
+        .decision
+        .partition
+        .iter()
+        .map(|&x| agent::partition::slot_task(x))
+        .collect();
+    let inst = &local.instance;
+    let net_partition: Vec<u16> = first
+        .partition
+        .iter()
+        .map(|t| t.map_or(agent::partition::VOID, agent::partition::task_slot))
+        .collect();
+    let net_rsi = inst.rsi(&net_partition);
+    let report = serde_json::json!({
+        "schema": "swarm-decide/run/v1",
+        "scenario": s.name,
+        "mission_id": format!("{mission:016x}"),
+        "endpoint": endpoint,
+        "agents": expected.len(),
+        "startup_s": startup_s,
+        "round_s": round_s,
+        "agree": agree,
+        "partition": first.partition,
+        "rsi": net_rsi,
+        "min_rsi": net_rsi.iter().copied().fold(f64::INFINITY, f64::min),
+        "in_process": {
+            "partition": local_partition,
+            "rsi": local.rsi,
+            "min_rsi": local.min_rsi,
+            "same_partition": local_partition == first.partition,
+        },
+        "decisions": decided.values().collect::<Vec<_>>(),
+    });
+    session
+        .put(
+            keys::results(mission),
+            serde_json::to_vec(&report).unwrap_or_default(),
+        )
+        .congestion_control(CongestionControl::Block)
+        .await
+        .map_err(|e| e.to_string())?;
+    crate::sim_cmd::write_json(&a.out.join("run.json"), &report)?;
+    // Stop the agents, give them a moment to exit, then the fleet guard kills the rest.
+    let _ = session
+        .put(keys::control(mission), Control::Stop { mission }.to_json())
+        .congestion_control(CongestionControl::Block)
+        .await;
+    let wait_until = Instant::now() + Duration::from_secs(5);
+    for (_, c) in &mut fleet.0 {
+        while Instant::now() < wait_until {
+            if let Ok(Some(_)) = c.try_wait() {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+    drop(fleet);
+    serve.abort();
+    let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
+    println!(
+        "{}: {} agent processes decided in {:.2} s (start-up {:.2} s); agree: {}; min RSI {:.4} (in process: {:.4}, same partition: {}). Wrote {}",
+        s.name,
+        expected.len(),
+        round_s,
+        startup_s,
+        agree,
+        report["min_rsi"].as_f64().unwrap_or(f64::NAN),
+        local.min_rsi,
+        local_partition == first.partition,
+        a.out.join("run.json").display()
+    );
+    if !agree {
+        return Err("the agents did not agree on the partition".into());
+    }
+    Ok(())
+}
