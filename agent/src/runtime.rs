@@ -112,6 +112,7 @@ pub enum Stop {
 /// Runs `node` on the session until it is done or `interrupt` resolves: frames from other
 /// agents into `handle_bytes`, its timer into `handle_timeout`, its output published.
 /// Returns the CPU time spent inside the node (ns) and why it stopped.
+#[allow(clippy::too_many_arguments)]
 pub async fn drive<N: crate::sim::Node>(
     session: &zenoh::Session,
     mission: MissionId,

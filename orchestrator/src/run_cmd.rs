@@ -108,19 +108,8 @@ async fn deploy(a: Args) -> Result<(), String> {
     let endpoint = a.connect.clone().unwrap_or_else(|| a.listen.clone());
     tracing::info!(%endpoint, mission = %format!("{mission:016x}"), "orchestrator up");
 
-    // The mission, for every agent that asks.
-    let queryable = session
-        .declare_queryable(keys::scenario())
-        .await
-        .map_err(|e| e.to_string())?;
-    let scenario_text = text.clone();
-    let serve = tokio::spawn(async move {
-        while let Ok(q) = queryable.recv_async().await {
-            let _ = q
-                .reply(keys::scenario(), scenario_text.clone().into_bytes())
-                .await;
-        }
-    });
+    // Subscribers and the token first: agents can only join once the mission is served,
+    // so none of their tokens is declared before the subscriber that must see it.
     let _token = session
         .liveliness()
         .declare_token(keys::orchestrator_alive(mission))
@@ -137,6 +126,19 @@ async fn deploy(a: Args) -> Result<(), String> {
         .await
         .map_err(|e| e.to_string())?;
 
+    // The mission, for every agent that asks.
+    let queryable = session
+        .declare_queryable(keys::scenario())
+        .await
+        .map_err(|e| e.to_string())?;
+    let scenario_text = text.clone();
+    let serve = tokio::spawn(async move {
+        while let Ok(q) = queryable.recv_async().await {
+            let _ = q
+                .reply(keys::scenario(), scenario_text.clone().into_bytes())
+                .await;
+        }
+    });
     let expected: Vec<AgentId> = s.agents.iter().map(|a| a.id).collect();
     let started = Instant::now();
     let mut fleet = Fleet(Vec::new());

@@ -112,9 +112,17 @@ async fn run(args: Args) -> Result<(), String> {
         args.config.as_deref(),
         false,
     )?;
-    let session = zenoh::open(cfg)
-        .await
-        .map_err(|e| format!("cannot open a Zenoh session: {e}"))?;
+    // The router may not listen yet (agents started together with the orchestrator): retry.
+    let session = loop {
+        match zenoh::open(cfg.clone()).await {
+            Ok(s) => break s,
+            Err(e) if Instant::now() < deadline => {
+                tracing::debug!("router not reachable yet ({e}); retrying");
+                tokio::time::sleep(Duration::from_millis(250)).await;
+            }
+            Err(e) => return Err(format!("cannot open a Zenoh session: {e}")),
+        }
+    };
     let s = fetch_scenario(&session, deadline).await?;
     let mission = s.mission_id();
     let me = s

@@ -1,0 +1,138 @@
+//! The real deployment on loopback: the orchestrator embeds the router and spawns one agent
+//! process per agent. Every test picks a free port, bounds its run time, and checks that no
+//! agent process of its own is left behind (also when it fails: the orchestrator is killed
+//! by a guard, and the orchestrator's own guard kills its agents).
+
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn repo(p: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(p)
+}
+
+/// The agent binary next to the orchestrator's (built on demand when missing).
+fn agent_bin() -> PathBuf {
+    let bin = PathBuf::from(env!("CARGO_BIN_EXE_orchestrator"))
+        .with_file_name(format!("agent{}", std::env::consts::EXE_SUFFIX));
+    if !bin.exists() {
+        let release = bin.to_string_lossy().contains("/release/");
+        let mut c = Command::new(env!("CARGO"));
+        c.args(["build", "-p", "swarm-agent", "--bin", "agent"]);
+        // The profile the tests were built with, so the dependencies are shared.
+        if release {
+            c.arg("--release");
+        } else {
+            c.args(["--profile", "test"]);
+        }
+        let st = c.status().expect("cargo runs");
+        assert!(st.success(), "could not build the agent binary");
+    }
+    bin
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// Kills the orchestrator if the test ends early.
+struct Guard(Option<Child>);
+impl Drop for Guard {
+    fn drop(&mut self) {
+        if let Some(c) = &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Agent processes whose command line names this port.
+fn agents_on(port: u16) -> Vec<String> {
+    let out = Command::new("pgrep")
+        .args(["-fa", &format!("--connect tcp/127.0.0.1:{port}")])
+        .output();
+    match out {
+        Ok(o) => String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .filter(|l| !l.contains("pgrep"))
+            .map(str::to_string)
+            .collect(),
+        Err(_) => Vec::new(),
+    }
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn twelve_agent_processes_decide_together() {
+    let agent = agent_bin();
+    let port = free_port();
+    let dir = scratch("deploy-12");
+    let child = Command::new(env!("CARGO_BIN_EXE_orchestrator"))
+        .args([
+            "run",
+            repo("scenarios/small-12.toml").to_str().unwrap(),
+            "--spawn",
+        ])
+        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
+        .args(["--agent-bin", agent.to_str().unwrap()])
+        .args(["--timeout", "60", "--out", dir.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut guard = Guard(Some(child));
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(st) = guard.0.as_mut().unwrap().try_wait().unwrap() {
+            break st;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(120),
+            "the deployment did not finish in 120 s"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let out = guard.0.take().unwrap().wait_with_output().unwrap();
+    assert!(status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("run.json")).unwrap()).unwrap();
+    assert_eq!(r["agents"], 12);
+    assert_eq!(r["agree"], true);
+    assert_eq!(r["decisions"].as_array().unwrap().len(), 12);
+    // Every task satisfied by the networked decision.
+    for x in r["rsi"].as_array().unwrap() {
+        assert!(x.as_f64().unwrap() >= 1.0, "{}", r["rsi"]);
+    }
+    // One log per agent process.
+    for i in 0..12 {
+        assert!(dir.join("logs").join(format!("agent-{i}.log")).exists());
+    }
+    let left = agents_on(port);
+    assert!(left.is_empty(), "agent processes left behind: {left:?}");
+}
+
+#[test]
+fn missing_agents_are_named_on_timeout() {
+    // Without --spawn nobody comes: the orchestrator names every missing agent.
+    let port = free_port();
+    let dir = scratch("deploy-missing");
+    let out = Command::new(env!("CARGO_BIN_EXE_orchestrator"))
+        .args(["run", repo("scenarios/small-4.toml").to_str().unwrap()])
+        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
+        .args(["--timeout", "1", "--out", dir.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("4 of 4 agents never showed up"), "{err}");
+    assert!(err.contains("0, 1, 2, 3"), "{err}");
+}
