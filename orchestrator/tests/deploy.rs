@@ -136,3 +136,99 @@ fn missing_agents_are_named_on_timeout() {
     assert!(err.contains("4 of 4 agents never showed up"), "{err}");
     assert!(err.contains("0, 1, 2, 3"), "{err}");
 }
+
+#[test]
+fn garbage_on_the_mission_keys_does_not_change_the_outcome() {
+    let agent = agent_bin();
+    let port = free_port();
+    let dir = scratch("deploy-garbage");
+    let scenario = repo("scenarios/small-8.toml");
+    let s = agent::mission::Scenario::load(&scenario).unwrap();
+    let mission = s.mission_id();
+    let child = Command::new(env!("CARGO_BIN_EXE_orchestrator"))
+        .args(["run", scenario.to_str().unwrap(), "--spawn"])
+        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
+        .args(["--agent-bin", agent.to_str().unwrap()])
+        .args(["--timeout", "60", "--out", dir.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut guard = Guard(Some(child));
+    // A foreign process floods the mission's frame keys: random bytes, a frame of another
+    // mission, and a well-formed frame from an agent that is not in the mission.
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    let flood = rt.block_on(async {
+        let cfg = agent::runtime::config(
+            agent::runtime::Mode::Client,
+            &[],
+            &[format!("tcp/127.0.0.1:{port}")],
+            None,
+            false,
+        )
+        .unwrap();
+        let t0 = Instant::now();
+        let session = loop {
+            match zenoh::open(cfg.clone()).await {
+                Ok(s) => break s,
+                Err(_) if t0.elapsed() < Duration::from_secs(30) => {
+                    tokio::time::sleep(Duration::from_millis(100)).await
+                }
+                Err(e) => panic!("cannot reach the router: {e}"),
+            }
+        };
+        let body = protocol::Body::ProfileRequest(protocol::ProfileRequest {
+            tag: protocol::RoundTag { round: 0, epoch: 0 },
+            missing: vec![u64::MAX],
+        });
+        let frames = [
+            vec![0xde, 0xad, 0xbe, 0xef, 1, 2, 3],
+            protocol::encode(mission ^ 1, 0, &body),
+            protocol::encode(mission, 999, &body),
+        ];
+        let mut sent = 0u32;
+        while t0.elapsed() < Duration::from_secs(8) {
+            for (k, f) in frames.iter().enumerate() {
+                let key = protocol::keys::agent_frames(mission, [3, 999, 5][k]);
+                session.put(key, f.clone()).await.unwrap();
+                sent += 1;
+            }
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+        let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
+        sent
+    });
+    assert!(flood > 100, "the flood sent only {flood} frames");
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(st) = guard.0.as_mut().unwrap().try_wait().unwrap() {
+            break st;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(120), "no end in 120 s");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let out = guard.0.take().unwrap().wait_with_output().unwrap();
+    assert!(status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("run.json")).unwrap()).unwrap();
+    assert_eq!(r["agree"], true);
+    for x in r["rsi"].as_array().unwrap() {
+        assert!(x.as_f64().unwrap() >= 1.0, "{}", r["rsi"]);
+    }
+    // The garbage reached the agents during the round and was counted and dropped.
+    let dropped: u64 = r["decisions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|d| d["dropped"].as_u64().unwrap())
+        .sum();
+    assert!(
+        dropped > 0,
+        "no garbage frame reached an agent during the round"
+    );
+    assert!(agents_on(port).is_empty());
+}
