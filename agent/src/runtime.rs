@@ -102,27 +102,29 @@ pub async fn flush<N: crate::sim::Node>(
 
 /// Why [`drive`] returned.
 #[derive(Debug, Clone, PartialEq)]
-pub enum Stop {
+pub enum Stop<T> {
     /// The node reported done.
     Done,
-    /// The orchestrator said so (control message or lost token), or the channel closed.
-    Told(String),
+    /// The interrupt fired with this value.
+    Interrupted(T),
+    /// The frame subscription closed.
+    Closed,
 }
 
 /// Runs `node` on the session until it is done or `interrupt` resolves: frames from other
 /// agents into `handle_bytes`, its timer into `handle_timeout`, its output published.
 /// Returns the CPU time spent inside the node (ns) and why it stopped.
 #[allow(clippy::too_many_arguments)]
-pub async fn drive<N: crate::sim::Node>(
+pub async fn drive<N: crate::sim::Node, T>(
     session: &zenoh::Session,
     mission: MissionId,
     id: AgentId,
     node: &mut N,
     clock: Clock,
     frames: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
-    mut interrupt: impl FnMut() -> Option<String>,
+    mut interrupt: impl FnMut() -> Option<T>,
     until_done: bool,
-) -> Result<(u64, Stop), String> {
+) -> Result<(u64, Stop<T>), String> {
     let own = keys::agent_frames(mission, id);
     let mut busy_ns = 0u64;
     loop {
@@ -132,7 +134,7 @@ pub async fn drive<N: crate::sim::Node>(
             return Ok((busy_ns, Stop::Done));
         }
         if let Some(why) = interrupt() {
-            return Ok((busy_ns, Stop::Told(why)));
+            return Ok((busy_ns, Stop::Interrupted(why)));
         }
         let wake = node
             .poll_timeout()
@@ -141,7 +143,7 @@ pub async fn drive<N: crate::sim::Node>(
         tokio::select! {
             s = frames.recv_async() => {
                 let Ok(sample) = s else {
-                    return Ok((busy_ns, Stop::Told("the frame subscription closed".into())));
+                    return Ok((busy_ns, Stop::Closed));
                 };
                 if sample.key_expr().as_str() == own {
                     continue;

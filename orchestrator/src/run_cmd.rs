@@ -46,9 +46,29 @@ pub struct Args {
     /// Seconds to wait for every agent's token, and then for every decision.
     #[arg(long, default_value_t = 60.0)]
     pub timeout: f64,
+    /// Kill K random agents T seconds after the start (SIGKILL with --spawn, else a
+    /// failure command they obey by exiting), e.g. 1@0.05.
+    #[arg(long, value_parser = parse_kill)]
+    pub kill_random: Option<(usize, f64)>,
     /// Output directory: run.json and logs/.
     #[arg(long, default_value = "out/run")]
     pub out: PathBuf,
+}
+
+fn parse_kill(v: &str) -> Result<(usize, f64), String> {
+    let (k, t) = v
+        .split_once('@')
+        .ok_or_else(|| format!("`{v}`: expected K@T, e.g. 1@0.05"))?;
+    let k = k
+        .parse()
+        .map_err(|_| format!("`{k}` is not a count of agents"))?;
+    let t: f64 = t
+        .parse()
+        .map_err(|_| format!("`{t}` is not a time in seconds"))?;
+    if t.is_nan() || t < 0.0 {
+        return Err(format!("{t} s: the time must be non-negative"));
+    }
+    Ok((k, t))
 }
 
 /// Kills and reaps every spawned agent when dropped (normal exit, error, or panic).
@@ -210,30 +230,58 @@ async fn deploy(a: Args) -> Result<(), String> {
         .await
         .map_err(|e| e.to_string())?;
 
-    // Collect every decision.
+    // Collect every decision of the live agents on the live set (a failure restarts the
+    // round with the survivors: decisions of older epochs are superseded).
     let t_round = Instant::now();
     let deadline = Instant::now() + Duration::from_secs_f64(a.timeout);
-    let mut decided = std::collections::BTreeMap::new();
-    while decided.len() < expected.len() {
+    let mut decided: std::collections::BTreeMap<AgentId, protocol::control::Decided> =
+        std::collections::BTreeMap::new();
+    let mut failed = std::collections::BTreeSet::new();
+    let mut kill_at = a
+        .kill_random
+        .map(|(k, t)| (k, tokio::time::Instant::now() + Duration::from_secs_f64(t)));
+    let mut killed: Vec<AgentId> = Vec::new();
+    loop {
+        let live: Vec<AgentId> = expected
+            .iter()
+            .copied()
+            .filter(|i| !failed.contains(i))
+            .collect();
+        let complete = live
+            .iter()
+            .all(|i| decided.get(i).is_some_and(|d| d.members == live));
+        if complete && kill_at.is_none() {
+            break;
+        }
         let left = deadline.saturating_duration_since(Instant::now());
         if left.is_zero() {
-            let missing: Vec<String> = expected
+            let missing: Vec<String> = live
                 .iter()
-                .filter(|i| !decided.contains_key(*i))
+                .filter(|i| decided.get(*i).is_none_or(|d| d.members != live))
                 .map(|i| i.to_string())
                 .collect();
             return Err(format!(
-                "no decision within {} s from agents {}",
+                "no decision on the {} live agents within {} s from agents {}",
+                live.len(),
                 a.timeout,
                 missing.join(", ")
             ));
         }
+        let kill_sleep = async {
+            match kill_at {
+                Some((_, at)) => tokio::time::sleep_until(at).await,
+                None => std::future::pending().await,
+            }
+        };
         tokio::select! {
             r = tokio::time::timeout(left, telemetry.recv_async()) => {
                 if let Ok(Ok(sample)) = r {
                     match Telemetry::from_json(&sample.payload().to_bytes()) {
                         Ok(Telemetry::Decided(d)) if d.mission == mission => {
-                            decided.insert(d.agent, d);
+                            let newer = decided.get(&d.agent).is_none_or(|o| d.epoch >= o.epoch);
+                            if newer {
+                                decided.insert(d.agent, d);
+                            }
                         }
                         Ok(_) => {}
                         Err(e) => tracing::warn!("ignored telemetry: {e}"),
@@ -244,21 +292,70 @@ async fn deploy(a: Args) -> Result<(), String> {
                 if let Ok(sample) = r {
                     if sample.kind() == SampleKind::Delete {
                         if let Some(id) = keys::agent_of_frames_key(sample.key_expr().as_str()) {
-                            if !decided.contains_key(&id) {
-                                return Err(format!("agent {id} was lost before deciding"));
+                            if expected.contains(&id) && failed.insert(id) {
+                                tracing::warn!(agent = id, "an agent's token is gone: it failed");
                             }
                         }
                     }
                 }
             }
+            _ = kill_sleep => {
+                let (k, _) = kill_at.take().expect("armed");
+                let mut pool: Vec<usize> = (0..fleet.0.len()).collect();
+                let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(s.seed ^ 0x6b11);
+                rand::seq::SliceRandom::shuffle(pool.as_mut_slice(), &mut rng);
+                for &q in pool.iter().take(k) {
+                    let (id, child) = &mut fleet.0[q];
+                    let _ = child.kill();
+                    killed.push(*id);
+                }
+                if fleet.0.is_empty() && k > 0 {
+                    // Agents started by hand: ask k of them to exit at once.
+                    let mut ids = expected.clone();
+                    rand::seq::SliceRandom::shuffle(ids.as_mut_slice(), &mut rng);
+                    ids.truncate(k);
+                    killed.extend(ids.iter().copied());
+                    let _ = session
+                        .put(keys::control(mission), Control::Fail { mission, agents: ids }.to_json())
+                        .congestion_control(CongestionControl::Block)
+                        .await;
+                }
+                tracing::warn!(?killed, "failures injected");
+            }
         }
     }
     let round_s = t_round.elapsed().as_secs_f64();
-    let first = decided.values().next().expect("decisions");
+    let live: Vec<AgentId> = expected
+        .iter()
+        .copied()
+        .filter(|i| !failed.contains(i))
+        .collect();
+    let decided: std::collections::BTreeMap<AgentId, protocol::control::Decided> = decided
+        .into_iter()
+        .filter(|(i, _)| live.contains(i))
+        .collect();
+    let first = decided.values().next().ok_or("no live agent decided")?;
     let agree = decided.values().all(|d| d.partition == first.partition);
-    // The same round in the in-process simulator, for comparison.
-    let local = agent::allocate::run_start(&s, &agent::allocate::Options::for_scenario(&s))
-        .map_err(|e| e.to_string())?;
+    // The same round in the in-process simulator on the same live set, for comparison.
+    let members: Vec<usize> = live
+        .iter()
+        .map(|i| s.agents.iter().position(|x| x.id == *i).expect("agent"))
+        .collect();
+    let starts = agent::mission::costs::start_states(&s);
+    let states: Vec<agent::mission::costs::AgentState> =
+        members.iter().map(|&k| starts[k]).collect();
+    let local = agent::allocate::run_round(
+        &s,
+        &members,
+        &states,
+        protocol::RoundTag {
+            round: 0,
+            epoch: first.epoch,
+        },
+        None,
+        &agent::allocate::Options::for_scenario(&s),
+    )
+    .map_err(|e| e.to_string())?;
     let local_partition: Vec<Option<usize>> = local
         .decision
         .partition
@@ -281,6 +378,10 @@ async fn deploy(a: Args) -> Result<(), String> {
         "startup_s": startup_s,
         "round_s": round_s,
         "agree": agree,
+        "failed": failed.iter().collect::<Vec<_>>(),
+        "killed": killed,
+        "live": live,
+        "epoch": first.epoch,
         "partition": first.partition,
         "rsi": net_rsi,
         "min_rsi": net_rsi.iter().copied().fold(f64::INFINITY, f64::min),
@@ -319,9 +420,11 @@ async fn deploy(a: Args) -> Result<(), String> {
     serve.abort();
     let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
     println!(
-        "{}: {} agent processes decided in {:.2} s (start-up {:.2} s); agree: {}; min RSI {:.4} (in process: {:.4}, same partition: {}). Wrote {}",
+        "{}: {} of {} agent processes live ({} failed), decided in {:.2} s (start-up {:.2} s); agree: {}; min RSI {:.4} (in process: {:.4}, same partition: {}). Wrote {}",
         s.name,
+        live.len(),
         expected.len(),
+        failed.len(),
         round_s,
         startup_s,
         agree,

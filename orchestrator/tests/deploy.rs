@@ -11,24 +11,28 @@ fn repo(p: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(p)
 }
 
-/// The agent binary next to the orchestrator's (built on demand when missing).
+/// The agent binary next to the orchestrator's, built (once per test run) with the same
+/// profile so that it is never stale.
 fn agent_bin() -> PathBuf {
-    let bin = PathBuf::from(env!("CARGO_BIN_EXE_orchestrator"))
-        .with_file_name(format!("agent{}", std::env::consts::EXE_SUFFIX));
-    if !bin.exists() {
-        let release = bin.to_string_lossy().contains("/release/");
-        let mut c = Command::new(env!("CARGO"));
-        c.args(["build", "-p", "swarm-agent", "--bin", "agent"]);
-        // The profile the tests were built with, so the dependencies are shared.
-        if release {
-            c.arg("--release");
-        } else {
-            c.args(["--profile", "test"]);
-        }
-        let st = c.status().expect("cargo runs");
-        assert!(st.success(), "could not build the agent binary");
-    }
-    bin
+    static BUILT: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    BUILT
+        .get_or_init(|| {
+            let bin = PathBuf::from(env!("CARGO_BIN_EXE_orchestrator"))
+                .with_file_name(format!("agent{}", std::env::consts::EXE_SUFFIX));
+            let release = bin.to_string_lossy().contains("/release/");
+            let mut c = Command::new(env!("CARGO"));
+            c.args(["build", "-p", "swarm-agent", "--bin", "agent"]);
+            // The profile the tests were built with, so the dependencies are shared.
+            if release {
+                c.arg("--release");
+            } else {
+                c.args(["--profile", "test"]);
+            }
+            let st = c.status().expect("cargo runs");
+            assert!(st.success(), "could not build the agent binary");
+            bin
+        })
+        .clone()
 }
 
 fn free_port() -> u16 {
@@ -230,5 +234,58 @@ fn garbage_on_the_mission_keys_does_not_change_the_outcome() {
         dropped > 0,
         "no garbage frame reached an agent during the round"
     );
+    assert!(agents_on(port).is_empty());
+}
+
+#[test]
+fn a_killed_agent_is_noticed_and_the_survivors_reallocate() {
+    let agent = agent_bin();
+    let port = free_port();
+    let dir = scratch("deploy-kill");
+    let child = Command::new(env!("CARGO_BIN_EXE_orchestrator"))
+        .args([
+            "run",
+            repo("scenarios/small-12.toml").to_str().unwrap(),
+            "--spawn",
+        ])
+        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
+        .args(["--agent-bin", agent.to_str().unwrap()])
+        .args(["--kill-random", "1@0.05"])
+        .args(["--timeout", "60", "--out", dir.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut guard = Guard(Some(child));
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(st) = guard.0.as_mut().unwrap().try_wait().unwrap() {
+            break st;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(120), "no end in 120 s");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let out = guard.0.take().unwrap().wait_with_output().unwrap();
+    assert!(status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("run.json")).unwrap()).unwrap();
+    // The SIGKILLed agent was noticed through its lost token, and only it.
+    assert_eq!(r["killed"].as_array().unwrap().len(), 1);
+    assert_eq!(r["failed"], r["killed"]);
+    let dead = r["killed"][0].as_u64().unwrap();
+    // The survivors decided again among themselves, and agree.
+    assert_eq!(r["live"].as_array().unwrap().len(), 11);
+    assert!(r["epoch"].as_u64().unwrap() >= 1);
+    assert_eq!(r["agree"], true);
+    for d in r["decisions"].as_array().unwrap() {
+        assert!(d["members"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|m| m.as_u64() != Some(dead)));
+    }
+    for x in r["rsi"].as_array().unwrap() {
+        assert!(x.as_f64().unwrap() >= 1.0, "{}", r["rsi"]);
+    }
     assert!(agents_on(port).is_empty());
 }

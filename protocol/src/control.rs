@@ -46,6 +46,8 @@ pub struct Decided {
     pub agent: AgentId,
     pub mission: MissionId,
     pub round: u32,
+    /// Restarts of the round after failures (the members are the survivors).
+    pub epoch: u32,
     /// Task of every member (ids sorted), `None`: void.
     pub partition: Vec<Option<usize>>,
     pub members: Vec<AgentId>,

@@ -147,22 +147,34 @@ async fn run(args: Args) -> Result<(), String> {
         .history(true)
         .await
         .map_err(|e| e.to_string())?;
+    let alive = session
+        .liveliness()
+        .declare_subscriber(keys::all_alive(mission))
+        .history(true)
+        .await
+        .map_err(|e| e.to_string())?;
     let _token = session
         .liveliness()
         .declare_token(keys::alive(mission, args.id))
         .await
         .map_err(|e| e.to_string())?;
 
-    // Control: Start, Stop, or a Fail naming this agent.
-    let mut started = false;
-    let check = |started: &mut bool| -> Option<String> {
+    let mut expected: Vec<AgentId> = s.agents.iter().map(|a| a.id).collect();
+    expected.sort_unstable();
+    // Everything that can interrupt a round: the orchestrator's word, its lost token, or
+    // a member's lost token (that member's failure).
+    let failed = std::cell::RefCell::new(std::collections::BTreeSet::<AgentId>::new());
+    let started = std::cell::Cell::new(false);
+    let poll = || -> Option<Event> {
         while let Ok(Some(sample)) = control.try_recv() {
             match Control::from_json(&sample.payload().to_bytes()) {
                 Ok(c) if c.mission() != mission => {}
-                Ok(Control::Start { .. }) => *started = true,
-                Ok(Control::Stop { .. }) => return Some("stopped by the orchestrator".into()),
+                Ok(Control::Start { .. }) => started.set(true),
+                Ok(Control::Stop { .. }) => {
+                    return Some(Event::Exit("stopped by the orchestrator".into()))
+                }
                 Ok(Control::Fail { agents, .. }) if agents.contains(&args.id) => {
-                    return Some("failed by the orchestrator".into())
+                    return Some(Event::Exit("failed by the orchestrator".into()))
                 }
                 Ok(_) => {}
                 Err(e) => tracing::warn!("ignored a control message: {e}"),
@@ -170,16 +182,31 @@ async fn run(args: Args) -> Result<(), String> {
         }
         while let Ok(Some(sample)) = orchestrator.try_recv() {
             if sample.kind() == SampleKind::Delete {
-                return Some("the orchestrator is gone".into());
+                return Some(Event::Exit("the orchestrator is gone".into()));
             }
         }
-        None
+        let mut new = false;
+        while let Ok(Some(sample)) = alive.try_recv() {
+            if sample.kind() != SampleKind::Delete {
+                continue;
+            }
+            if let Some(id) = keys::agent_of_frames_key(sample.key_expr().as_str()) {
+                if id != args.id && expected.contains(&id) && failed.borrow_mut().insert(id) {
+                    tracing::warn!(agent = id, "lost a member's token: it failed");
+                    new = true;
+                }
+            }
+        }
+        new.then_some(Event::Failed)
     };
-    while !started {
-        if let Some(why) = check(&mut started) {
-            tracing::info!("{why} before the start");
-            let _ = session.close().await;
-            return Ok(());
+    while !started.get() {
+        match poll() {
+            Some(Event::Exit(why)) => {
+                tracing::info!("{why} before the start");
+                let _ = session.close().await;
+                return Ok(());
+            }
+            Some(Event::Failed) | None => {}
         }
         if Instant::now() > deadline {
             return Err("no start from the orchestrator in time".into());
@@ -187,117 +214,137 @@ async fn run(args: Args) -> Result<(), String> {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
 
-    // The round at t = 0, exactly as the in-process driver sets each agent up.
-    let t_cpu = Instant::now();
-    let opts = Options::for_scenario(&s);
-    let tag = RoundTag { round: 0, epoch: 0 };
+    let mut opts = Options::for_scenario(&s);
+    // Frames of an epoch an agent has not reached yet are stale to it and dropped, so after
+    // a failure the first frames of the survivors' new epoch can miss the slower ones:
+    // re-broadcast (and re-request missing profiles) while nothing else is sent.
+    opts.cfg.retransmit_us = Some(200_000);
     let map = ObstacleMap::new(&s.circles());
     let states = start_states(&s);
-    let mut ids: Vec<AgentId> = s.agents.iter().map(|a| a.id).collect();
-    ids.sort_unstable();
-    let row = abstract_row(&s.model, &map, &centers(&s), &states[me])
-        .map_err(|e| format!("agent {}: {e}", args.id))?;
-    let mut node = CoalitionAgent::new(
-        opts.cfg,
-        mission,
-        tag,
-        args.id,
-        &ids,
-        true,
-        row.w,
-        row.c,
-        s.requirements(),
-        None,
-        agent_seed(&s, args.id, tag),
-    )?;
-    let setup_ns = t_cpu.elapsed().as_nanos() as u64;
     let clock = Clock::start();
-    let (busy, why) = runtime::drive(
-        &session,
-        mission,
-        args.id,
-        &mut node,
-        clock,
-        &frames,
-        || check(&mut started),
-        true,
-    )
-    .await?;
-    if let Stop::Told(why) = why {
-        tracing::info!("{why} during coalition formation");
-        let _ = session.close().await;
-        return Ok(());
-    }
-    let decision = node.decision().cloned().ok_or("no decision")?;
-    // Position allocation for this agent's coalition: a pure function of the decision and
-    // the members' states (all known at t = 0).
-    let k_me = ids.iter().position(|&i| i == args.id).expect("member");
-    let my_task = slot_task(decision.partition[k_me]);
-    let t_pos = Instant::now();
-    let mut position = None;
-    if let (Some(j), Some(inst)) = (my_task, node.instance()) {
-        let ks: Vec<usize> = (0..ids.len())
-            .filter(|&k| slot_task(decision.partition[k]) == Some(j))
-            .collect();
-        let members: Vec<Member> = ks
+    // One epoch per set of live members: a failure restarts the round with the survivors
+    // (every agent derives the same epoch and members from the failures it has seen;
+    // frames of other epochs are stale to the cores).
+    loop {
+        let lost = failed.borrow().clone();
+        let ids: Vec<AgentId> = expected
             .iter()
-            .map(|&k| {
-                let idx = s.agents.iter().position(|a| a.id == ids[k]).expect("agent");
-                Member {
-                    key: k,
-                    position: states[idx].position,
-                    w_bar: inst.w(k, j),
-                    w0: s.model.initial_resource(states[idx].k_a),
-                    reach: f64::INFINITY,
-                }
-            })
+            .copied()
+            .filter(|i| !lost.contains(i))
             .collect();
-        let alloc = position::allocate_task(
-            opts.method,
-            &s.model,
-            &map,
-            s.tasks[j].center,
-            &s.positions(j),
-            &members,
+        let tag = RoundTag {
+            round: 0,
+            epoch: lost.len() as u32,
+        };
+        let t_cpu = Instant::now();
+        let row = abstract_row(&s.model, &map, &centers(&s), &states[me])
+            .map_err(|e| format!("agent {}: {e}", args.id))?;
+        let mut node = CoalitionAgent::new(
+            opts.cfg,
+            mission,
+            tag,
+            args.id,
+            &ids,
+            true,
+            row.w,
+            row.c,
+            s.requirements(),
+            None,
+            agent_seed(&s, args.id, tag),
+        )?;
+        let setup_ns = t_cpu.elapsed().as_nanos() as u64;
+        let (busy, why) = runtime::drive(
+            &session, mission, args.id, &mut node, clock, &frames, poll, true,
         )
-        .map_err(|e| e.to_string())?;
-        let q = ks.iter().position(|&k| k == k_me).expect("in coalition");
-        position = Some((j, alloc.positions[q]));
+        .await?;
+        match why {
+            Stop::Interrupted(Event::Exit(why)) => {
+                tracing::info!("{why} during coalition formation");
+                let _ = session.close().await;
+                return Ok(());
+            }
+            Stop::Interrupted(Event::Failed) => continue,
+            Stop::Closed => return Err("the frame subscription closed".into()),
+            Stop::Done => {}
+        }
+        let decision = node.decision().cloned().ok_or("no decision")?;
+        // Position allocation for this agent's coalition: a pure function of the decision
+        // and the members' states (all known at t = 0).
+        let k_me = ids.iter().position(|&i| i == args.id).expect("member");
+        let my_task = slot_task(decision.partition[k_me]);
+        let t_pos = Instant::now();
+        let mut position = None;
+        if let (Some(j), Some(inst)) = (my_task, node.instance()) {
+            let ks: Vec<usize> = (0..ids.len())
+                .filter(|&k| slot_task(decision.partition[k]) == Some(j))
+                .collect();
+            let members: Vec<Member> = ks
+                .iter()
+                .map(|&k| {
+                    let idx = s.agents.iter().position(|a| a.id == ids[k]).expect("agent");
+                    Member {
+                        key: k,
+                        position: states[idx].position,
+                        w_bar: inst.w(k, j),
+                        w0: s.model.initial_resource(states[idx].k_a),
+                        reach: f64::INFINITY,
+                    }
+                })
+                .collect();
+            let alloc = position::allocate_task(
+                opts.method,
+                &s.model,
+                &map,
+                s.tasks[j].center,
+                &s.positions(j),
+                &members,
+            )
+            .map_err(|e| e.to_string())?;
+            let q = ks.iter().position(|&k| k == k_me).expect("in coalition");
+            position = Some((j, alloc.positions[q]));
+        }
+        let compute_ms = (setup_ns + busy + t_pos.elapsed().as_nanos() as u64) as f64 / 1e6;
+        let stats = node.stats();
+        let t = Telemetry::Decided(Decided {
+            agent: args.id,
+            mission,
+            round: 0,
+            epoch: tag.epoch,
+            partition: decision.partition.iter().map(|&x| slot_task(x)).collect(),
+            members: ids.clone(),
+            iterations: decision.iterations,
+            guard: decision.guard,
+            position,
+            sent: stats.sent,
+            dropped: stats.dropped,
+            compute_ms,
+        });
+        session
+            .put(keys::telemetry(mission, args.id), t.to_json())
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .await
+            .map_err(|e| e.to_string())?;
+        tracing::info!(epoch = tag.epoch, ?my_task, ?position, "decided");
+        // Keep serving frames (late members may still need ours) until told to stop, or
+        // until a member fails (then decide again with the survivors).
+        let (_, why) = runtime::drive(
+            &session, mission, args.id, &mut node, clock, &frames, poll, false,
+        )
+        .await?;
+        match why {
+            Stop::Interrupted(Event::Failed) => continue,
+            other => {
+                tracing::info!("exiting: {other:?}");
+                let _ = session.close().await;
+                return Ok(());
+            }
+        }
     }
-    let compute_ms = (setup_ns + busy + t_pos.elapsed().as_nanos() as u64) as f64 / 1e6;
-    let stats = node.stats();
-    let t = Telemetry::Decided(Decided {
-        agent: args.id,
-        mission,
-        round: 0,
-        partition: decision.partition.iter().map(|&x| slot_task(x)).collect(),
-        members: ids.clone(),
-        iterations: decision.iterations,
-        guard: decision.guard,
-        position,
-        sent: stats.sent,
-        dropped: stats.dropped,
-        compute_ms,
-    });
-    session
-        .put(keys::telemetry(mission, args.id), t.to_json())
-        .congestion_control(zenoh::qos::CongestionControl::Block)
-        .await
-        .map_err(|e| e.to_string())?;
-    tracing::info!(?my_task, ?position, "decided");
-    // Keep serving frames (late neighbours may still need ours) until told to stop.
-    let (_, why) = runtime::drive(
-        &session,
-        mission,
-        args.id,
-        &mut node,
-        clock,
-        &frames,
-        || check(&mut started),
-        false,
-    )
-    .await?;
-    tracing::info!("exiting: {why:?}");
-    let _ = session.close().await;
-    Ok(())
+}
+
+/// What interrupts a round.
+#[derive(Debug)]
+enum Event {
+    Exit(String),
+    Failed,
 }
