@@ -85,11 +85,12 @@ pub async fn flush<N: crate::sim::Node>(
     id: AgentId,
     node: &mut N,
     now: u64,
-) -> Result<u64, String> {
+) -> Result<(u64, u64), String> {
     let key = keys::agent_frames(mission, id);
-    let mut sent = 0;
+    let (mut sent, mut total) = (0, 0);
     while let Some(body) = node.poll_transmit(now) {
         let bytes = protocol::encode(mission, id, &body);
+        total += bytes.len() as u64;
         session
             .put(&key, bytes)
             .congestion_control(CongestionControl::Block)
@@ -97,7 +98,17 @@ pub async fn flush<N: crate::sim::Node>(
             .map_err(|e| format!("publishing a frame: {e}"))?;
         sent += 1;
     }
-    Ok(sent)
+    Ok((sent, total))
+}
+
+/// What [`drive`] measured.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counters {
+    /// CPU time spent inside the node, ns.
+    pub busy_ns: u64,
+    /// Frames and encoded bytes published.
+    pub frames: u64,
+    pub bytes: u64,
 }
 
 /// Why [`drive`] returned.
@@ -113,7 +124,7 @@ pub enum Stop<T> {
 
 /// Runs `node` on the session until it is done or `interrupt` resolves: frames from other
 /// agents into `handle_bytes`, its timer into `handle_timeout`, its output published.
-/// Returns the CPU time spent inside the node (ns) and why it stopped.
+/// Returns what it measured and why it stopped.
 #[allow(clippy::too_many_arguments)]
 pub async fn drive<N: crate::sim::Node, T>(
     session: &zenoh::Session,
@@ -124,17 +135,19 @@ pub async fn drive<N: crate::sim::Node, T>(
     frames: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
     mut interrupt: impl FnMut() -> Option<T>,
     until_done: bool,
-) -> Result<(u64, Stop<T>), String> {
+) -> Result<(Counters, Stop<T>), String> {
     let own = keys::agent_frames(mission, id);
-    let mut busy_ns = 0u64;
+    let mut c = Counters::default();
     loop {
         let now = clock.now_us();
-        flush(session, mission, id, node, now).await?;
+        let (f, b) = flush(session, mission, id, node, now).await?;
+        c.frames += f;
+        c.bytes += b;
         if until_done && node.is_done() {
-            return Ok((busy_ns, Stop::Done));
+            return Ok((c, Stop::Done));
         }
         if let Some(why) = interrupt() {
-            return Ok((busy_ns, Stop::Interrupted(why)));
+            return Ok((c, Stop::Interrupted(why)));
         }
         let wake = node
             .poll_timeout()
@@ -143,7 +156,7 @@ pub async fn drive<N: crate::sim::Node, T>(
         tokio::select! {
             s = frames.recv_async() => {
                 let Ok(sample) = s else {
-                    return Ok((busy_ns, Stop::Closed));
+                    return Ok((c, Stop::Closed));
                 };
                 if sample.key_expr().as_str() == own {
                     continue;
@@ -151,12 +164,12 @@ pub async fn drive<N: crate::sim::Node, T>(
                 let bytes = sample.payload().to_bytes();
                 let t0 = Instant::now();
                 node.handle_bytes(clock.now_us(), &bytes);
-                busy_ns += t0.elapsed().as_nanos() as u64;
+                c.busy_ns += t0.elapsed().as_nanos() as u64;
             }
             _ = tokio::time::sleep_until(wake) => {
                 let t0 = Instant::now();
                 node.handle_timeout(clock.now_us());
-                busy_ns += t0.elapsed().as_nanos() as u64;
+                c.busy_ns += t0.elapsed().as_nanos() as u64;
             }
         }
     }

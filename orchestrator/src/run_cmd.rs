@@ -391,6 +391,14 @@ async fn deploy(a: Args) -> Result<(), String> {
             "min_rsi": local.min_rsi,
             "same_partition": local_partition == first.partition,
         },
+        "per_agent": {
+            "frames_mean": decided.values().map(|d| d.sent as f64).sum::<f64>() / decided.len() as f64,
+            "bytes_mean": decided.values().map(|d| d.bytes as f64).sum::<f64>() / decided.len() as f64,
+            "compute_ms_mean": decided.values().map(|d| d.compute_ms).sum::<f64>() / decided.len() as f64,
+            // Share of the round an agent spent computing; the rest it waited on the network
+            // (and on the other processes sharing the CPU).
+            "compute_share": decided.values().map(|d| d.compute_ms).sum::<f64>() / decided.len() as f64 / (round_s * 1e3),
+        },
         "decisions": decided.values().collect::<Vec<_>>(),
     });
     session

@@ -56,8 +56,10 @@ pub struct Decided {
     pub guard: bool,
     /// This agent's work position (task, index) when it has a task.
     pub position: Option<(usize, usize)>,
-    /// Frames sent and dropped (undecodable, foreign, stale) by this agent.
+    /// Frames sent and dropped (undecodable, foreign, stale) by this agent, and the encoded
+    /// bytes it published until it decided.
     pub sent: u64,
+    pub bytes: u64,
     pub dropped: u64,
     /// CPU time of this agent in the round, ms.
     pub compute_ms: f64,

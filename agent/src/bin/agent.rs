@@ -253,7 +253,7 @@ async fn run(args: Args) -> Result<(), String> {
             agent_seed(&s, args.id, tag),
         )?;
         let setup_ns = t_cpu.elapsed().as_nanos() as u64;
-        let (busy, why) = runtime::drive(
+        let (counters, why) = runtime::drive(
             &session, mission, args.id, &mut node, clock, &frames, poll, true,
         )
         .await?;
@@ -303,7 +303,8 @@ async fn run(args: Args) -> Result<(), String> {
             let q = ks.iter().position(|&k| k == k_me).expect("in coalition");
             position = Some((j, alloc.positions[q]));
         }
-        let compute_ms = (setup_ns + busy + t_pos.elapsed().as_nanos() as u64) as f64 / 1e6;
+        let compute_ms =
+            (setup_ns + counters.busy_ns + t_pos.elapsed().as_nanos() as u64) as f64 / 1e6;
         let stats = node.stats();
         let t = Telemetry::Decided(Decided {
             agent: args.id,
@@ -316,6 +317,7 @@ async fn run(args: Args) -> Result<(), String> {
             guard: decision.guard,
             position,
             sent: stats.sent,
+            bytes: counters.bytes,
             dropped: stats.dropped,
             compute_ms,
         });
