@@ -54,19 +54,28 @@ impl Drop for Guard {
     }
 }
 
-/// Agent processes whose command line names this port.
+/// Live processes whose command line connects to this port (read from /proc, Linux).
 fn agents_on(port: u16) -> Vec<String> {
-    let out = Command::new("pgrep")
-        .args(["-fa", &format!("--connect tcp/127.0.0.1:{port}")])
-        .output();
-    match out {
-        Ok(o) => String::from_utf8_lossy(&o.stdout)
-            .lines()
-            .filter(|l| !l.contains("pgrep"))
-            .map(str::to_string)
-            .collect(),
-        Err(_) => Vec::new(),
+    let needle = format!("tcp/127.0.0.1:{port}");
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc")
+        .expect("/proc is readable")
+        .flatten()
+    {
+        let Ok(raw) = std::fs::read(e.path().join("cmdline")) else {
+            continue;
+        };
+        let cmd: Vec<String> = raw
+            .split(|&b| b == 0)
+            .map(|x| String::from_utf8_lossy(x).into_owned())
+            .collect();
+        // A zombie has an empty command line; only live agent processes count.
+        let is_agent = cmd.first().is_some_and(|c| c.ends_with("/agent"));
+        if is_agent && cmd.iter().any(|a| a == &needle) {
+            out.push(cmd.join(" "));
+        }
     }
+    out
 }
 
 fn scratch(name: &str) -> PathBuf {
