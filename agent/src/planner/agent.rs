@@ -104,8 +104,8 @@ impl PlannerAgent {
             })
             .map(|m| (m.id, Peer::default()))
             .collect();
-        let z = swarm::iteration_zero(&grid, &map, &input, &settings);
-        let done = z.error.is_some();
+        let out = swarm::iteration_zero(&grid, &map, &input, &settings);
+        let done = out.error.is_some();
         let mut a = PlannerAgent {
             id,
             tag,
@@ -116,15 +116,7 @@ impl PlannerAgent {
             mission,
             members: members.iter().map(|m| m.id).collect(),
             higher,
-            out: AgentOutcome {
-                plan: z.plan,
-                nominal: z.nominal,
-                iters: 0,
-                solves: z.solves,
-                settled: false,
-                error: z.error,
-                fell_back: false,
-            },
+            out,
             track: swarm::Track::default(),
             done,
             latest: None,
@@ -208,8 +200,7 @@ impl PlannerAgent {
     }
 
     /// Handles a message received from `from`.
-    pub fn handle_message(&mut self, now: u64, from: AgentId, body: &Body) {
-        let _ = now;
+    pub fn handle_message(&mut self, _now: u64, from: AgentId, body: &Body) {
         let Body::Nominal(n) = body else {
             self.stats.dropped += 1;
             return;

@@ -103,73 +103,59 @@ pub fn is_higher(
     (l.0, l.1) < (i.0, i.1) && dist(i.2, l.2) <= r_comm
 }
 
-/// Iteration 0 of one agent (see the module docs).
-#[derive(Debug, Clone, PartialEq)]
-pub struct Zero {
-    pub nominal: Vec<Vec2>,
-    pub plan: Option<Plan>,
-    pub solves: u32,
-    /// Planning alone failed: the agent keeps `nominal` (its previous plan, or the straight
-    /// nominal when it has none) and stops at once.
-    pub error: Option<SolveError>,
-}
-
-/// Iteration 0: the previous plan when it ends on the goal, else the plan among obstacles
-/// alone (Alg. 3, line 1).
-pub fn iteration_zero(grid: &Grid, map: &ObstacleMap, a: &AgentInput, s: &Settings) -> Zero {
-    if let Some(prev) = &a.previous {
-        let ends_on_goal = prev.p.last().is_some_and(|q| dist(*q, a.goal) < 1e-6);
-        if ends_on_goal && prev.p.len() == grid.steps() + 1 {
-            return Zero {
-                nominal: prev.p.clone(),
-                plan: Some(prev.clone()),
-                solves: 0,
-                error: None,
-            };
+/// Iteration 0 of one agent (see the module docs): the previous plan when it ends on the
+/// goal, else the plan among obstacles alone (Alg. 3, line 1). When planning alone fails
+/// the outcome carries the error and keeps the previous plan (or, without one, the straight
+/// nominal and no plan): the agent stops at once.
+pub fn iteration_zero(
+    grid: &Grid,
+    map: &ObstacleMap,
+    a: &AgentInput,
+    s: &Settings,
+) -> AgentOutcome {
+    let outcome = |nominal, plan, solves, error| AgentOutcome {
+        plan,
+        nominal,
+        iters: 0,
+        solves,
+        settled: false,
+        error,
+        fell_back: false,
+    };
+    // The previous plan, when it lies on this round's grid.
+    let prev = a
+        .previous
+        .as_ref()
+        .filter(|p| p.p.len() == grid.steps() + 1);
+    if let Some(prev) = prev {
+        if prev.p.last().is_some_and(|q| dist(*q, a.goal) < 1e-6) {
+            return outcome(prev.p.clone(), Some(prev.clone()), 0, None);
         }
     }
     // From the previous plan first (it starts with the agent's velocity and clears the
     // obstacles), then from the straight nominal (Remark 3's spirit: another initial
     // profile when the first convexification has no solution).
-    let from_prev = a
-        .previous
-        .as_ref()
-        .map(|prev| prev.p.as_slice())
-        .filter(|p| p.len() == grid.steps() + 1);
     let alone = |start| {
         scp::plan_alone(
             grid, map, a.p0, a.v0, a.goal, s.v_max, s.u_max, start, s.scp,
         )
     };
-    let res = match from_prev {
-        Some(p) => alone(Some(p)).or_else(|_| alone(None)),
+    let res = match prev {
+        Some(p) => alone(Some(&p.p)).or_else(|_| alone(None)),
         None => alone(None),
     };
     match res {
-        Ok(out) => Zero {
-            nominal: out.plan.p.clone(),
-            plan: Some(out.plan),
-            solves: out.solves,
-            error: None,
+        Ok(out) => outcome(out.plan.p.clone(), Some(out.plan), out.solves, None),
+        Err(e) => match prev {
+            Some(prev) => outcome(prev.p.clone(), Some(prev.clone()), 1, Some(e)),
+            None => outcome(
+                scp::initial_nominal(grid, map, a.p0, a.goal)
+                    .unwrap_or_else(|_| vec![a.p0; grid.steps() + 1]),
+                None,
+                1,
+                Some(e),
+            ),
         },
-        Err(e) => {
-            let (nominal, plan) = match &a.previous {
-                Some(prev) if prev.p.len() == grid.steps() + 1 => {
-                    (prev.p.clone(), Some(prev.clone()))
-                }
-                _ => (
-                    scp::initial_nominal(grid, map, a.p0, a.goal)
-                        .unwrap_or_else(|_| vec![a.p0; grid.steps() + 1]),
-                    None,
-                ),
-            };
-            Zero {
-                nominal,
-                plan,
-                solves: 1,
-                error: Some(e),
-            }
-        }
     }
 }
 
@@ -482,15 +468,7 @@ pub fn plan_swarm(grid: &Grid, map: &ObstacleMap, agents: &[AgentInput], s: Sett
     for (i, a) in agents.iter().enumerate() {
         let z = iteration_zero(grid, map, a, &s);
         done[i] = z.error.is_some();
-        out.push(AgentOutcome {
-            plan: z.plan,
-            nominal: z.nominal,
-            iters: 0,
-            solves: z.solves,
-            settled: false,
-            error: z.error,
-            fell_back: false,
-        });
+        out.push(z);
     }
     let higher: Vec<Vec<usize>> = (0..n)
         .map(|i| {
