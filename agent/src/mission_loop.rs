@@ -399,42 +399,39 @@ pub fn run(
     let mut next_failure = 0;
     let mut previous: Option<Partition> = None;
 
-    // Round 0: before t = 0.
-    let decide = |fl: &mut [Flyer],
-                  index: u32,
-                  epoch: u32,
-                  computed_at: f64,
-                  t: f64,
-                  previous: &mut Option<Partition>,
-                  events: &mut Vec<Event>|
-     -> Result<(RoundRecord, RoundTimes), MissionError> {
-        decide_round(
+    let mut t = 0.0;
+    let mut index = 0u32;
+    // Round 0 is computed before t = 0; round r + 1 while window r is flown, or again at
+    // the failure that restarted it.
+    let (mut epoch, mut computed_at) = (0, 0.0);
+    loop {
+        // The round for the window from t, from the previous plans on its grid.
+        let g = Grid::from_horizon(&h, t);
+        for f in fl.iter_mut().filter(|f| f.alive) {
+            f.plan = f.plan.as_ref().and_then(|p| grid::resample(p, &g));
+        }
+        let (rec, times) = decide_round(
             s,
             opts,
             &map,
-            fl,
+            &mut fl,
             index,
             epoch,
             computed_at,
             t,
-            previous,
-            events,
-        )
-    };
-    let (rec, times) = decide(&mut fl, 0, 0, 0.0, 0.0, &mut previous, &mut events)?;
-    progress(Progress {
-        round: 0,
-        rounds: n_rounds,
-        t: 0.0,
-        live: rec.members.len(),
-        min_rsi: rec.min_rsi,
-    });
-    rounds.push(rec);
-    round_times.push(times);
+            &mut previous,
+            &mut events,
+        )?;
+        progress(Progress {
+            round: index,
+            rounds: n_rounds,
+            t,
+            live: rec.members.len(),
+            min_rsi: rec.min_rsi,
+        });
+        rounds.push(rec);
+        round_times.push(times);
 
-    let mut t = 0.0;
-    let mut index = 0u32;
-    loop {
         let t_next = (t + h.replan_every).min(h.t_f);
         let last_window = t_next >= h.t_f - EPS_T;
         // Fly the window sample by sample.
@@ -497,35 +494,11 @@ pub fn run(
         if last_window {
             break;
         }
-        // The round for the next window: computed at t while this window was flown, or
-        // restarted after a failure in it.
-        index += 1;
-        for f in fl.iter_mut().filter(|f| f.alive) {
-            let g = Grid::from_horizon(&h, t_next);
-            f.plan = f.plan.as_ref().and_then(|p| grid::resample(p, &g));
-        }
-        let (epoch, computed_at) = match failed_in_window {
+        (epoch, computed_at) = match failed_in_window {
             Some(at) => (1, at),
             None => (0, t),
         };
-        let (rec, times) = decide(
-            &mut fl,
-            index,
-            epoch,
-            computed_at,
-            t_next,
-            &mut previous,
-            &mut events,
-        )?;
-        progress(Progress {
-            round: index,
-            rounds: n_rounds,
-            t: t_next,
-            live: rec.members.len(),
-            min_rsi: rec.min_rsi,
-        });
-        rounds.push(rec);
-        round_times.push(times);
+        index += 1;
         t = t_next;
     }
 
