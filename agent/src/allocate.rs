@@ -22,6 +22,9 @@ pub struct Options {
     /// Complete graph, or by the scenario's R_comm when it has one.
     pub use_r_comm: bool,
     pub method: Method,
+    /// Allocate positions for the partition found (else `placements` and `allocations`
+    /// stay empty: the mission loop allocates them for the partition it keeps).
+    pub place: bool,
     /// Simulated-time limit, µs.
     pub limit_us: u64,
     pub max_events: u64,
@@ -39,6 +42,7 @@ impl Options {
             net,
             use_r_comm: true,
             method: Method::Auto,
+            place: true,
             limit_us: 3_600_000_000,
             max_events: 2_000_000_000,
         }
@@ -102,6 +106,55 @@ pub struct Round {
     pub costs_ns: Vec<u64>,
     /// CPU time per agent of position allocation for its coalition, ns.
     pub position_ns: Vec<u64>,
+}
+
+/// Position allocation (Sec. 5) for task `j`'s coalition `ks` (indices into `states`,
+/// `ids` and the rows of `instance`, all in the members' order) onto the task's work
+/// positions, each member able to fly at most `reach` metres (see [`Member::reach`]).
+/// Every member computes this same pure function. Returns the positions and the allocation.
+#[allow(clippy::too_many_arguments)]
+pub fn place_task(
+    s: &Scenario,
+    map: &ObstacleMap,
+    method: Method,
+    instance: &Instance,
+    states: &[AgentState],
+    ids: &[AgentId],
+    ks: &[usize],
+    j: usize,
+    reach: f64,
+) -> Result<(Vec<[f64; 2]>, TaskAllocation), AllocError> {
+    let positions = s.positions(j);
+    if positions.len() < ks.len() {
+        return Err(AllocError::TooFewPositions {
+            task: j,
+            agents: ks.len(),
+            positions: positions.len(),
+        });
+    }
+    let members: Vec<Member> = ks
+        .iter()
+        .map(|&k| Member {
+            key: k,
+            position: states[k].position,
+            w_bar: instance.w(k, j),
+            w0: s.model.initial_resource(states[k].k_a),
+            reach,
+        })
+        .collect();
+    let alloc = position::allocate_task(
+        method,
+        &s.model,
+        map,
+        s.tasks[j].center,
+        &positions,
+        &members,
+    )
+    .map_err(|e| AllocError::Path {
+        agent: ids[ks[0]],
+        source: e,
+    })?;
+    Ok((positions, alloc))
 }
 
 /// The seed of agent `id`'s random time stamps in round `tag` (every driver uses this).
@@ -208,47 +261,27 @@ pub fn run_round(
     // Position allocation: every member of a coalition computes the same pure function; we
     // compute it once per task and charge its time to each member.
     let mut placements = vec![None; n];
-    let mut allocations = Vec::with_capacity(s.tasks.len());
+    let mut allocations = vec![None; s.tasks.len()];
     let mut position_ns = vec![0u64; n];
-    for j in 0..s.tasks.len() {
-        allocations.push(None);
+    for j in (0..s.tasks.len()).filter(|_| opts.place) {
         let ks: Vec<usize> = (0..n)
             .filter(|&k| slot_task(decision.partition[k]) == Some(j))
             .collect();
         if ks.is_empty() {
             continue;
         }
-        let positions = s.positions(j);
-        if positions.len() < ks.len() {
-            return Err(AllocError::TooFewPositions {
-                task: j,
-                agents: ks.len(),
-                positions: positions.len(),
-            });
-        }
         let t0 = Instant::now();
-        let ms: Vec<Member> = ks
-            .iter()
-            .map(|&k| Member {
-                key: k,
-                position: st[k].position,
-                w_bar: instance.w(k, j),
-                w0: s.model.initial_resource(st[k].k_a),
-                reach: f64::INFINITY,
-            })
-            .collect();
-        let alloc = position::allocate_task(
-            opts.method,
-            &s.model,
+        let (positions, alloc) = place_task(
+            s,
             &map,
-            s.tasks[j].center,
-            &positions,
-            &ms,
-        )
-        .map_err(|e| AllocError::Path {
-            agent: ids[ks[0]],
-            source: e,
-        })?;
+            opts.method,
+            &instance,
+            &st,
+            &ids,
+            &ks,
+            j,
+            f64::INFINITY,
+        )?;
         let ns = t0.elapsed().as_nanos() as u64;
         for (q, &k) in ks.iter().enumerate() {
             position_ns[k] = ns;

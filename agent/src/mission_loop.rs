@@ -84,7 +84,11 @@ pub struct Options {
 impl Options {
     pub fn for_scenario(s: &Scenario) -> Options {
         Options {
-            alloc: allocate::Options::for_scenario(s),
+            // The loop allocates positions itself, for the partition it keeps or adopts.
+            alloc: allocate::Options {
+                place: false,
+                ..allocate::Options::for_scenario(s)
+            },
             plan: swarm::Settings::for_scenario(s),
             plan_net: Network::ideal(s.mission_id(), s.seed ^ 0x9e37_79b9),
             tolerance: 1e-3,
@@ -761,6 +765,14 @@ fn decide_round(
     // the exact assignment applies) and the exact assignment from where they are now is
     // better (see the module docs); a changed coalition is allocated afresh.
     let nb = by_id.len();
+    let by_id_states: Vec<AgentState> = by_id
+        .iter()
+        .map(|&i| AgentState {
+            position: fl[i].p,
+            k_a: fl[i].k_a,
+        })
+        .collect();
+    let by_id_ids: Vec<AgentId> = by_id.iter().map(|&i| fl[i].id).collect();
     let mut assignment: Vec<Option<Assigned>> = vec![None; nb];
     let mut position_ns = vec![0u64; nb];
     for j in 0..s.tasks.len() {
@@ -775,28 +787,22 @@ fn decide_round(
             .filter(|&q| current.as_ref().is_some_and(|c| slot_task(c[q]) == Some(j)))
             .collect();
         let unchanged = !members_changed && ks == before;
-        let positions = s.positions(j);
-        if positions.len() < ks.len() {
-            return Err(MissionError::Alloc {
-                round: index,
-                t,
-                source: AllocError::TooFewPositions {
-                    task: j,
-                    agents: ks.len(),
-                    positions: positions.len(),
-                },
-            });
-        }
-        let members: Vec<position::Member> = ks
-            .iter()
-            .map(|&q| position::Member {
-                key: q,
-                position: fl[by_id[q]].p,
-                w_bar: round.instance.w(q, j),
-                w0: s.model.initial_resource(fl[by_id[q]].k_a),
-                reach: position::reach(s.dynamics.v_max, s.dynamics.u_max, s.horizon.t_f - t),
-            })
-            .collect();
+        let (positions, alloc) = allocate::place_task(
+            s,
+            map,
+            opts.alloc.method,
+            &round.instance,
+            &by_id_states,
+            &by_id_ids,
+            &ks,
+            j,
+            position::reach(s.dynamics.v_max, s.dynamics.u_max, s.horizon.t_f - t),
+        )
+        .map_err(|source| MissionError::Alloc {
+            round: index,
+            t,
+            source,
+        })?;
         let path_err = |q: usize, e| MissionError::Alloc {
             round: index,
             t,
@@ -805,15 +811,6 @@ fn decide_round(
                 source: e,
             },
         };
-        let alloc = position::allocate_task(
-            opts.alloc.method,
-            &s.model,
-            map,
-            s.tasks[j].center,
-            &positions,
-            &members,
-        )
-        .map_err(|e| path_err(ks[0], e))?;
         let fresh: Vec<usize> = alloc.positions.clone();
         let chosen = if unchanged && alloc.method != position::Method::Exact {
             None

@@ -17,13 +17,12 @@ use std::time::{Duration, Instant};
 use clap::Parser;
 use protocol::control::{Control, Decided, Telemetry};
 use protocol::{keys, AgentId, RoundTag};
-use swarm_agent::allocate::{agent_seed, Options};
+use swarm_agent::allocate::{agent_seed, place_task, Options};
 use swarm_agent::coalition::CoalitionAgent;
 use swarm_agent::geometry::ObstacleMap;
 use swarm_agent::mission::costs::{abstract_row, centers, start_states};
 use swarm_agent::mission::Scenario;
 use swarm_agent::partition::slot_task;
-use swarm_agent::position::{self, Member};
 use swarm_agent::runtime::{self, Clock, Mode, Stop};
 use zenoh::sample::SampleKind;
 
@@ -278,26 +277,20 @@ async fn run(args: Args) -> Result<(), String> {
             let ks: Vec<usize> = (0..ids.len())
                 .filter(|&k| slot_task(decision.partition[k]) == Some(j))
                 .collect();
-            let members: Vec<Member> = ks
+            let member_states: Vec<_> = ids
                 .iter()
-                .map(|&k| {
-                    let idx = s.agents.iter().position(|a| a.id == ids[k]).expect("agent");
-                    Member {
-                        key: k,
-                        position: states[idx].position,
-                        w_bar: inst.w(k, j),
-                        w0: s.model.initial_resource(states[idx].k_a),
-                        reach: f64::INFINITY,
-                    }
-                })
+                .map(|i| states[s.agents.iter().position(|a| a.id == *i).expect("agent")])
                 .collect();
-            let alloc = position::allocate_task(
-                opts.method,
-                &s.model,
+            let (_, alloc) = place_task(
+                &s,
                 &map,
-                s.tasks[j].center,
-                &s.positions(j),
-                &members,
+                opts.method,
+                inst,
+                &member_states,
+                &ids,
+                &ks,
+                j,
+                f64::INFINITY,
             )
             .map_err(|e| e.to_string())?;
             let q = ks.iter().position(|&k| k == k_me).expect("in coalition");
