@@ -17,6 +17,26 @@ use std::time::{Duration, Instant};
 use protocol::{keys, AgentId, MissionId};
 use zenoh::qos::CongestionControl;
 
+/// Logs through `tracing` to stderr, filtered by `RUST_LOG` (default `info`): what every
+/// process of the project sets up first.
+pub fn init_logging() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+}
+
+/// The async runtime of a process: multi-threaded (Zenoh needs it, NOTES.md), two workers.
+pub fn async_runtime() -> Result<tokio::runtime::Runtime, String> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| format!("cannot start the async runtime: {e}"))
+}
+
 /// Role of a session.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Mode {

@@ -77,12 +77,7 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    agent::runtime::init_logging();
     let cli = Cli::parse();
     let r = match cli.cmd {
         Cmd::Allocate(a) => allocate_cmd::run(a),

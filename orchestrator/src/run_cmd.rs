@@ -86,11 +86,7 @@ impl Drop for Fleet {
 }
 
 pub fn run(a: Args) -> Result<(), String> {
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .map_err(|e| format!("cannot start the async runtime: {e}"))?;
+    let rt = runtime::async_runtime()?;
     rt.block_on(async move {
         tokio::select! {
             r = deploy(a) => r,

@@ -170,11 +170,7 @@ fn garbage_on_the_mission_keys_does_not_change_the_outcome() {
     let mut guard = Guard(Some(child));
     // A foreign process floods the mission's frame keys: random bytes, a frame of another
     // mission, and a well-formed frame from an agent that is not in the mission.
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = agent::runtime::async_runtime().unwrap();
     let flood = rt.block_on(async {
         let cfg = agent::runtime::config(
             agent::runtime::Mode::Client,
