@@ -84,53 +84,76 @@ fn scratch(name: &str) -> PathBuf {
     d
 }
 
-#[test]
-fn twelve_agent_processes_decide_together() {
+/// `orchestrator run SCENARIO --spawn` on a free port, into its own directory.
+struct Deployment {
+    guard: Guard,
+    port: u16,
+    dir: PathBuf,
+}
+
+fn deploy(scenario: &str, name: &str, extra: &[&str]) -> Deployment {
     let agent = agent_bin();
     let port = free_port();
-    let dir = scratch("deploy-12");
+    let dir = scratch(name);
     let child = Command::new(env!("CARGO_BIN_EXE_orchestrator"))
-        .args([
-            "run",
-            repo("scenarios/small-12.toml").to_str().unwrap(),
-            "--spawn",
-        ])
+        .args(["run", repo(scenario).to_str().unwrap(), "--spawn"])
         .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
         .args(["--agent-bin", agent.to_str().unwrap()])
+        .args(extra)
         .args(["--timeout", "60", "--out", dir.to_str().unwrap()])
-        .stdout(Stdio::piped())
+        .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let mut guard = Guard(Some(child));
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(st) = guard.0.as_mut().unwrap().try_wait().unwrap() {
-            break st;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(120),
-            "the deployment did not finish in 120 s"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    let out = guard.0.take().unwrap().wait_with_output().unwrap();
-    assert!(status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("run.json")).unwrap()).unwrap();
-    assert_eq!(r["agents"], 12);
-    assert_eq!(r["agree"], true);
-    assert_eq!(r["decisions"].as_array().unwrap().len(), 12);
-    // Every task satisfied by the networked decision.
-    for x in r["rsi"].as_array().unwrap() {
-        assert!(x.as_f64().unwrap() >= 1.0, "{}", r["rsi"]);
+    Deployment {
+        guard: Guard(Some(child)),
+        port,
+        dir,
     }
+}
+
+impl Deployment {
+    /// Waits (at most 120 s) for the orchestrator to succeed and returns its run.json, after
+    /// checking what every deployment must give: the live agents agree, every task is
+    /// satisfied, and no agent process is left.
+    fn finish(mut self) -> serde_json::Value {
+        let t0 = Instant::now();
+        let status = loop {
+            if let Some(st) = self.guard.0.as_mut().unwrap().try_wait().unwrap() {
+                break st;
+            }
+            assert!(
+                t0.elapsed() < Duration::from_secs(120),
+                "the deployment did not finish in 120 s"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        };
+        let out = self.guard.0.take().unwrap().wait_with_output().unwrap();
+        assert!(status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let r: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(self.dir.join("run.json")).unwrap())
+                .unwrap();
+        assert_eq!(r["agree"], true);
+        for x in r["rsi"].as_array().unwrap() {
+            assert!(x.as_f64().unwrap() >= 1.0, "{}", r["rsi"]);
+        }
+        let left = agents_on(self.port);
+        assert!(left.is_empty(), "agent processes left behind: {left:?}");
+        r
+    }
+}
+
+#[test]
+fn twelve_agent_processes_decide_together() {
+    let d = deploy("scenarios/small-12.toml", "deploy-12", &[]);
+    let dir = d.dir.clone();
+    let r = d.finish();
+    assert_eq!(r["agents"], 12);
+    assert_eq!(r["decisions"].as_array().unwrap().len(), 12);
     // One log per agent process.
     for i in 0..12 {
         assert!(dir.join("logs").join(format!("agent-{i}.log")).exists());
     }
-    let left = agents_on(port);
-    assert!(left.is_empty(), "agent processes left behind: {left:?}");
 }
 
 #[test]
@@ -152,22 +175,11 @@ fn missing_agents_are_named_on_timeout() {
 
 #[test]
 fn garbage_on_the_mission_keys_does_not_change_the_outcome() {
-    let agent = agent_bin();
-    let port = free_port();
-    let dir = scratch("deploy-garbage");
     let scenario = repo("scenarios/small-8.toml");
     let s = agent::mission::Scenario::load(&scenario).unwrap();
     let mission = s.mission_id();
-    let child = Command::new(env!("CARGO_BIN_EXE_orchestrator"))
-        .args(["run", scenario.to_str().unwrap(), "--spawn"])
-        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
-        .args(["--agent-bin", agent.to_str().unwrap()])
-        .args(["--timeout", "60", "--out", dir.to_str().unwrap()])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut guard = Guard(Some(child));
+    let d = deploy("scenarios/small-8.toml", "deploy-garbage", &[]);
+    let port = d.port;
     // A foreign process floods the mission's frame keys: random bytes, a frame of another
     // mission, and a well-formed frame from an agent that is not in the mission.
     let rt = agent::runtime::async_runtime().unwrap();
@@ -212,22 +224,7 @@ fn garbage_on_the_mission_keys_does_not_change_the_outcome() {
         sent
     });
     assert!(flood > 100, "the flood sent only {flood} frames");
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(st) = guard.0.as_mut().unwrap().try_wait().unwrap() {
-            break st;
-        }
-        assert!(t0.elapsed() < Duration::from_secs(120), "no end in 120 s");
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    let out = guard.0.take().unwrap().wait_with_output().unwrap();
-    assert!(status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("run.json")).unwrap()).unwrap();
-    assert_eq!(r["agree"], true);
-    for x in r["rsi"].as_array().unwrap() {
-        assert!(x.as_f64().unwrap() >= 1.0, "{}", r["rsi"]);
-    }
+    let r = d.finish();
     // The garbage reached the agents during the round and was counted and dropped.
     let dropped: u64 = r["decisions"]
         .as_array()
@@ -239,41 +236,16 @@ fn garbage_on_the_mission_keys_does_not_change_the_outcome() {
         dropped > 0,
         "no garbage frame reached an agent during the round"
     );
-    assert!(agents_on(port).is_empty());
 }
 
 #[test]
 fn a_killed_agent_is_noticed_and_the_survivors_reallocate() {
-    let agent = agent_bin();
-    let port = free_port();
-    let dir = scratch("deploy-kill");
-    let child = Command::new(env!("CARGO_BIN_EXE_orchestrator"))
-        .args([
-            "run",
-            repo("scenarios/small-12.toml").to_str().unwrap(),
-            "--spawn",
-        ])
-        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
-        .args(["--agent-bin", agent.to_str().unwrap()])
-        .args(["--kill-random", "1@0.05"])
-        .args(["--timeout", "60", "--out", dir.to_str().unwrap()])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut guard = Guard(Some(child));
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(st) = guard.0.as_mut().unwrap().try_wait().unwrap() {
-            break st;
-        }
-        assert!(t0.elapsed() < Duration::from_secs(120), "no end in 120 s");
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    let out = guard.0.take().unwrap().wait_with_output().unwrap();
-    assert!(status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("run.json")).unwrap()).unwrap();
+    let r = deploy(
+        "scenarios/small-12.toml",
+        "deploy-kill",
+        &["--kill-random", "1@0.05"],
+    )
+    .finish();
     // The SIGKILLed agent was noticed through its lost token, and only it.
     assert_eq!(r["killed"].as_array().unwrap().len(), 1);
     assert_eq!(r["failed"], r["killed"]);
@@ -289,8 +261,4 @@ fn a_killed_agent_is_noticed_and_the_survivors_reallocate() {
             .iter()
             .all(|m| m.as_u64() != Some(dead)));
     }
-    for x in r["rsi"].as_array().unwrap() {
-        assert!(x.as_f64().unwrap() >= 1.0, "{}", r["rsi"]);
-    }
-    assert!(agents_on(port).is_empty());
 }
