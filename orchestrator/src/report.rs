@@ -14,6 +14,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use serde_json::Value;
 
@@ -257,6 +258,56 @@ fn snapshot(r: &Value, t: f64, path: &Path) -> Result<(), String> {
     root.present().map_err(err)
 }
 
+type TimeChart<'a, 'b> =
+    ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// A chart over mission time [0, t_f] × [0, y_max]: `lines` draws the data, then a
+/// horizontal reference line at `level` with its legend label, then the legend.
+#[allow(clippy::too_many_arguments)]
+fn time_chart(
+    path: &Path,
+    caption: &str,
+    t_f: f64,
+    y_max: f64,
+    y_desc: &str,
+    level: (f64, String, ShapeStyle),
+    legend_at: Option<SeriesLabelPosition>,
+    lines: impl FnOnce(&mut TimeChart) -> Result<(), String>,
+) -> Result<(), String> {
+    let root = SVGBackend::new(path, (1000, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(caption, ("sans-serif", 20))
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..t_f, 0.0..y_max)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("t (s)")
+        .y_desc(y_desc)
+        .draw()
+        .map_err(err)?;
+    lines(&mut chart)?;
+    let (y, label, style) = level;
+    chart
+        .draw_series(LineSeries::new(vec![(0.0, y), (t_f, y)], style))
+        .map_err(err)?
+        .label(label)
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+    let mut labels = chart.configure_series_labels();
+    if let Some(at) = legend_at {
+        labels.position(at);
+    }
+    labels
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)
+}
+
 fn separation(r: &Value, path: &Path) -> Result<(), String> {
     let series = arr(r, "series")?;
     let agents = arr(r, "agents")?;
@@ -269,52 +320,33 @@ fn separation(r: &Value, path: &Path) -> Result<(), String> {
         }
     }
     let y_max = y_max.min(10.0 * r_col);
-    let root = SVGBackend::new(path, (1000, 600)).into_drawing_area();
-    root.fill(&WHITE).map_err(err)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "Distance to the nearest neighbour (Fig. 7)",
-            ("sans-serif", 20),
-        )
-        .margin(10)
-        .x_label_area_size(35)
-        .y_label_area_size(50)
-        .build_cartesian_2d(0.0..t_f, 0.0..y_max)
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc("t (s)")
-        .y_desc("distance (m)")
-        .draw()
-        .map_err(err)?;
-    for (i, a) in agents.iter().enumerate() {
-        let task_colour = arr(a, "samples")?
-            .last()
-            .and_then(|s| s["task"].as_u64())
-            .map_or(VOID, |j| palette(j as usize));
-        let pts: Vec<(f64, f64)> = series
-            .iter()
-            .filter_map(|s| Some((s["t"].as_f64()?, s["nearest"].get(i)?.as_f64()?.min(y_max))))
-            .collect();
-        chart
-            .draw_series(LineSeries::new(pts, task_colour.mix(0.6)))
-            .map_err(err)?;
-    }
-    chart
-        .draw_series(LineSeries::new(
-            vec![(0.0, r_col), (t_f, r_col)],
-            BLACK.stroke_width(2),
-        ))
-        .map_err(err)?
-        .label(format!("r_col = {r_col} m"))
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(err)?;
-    root.present().map_err(err)
+    time_chart(
+        path,
+        "Distance to the nearest neighbour (Fig. 7)",
+        t_f,
+        y_max,
+        "distance (m)",
+        (r_col, format!("r_col = {r_col} m"), BLACK.stroke_width(2)),
+        None,
+        |chart| {
+            for (i, a) in agents.iter().enumerate() {
+                let task_colour = arr(a, "samples")?
+                    .last()
+                    .and_then(|s| s["task"].as_u64())
+                    .map_or(VOID, |j| palette(j as usize));
+                let pts: Vec<(f64, f64)> = series
+                    .iter()
+                    .filter_map(|s| {
+                        Some((s["t"].as_f64()?, s["nearest"].get(i)?.as_f64()?.min(y_max)))
+                    })
+                    .collect();
+                chart
+                    .draw_series(LineSeries::new(pts, task_colour.mix(0.6)))
+                    .map_err(err)?;
+            }
+            Ok(())
+        },
+    )
 }
 
 fn rsi(r: &Value, path: &Path) -> Result<(), String> {
@@ -327,49 +359,32 @@ fn rsi(r: &Value, path: &Path) -> Result<(), String> {
             y_max = y_max.max(v * 1.1);
         }
     }
-    let root = SVGBackend::new(path, (1000, 600)).into_drawing_area();
-    root.fill(&WHITE).map_err(err)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "Achieved RSI per task (J/S over burn-through)",
-            ("sans-serif", 20),
-        )
-        .margin(10)
-        .x_label_area_size(35)
-        .y_label_area_size(50)
-        .build_cartesian_2d(0.0..t_f, 0.0..y_max)
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc("t (s)")
-        .y_desc("RSI")
-        .draw()
-        .map_err(err)?;
-    for (j, tk) in tasks.iter().enumerate() {
-        let pts: Vec<(f64, f64)> = series
-            .iter()
-            .filter_map(|s| Some((s["t"].as_f64()?, s["rsi"].get(j)?.as_f64()?)))
-            .collect();
-        let c = palette(j);
-        chart
-            .draw_series(LineSeries::new(pts, c.stroke_width(2)))
-            .map_err(err)?
-            .label(tk["name"].as_str().unwrap_or("task").to_string())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
-    }
-    chart
-        .draw_series(LineSeries::new(vec![(0.0, 1.0), (t_f, 1.0)], BLACK))
-        .map_err(err)?
-        .label("requirement (RSI = 1)")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(err)?;
-    root.present().map_err(err)
+    time_chart(
+        path,
+        "Achieved RSI per task (J/S over burn-through)",
+        t_f,
+        y_max,
+        "RSI",
+        (1.0, "requirement (RSI = 1)".into(), BLACK.into()),
+        Some(SeriesLabelPosition::UpperLeft),
+        |chart| {
+            for (j, tk) in tasks.iter().enumerate() {
+                let pts: Vec<(f64, f64)> = series
+                    .iter()
+                    .filter_map(|s| Some((s["t"].as_f64()?, s["rsi"].get(j)?.as_f64()?)))
+                    .collect();
+                let c = palette(j);
+                chart
+                    .draw_series(LineSeries::new(pts, c.stroke_width(2)))
+                    .map_err(err)?
+                    .label(tk["name"].as_str().unwrap_or("task").to_string())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                    });
+            }
+            Ok(())
+        },
+    )
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
