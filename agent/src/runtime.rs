@@ -9,7 +9,7 @@
 //! version, is counted and dropped by the cores.
 //!
 //! Configuration ([`config`]): clients connect to the orchestrator's router; multicast
-//! scouting is off unless asked for (NOTES.md: it would send traffic beyond loopback).
+//! scouting is always off (NOTES.md: it would send traffic beyond loopback).
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -46,13 +46,13 @@ pub enum Mode {
 
 /// A Zenoh configuration: from `file` if given (its settings win, except the ones passed
 /// here), else the defaults; then `mode`, `listen` and `connect` endpoints, and multicast
-/// scouting switched off unless `multicast`.
+/// scouting switched off (also when the file switches it on: nothing the project runs may
+/// send traffic beyond the endpoints it is given).
 pub fn config(
     mode: Mode,
     listen: &[String],
     connect: &[String],
     file: Option<&Path>,
-    multicast: bool,
 ) -> Result<zenoh::Config, String> {
     let mut c = match file {
         Some(p) => {
@@ -76,9 +76,7 @@ pub fn config(
     if !connect.is_empty() {
         set(&mut c, "connect/endpoints", list(connect))?;
     }
-    if file.is_none() || !multicast {
-        set(&mut c, "scouting/multicast/enabled", multicast.to_string())?;
-    }
+    set(&mut c, "scouting/multicast/enabled", "false".into())?;
     Ok(c)
 }
 

@@ -108,14 +108,12 @@ async fn deploy(a: Args) -> Result<(), String> {
             &[],
             std::slice::from_ref(c),
             a.zenoh_config.as_deref(),
-            false,
         )?,
         None => runtime::config(
             Mode::Router,
             std::slice::from_ref(&a.listen),
             &[],
             a.zenoh_config.as_deref(),
-            false,
         )?,
     };
     let session = zenoh::open(cfg)

@@ -189,7 +189,6 @@ fn garbage_on_the_mission_keys_does_not_change_the_outcome() {
             &[],
             &[format!("tcp/127.0.0.1:{port}")],
             None,
-            false,
         )
         .unwrap();
         let t0 = Instant::now();

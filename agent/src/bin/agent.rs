@@ -95,13 +95,7 @@ async fn fetch_scenario(session: &zenoh::Session, deadline: Instant) -> Result<S
 
 async fn run(args: Args) -> Result<(), String> {
     let deadline = Instant::now() + Duration::from_secs_f64(args.timeout);
-    let cfg = runtime::config(
-        Mode::Client,
-        &[],
-        &args.connect,
-        args.config.as_deref(),
-        false,
-    )?;
+    let cfg = runtime::config(Mode::Client, &[], &args.connect, args.config.as_deref())?;
     // The router may not listen yet (agents started together with the orchestrator): retry.
     let session = loop {
         match zenoh::open(cfg.clone()).await {
