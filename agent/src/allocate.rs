@@ -218,6 +218,7 @@ pub fn run_round(
             topo.out_degree(n, k) + 1 == n,
             row.w.clone(),
             row.c.clone(),
+            st[k],
             req.clone(),
             initial.clone(),
             seed,

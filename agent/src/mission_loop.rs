@@ -44,8 +44,11 @@
 //! r_col ([`crate::planner::swarm::fall_back`]); an agent with no plan at all in the first
 //! round (its goal cannot be reached by t_f) ends the mission with an error naming it.
 
+use std::collections::BTreeMap;
+use std::sync::Arc;
 use std::time::Instant;
 
+use protocol::control::{RoundReport, StageTimes};
 use protocol::{AgentId, RoundTag};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -56,13 +59,12 @@ use crate::allocate::{self, AllocError};
 use crate::geometry::{dist, norm, ObstacleMap, Vec2};
 use crate::mission::costs::AgentState;
 use crate::mission::Scenario;
-use crate::partition::{slot_task, Partition, VOID};
-use crate::planner::agent::{Member, PlannerAgent};
+pub use crate::round_agent::Assigned;
+use crate::round_agent::{self, Context, Memory, Own, RoundAgent};
 use crate::planner::check::{self, Sampled};
 use crate::planner::convex::Plan;
 use crate::planner::grid::{self, Grid};
-use crate::planner::swarm::{self, AgentInput};
-use crate::position;
+use crate::planner::swarm;
 use crate::sim::{self, Network, Topology};
 
 /// Schema tag of [`Results`].
@@ -70,27 +72,30 @@ pub const RESULTS_SCHEMA: &str = "swarm-decide/results/v1";
 /// Schema tag of [`Timings`].
 pub const TIMINGS_SCHEMA: &str = "swarm-decide/timings/v1";
 
-/// How to run a mission.
+/// How to run a mission in process.
 #[derive(Debug, Clone)]
 pub struct Options {
-    pub alloc: allocate::Options,
-    pub plan: swarm::Settings,
-    /// Message delivery of the planning rounds.
-    pub plan_net: Network,
+    pub round: round_agent::Settings,
+    /// Message delivery of the rounds (its seed is mixed with the round's tag).
+    pub net: Network,
+    /// Complete graph, or by the scenario's R_comm when it has one.
+    pub use_r_comm: bool,
+    /// Simulated-time and event limits of one round.
+    pub limit_us: u64,
+    pub max_events: u64,
     /// Tolerance of the acceptance checks (m, m/s, m/s²).
     pub tolerance: f64,
 }
 
 impl Options {
     pub fn for_scenario(s: &Scenario) -> Options {
+        let a = allocate::Options::for_scenario(s);
         Options {
-            // The loop allocates positions itself, for the partition it keeps or adopts.
-            alloc: allocate::Options {
-                place: false,
-                ..allocate::Options::for_scenario(s)
-            },
-            plan: swarm::Settings::for_scenario(s),
-            plan_net: Network::ideal(s.mission_id(), s.seed ^ 0x9e37_79b9),
+            round: round_agent::Settings::for_scenario(s),
+            net: a.net,
+            use_r_comm: a.use_r_comm,
+            limit_us: a.limit_us,
+            max_events: a.max_events,
             tolerance: 1e-3,
         }
     }
@@ -112,8 +117,18 @@ pub enum MissionError {
         t: f64,
         reason: String,
     },
+    #[error("round {round} (t = {t} s), agent {agent}: {reason}")]
+    Agent {
+        agent: AgentId,
+        round: u32,
+        t: f64,
+        reason: String,
+    },
     #[error("horizon.replan_every = {0} s is not a whole number of dt_inner steps")]
     Grid(f64),
+    /// The driver of the rounds failed (processes, network).
+    #[error("{0}")]
+    Driver(String),
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -158,14 +173,6 @@ pub struct AgentTrack {
     pub samples: Vec<Sample>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Assigned {
-    pub agent: AgentId,
-    pub task: Option<usize>,
-    pub position_index: Option<usize>,
-    /// Where the agent plans to be at rest at t_f.
-    pub goal: Vec2,
-}
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PlanningRecord {
@@ -345,10 +352,180 @@ pub struct Progress {
     pub min_rsi: f64,
 }
 
+/// A live agent as the mission clock knows it at a window's start.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LiveAgent {
+    pub id: AgentId,
+    pub p: Vec2,
+    pub v: Vec2,
+    pub k_a: f64,
+    /// Its plan, resampled onto the new round's grid.
+    pub previous: Option<Plan>,
+}
+
+/// One round to decide: live agents sorted by id.
+#[derive(Debug, Clone, Copy)]
+pub struct RoundCall<'a> {
+    pub index: u32,
+    pub epoch: u32,
+    /// Window start, and the mission time at which the round is computed.
+    pub t: f64,
+    pub computed_at: f64,
+    pub live: &'a [LiveAgent],
+}
+
+/// What a driver returns for a round: every live agent's report (sorted by id).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decisions {
+    pub reports: Vec<RoundReport>,
+    /// Wall time of the round in the driver, ms.
+    pub wall_ms: f64,
+}
+
+/// Runs the rounds of a mission: the in-process simulator ([`InProcess`]) or agent
+/// processes (the orchestrator's lockstep clock). The mission loop owns time, flight,
+/// failures and the results; the driver only decides rounds.
+pub trait Decider {
+    /// Decides one round; every agent of `call.live` must report.
+    fn decide(&mut self, s: &Scenario, call: &RoundCall) -> Result<Decisions, MissionError>;
+    /// The scheduled failure of `agents` at mission time `t`: they stop and leave.
+    fn fail(&mut self, _agents: &[AgentId], _t: f64) -> Result<(), MissionError> {
+        Ok(())
+    }
+}
+
+/// The in-process driver of the rounds: every live agent's [`RoundAgent`] in one
+/// [`crate::sim::run`] per round, each agent's [`Memory`] kept between rounds.
+pub struct InProcess {
+    pub opts: Options,
+    memories: BTreeMap<AgentId, Memory>,
+}
+
+impl InProcess {
+    pub fn new(opts: Options) -> InProcess {
+        InProcess {
+            opts,
+            memories: BTreeMap::new(),
+        }
+    }
+}
+
+impl Decider for InProcess {
+    fn decide(&mut self, s: &Scenario, call: &RoundCall) -> Result<Decisions, MissionError> {
+        let wall = Instant::now();
+        let tag = RoundTag {
+            round: call.index,
+            epoch: call.epoch,
+        };
+        let ids: Vec<AgentId> = call.live.iter().map(|a| a.id).collect();
+        let n = ids.len();
+        let topo = match (self.opts.use_r_comm, s.algorithm.r_comm) {
+            (true, Some(r)) => {
+                let pts: Vec<Vec2> = call.live.iter().map(|a| a.p).collect();
+                let t = Topology::by_radius(&pts, r);
+                if !t.strongly_connected(n) {
+                    return Err(MissionError::Alloc {
+                        round: call.index,
+                        t: call.t,
+                        source: AllocError::Disconnected { r_comm: r },
+                    });
+                }
+                t
+            }
+            _ => Topology::Complete,
+        };
+        let ctx = Arc::new(Context {
+            scenario: Arc::new(s.clone()),
+            map: Arc::new(ObstacleMap::new(&s.circles())),
+            grid: Arc::new(Grid::from_horizon(&s.horizon, call.t)),
+            settings: self.opts.round.clone(),
+            mission: self.opts.net.mission,
+            tag,
+            t: call.t,
+        });
+        // All agents of this process derive equal coalition tables: share them (memory only).
+        let cache = crate::coalition::TableCache::default();
+        let mut nodes = Vec::with_capacity(n);
+        let mut costs_ns = Vec::with_capacity(n);
+        for (k, a) in call.live.iter().enumerate() {
+            let t0 = Instant::now();
+            let own = Own {
+                id: a.id,
+                p: a.p,
+                v: a.v,
+                k_a: a.k_a,
+                previous: a.previous.clone(),
+            };
+            let node = RoundAgent::new(
+                ctx.clone(),
+                own,
+                &ids,
+                self.memories.get(&a.id).cloned(),
+                topo.out_degree(n, k) + 1 == n,
+                allocate::agent_seed(s, a.id, tag),
+            )
+            .map_err(|reason| MissionError::Agent {
+                agent: a.id,
+                round: call.index,
+                t: call.t,
+                reason,
+            })?
+            .with_table_cache(cache.clone());
+            costs_ns.push(t0.elapsed().as_nanos() as u64);
+            nodes.push(node);
+        }
+        let mut net = self.opts.net.clone();
+        net.seed ^= u64::from(call.index) << 32 | u64::from(call.epoch);
+        let report = sim::run(
+            &mut nodes,
+            &topo,
+            &net,
+            self.opts.limit_us,
+            self.opts.max_events,
+        );
+        let mut reports = Vec::with_capacity(n);
+        for (k, node) in nodes.iter().enumerate() {
+            let fail = |reason: String| MissionError::Agent {
+                agent: node.id(),
+                round: call.index,
+                t: call.t,
+                reason,
+            };
+            if let Some(e) = node.error() {
+                return Err(fail(e.to_string()));
+            }
+            let ms = |ns: u64| ns as f64 / 1e6;
+            let st = report.stage_ns[k];
+            let times = StageTimes {
+                costs_ms: ms(costs_ns[k]),
+                coalition_ms: ms(st[round_agent::STAGE_COALITION]),
+                position_ms: ms(st[round_agent::STAGE_POSITION]),
+                planning_ms: ms(st[round_agent::STAGE_PLANNING]),
+            };
+            let r = node.report(times, 0).ok_or_else(|| {
+                fail(match node.settled() {
+                    None => "coalition formation did not finish within the simulator's limits"
+                        .into(),
+                    Some(_) => "path planning did not finish within the simulator's limits".into(),
+                })
+            })?;
+            reports.push(r);
+        }
+        for node in &nodes {
+            if let Some(m) = node.memory() {
+                self.memories.insert(node.id(), m);
+            }
+        }
+        Ok(Decisions {
+            reports,
+            wall_ms: wall.elapsed().as_secs_f64() * 1e3,
+        })
+    }
+}
+
 struct Flyer {
     idx: usize,
     id: AgentId,
-    importance: u32,
     alive: bool,
     p: Vec2,
     v: Vec2,
@@ -359,10 +536,21 @@ struct Flyer {
 
 const EPS_T: f64 = 1e-6;
 
-/// Runs the whole mission (see the module docs).
+/// Runs the whole mission in process (see the module docs).
 pub fn run(
     s: &Scenario,
     opts: &Options,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<(Results, Timings), MissionError> {
+    let tolerance = opts.tolerance;
+    run_with(s, &mut InProcess::new(opts.clone()), tolerance, progress)
+}
+
+/// Runs the whole mission with the rounds decided by `decider` (see the module docs).
+pub fn run_with(
+    s: &Scenario,
+    decider: &mut dyn Decider,
+    tolerance: f64,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<(Results, Timings), MissionError> {
     let wall = Instant::now();
@@ -401,7 +589,6 @@ pub fn run(
         .collect();
     failures.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     let mut next_failure = 0;
-    let mut previous: Option<Partition> = None;
 
     let mut t = 0.0;
     let mut index = 0u32;
@@ -414,18 +601,33 @@ pub fn run(
         for f in fl.iter_mut().filter(|f| f.alive) {
             f.plan = f.plan.as_ref().and_then(|p| grid::resample(p, &g));
         }
-        let (rec, times) = decide_round(
-            s,
-            opts,
-            &map,
-            &mut fl,
+        let mut live: Vec<&Flyer> = fl.iter().filter(|f| f.alive).collect();
+        live.sort_by_key(|f| f.id);
+        let live: Vec<LiveAgent> = live
+            .iter()
+            .map(|f| LiveAgent {
+                id: f.id,
+                p: f.p,
+                v: f.v,
+                k_a: f.k_a,
+                previous: f.plan.clone(),
+            })
+            .collect();
+        let call = RoundCall {
             index,
             epoch,
-            computed_at,
             t,
-            &mut previous,
-            &mut events,
-        )?;
+            computed_at,
+            live: &live,
+        };
+        let decisions = decider.decide(s, &call)?;
+        let (rec, times, plans) = assemble(s, &map, &call, &decisions, tolerance, &mut events)?;
+        for (a, plan) in rec.assignment.iter().zip(plans) {
+            if let Some(f) = fl.iter_mut().find(|f| f.id == a.agent) {
+                f.assigned = Some(a.clone());
+                f.plan = Some(plan);
+            }
+        }
         progress(Progress {
             round: index,
             rounds: n_rounds,
@@ -477,6 +679,8 @@ pub fn run(
                     });
                 }
                 if !chosen.is_empty() {
+                    let ids: Vec<AgentId> = chosen.iter().map(|&i| fl[i].id).collect();
+                    decider.fail(&ids, spec.at)?;
                     failed_in_window = Some(spec.at);
                 }
                 next_failure += 1;
@@ -487,11 +691,7 @@ pub fn run(
             // Advance every live agent one step along its plan.
             for f in fl.iter_mut().filter(|f| f.alive) {
                 let plan = f.plan.as_ref().expect("live agents have plans");
-                let (p, v) = (plan.p[k + 1], plan.v[k + 1]);
-                let flown = dist(f.p, p);
-                f.k_a = s.model.k_a_after(f.k_a, flown);
-                f.p = p;
-                f.v = v;
+                round_agent::fly_step(s, &mut f.p, &mut f.v, &mut f.k_a, plan, k);
             }
             k += 1;
         }
@@ -506,7 +706,7 @@ pub fn run(
         t = t_next;
     }
 
-    let outcome = assess(s, opts, &map, &fl, &tracks, &series)?;
+    let outcome = assess(s, tolerance, &map, &fl, &tracks, &series)?;
     let results = Results {
         schema: RESULTS_SCHEMA,
         scenario: s.name.clone(),
@@ -560,7 +760,6 @@ fn flyers(s: &Scenario) -> Vec<Flyer> {
         .map(|(idx, a)| Flyer {
             idx,
             id: a.id,
-            importance: a.importance(),
             alive: true,
             p: a.position,
             v: a.velocity,
@@ -577,20 +776,230 @@ pub fn first_round(
     s: &Scenario,
     opts: &Options,
 ) -> Result<(RoundRecord, RoundTimes), MissionError> {
-    let mut fl = flyers(s);
     let map = ObstacleMap::new(&s.circles());
-    decide_round(
-        s,
-        opts,
-        &map,
-        &mut fl,
-        0,
-        0,
-        0.0,
-        0.0,
-        &mut None,
-        &mut Vec::new(),
-    )
+    let mut live: Vec<LiveAgent> = s
+        .agents
+        .iter()
+        .map(|a| LiveAgent {
+            id: a.id,
+            p: a.position,
+            v: a.velocity,
+            k_a: a.k_a,
+            previous: None,
+        })
+        .collect();
+    live.sort_by_key(|a| a.id);
+    let call = RoundCall {
+        index: 0,
+        epoch: 0,
+        t: 0.0,
+        computed_at: 0.0,
+        live: &live,
+    };
+    let d = InProcess::new(opts.clone()).decide(s, &call)?;
+    let (rec, times, _) = assemble(s, &map, &call, &d, opts.tolerance, &mut Vec::new())?;
+    Ok((rec, times))
+}
+
+/// Builds a round's record from the agents' reports: they must agree on the partition;
+/// an agent without a plan ends the mission (its goal cannot be reached by t_f). Returns
+/// the record, the timings and every agent's plan (in the record's assignment order).
+fn assemble(
+    s: &Scenario,
+    map: &ObstacleMap,
+    call: &RoundCall,
+    d: &Decisions,
+    tolerance: f64,
+    events: &mut Vec<Event>,
+) -> Result<(RoundRecord, RoundTimes, Vec<Plan>), MissionError> {
+    let (index, t) = (call.index, call.t);
+    let ids: Vec<AgentId> = call.live.iter().map(|a| a.id).collect();
+    let driver = |m: String| MissionError::Driver(format!("round {index} (t = {t} s): {m}"));
+    if d.reports.len() != ids.len()
+        || d.reports.iter().zip(&ids).any(|(r, &id)| r.agent != id)
+    {
+        return Err(driver(format!(
+            "expected reports of agents {ids:?}, got {:?}",
+            d.reports.iter().map(|r| r.agent).collect::<Vec<_>>()
+        )));
+    }
+    let first = &d.reports[0];
+    for (r, a) in d.reports.iter().zip(call.live) {
+        if r.round != index || r.epoch != call.epoch || r.members != ids {
+            return Err(driver(format!(
+                "agent {} reported round {} epoch {} among {:?}",
+                r.agent, r.round, r.epoch, r.members
+            )));
+        }
+        if r.partition != first.partition {
+            return Err(MissionError::Alloc {
+                round: index,
+                t,
+                source: AllocError::Disagreement {
+                    a: first.agent,
+                    b: r.agent,
+                },
+            });
+        }
+        if r.p != a.p || r.v != a.v || r.k_a != a.k_a {
+            return Err(driver(format!(
+                "agent {} started the round from p {:?} v {:?} k_A {} but flew to p {:?} v {:?} k_A {}",
+                r.agent, r.p, r.v, r.k_a, a.p, a.v, a.k_a
+            )));
+        }
+    }
+    let states: Vec<AgentState> = call
+        .live
+        .iter()
+        .map(|a| AgentState {
+            position: a.p,
+            k_a: a.k_a,
+        })
+        .collect();
+    let dummy_lhr = crate::mission::costs::dummy_lhr(s, map, &states).map_err(|e| {
+        MissionError::Alloc {
+            round: index,
+            t,
+            source: AllocError::Path {
+                agent: ids[0],
+                source: e,
+            },
+        }
+    })?;
+    let grid = Grid::from_horizon(&s.horizon, t);
+    let mut planning = PlanningRecord {
+        iterations: 0,
+        settled: 0,
+        solves: 0,
+        fell_back: Vec::new(),
+        errors: Vec::new(),
+        min_separation: f64::INFINITY,
+        messages: d.reports.iter().map(|r| r.planning_frames).sum(),
+        mean_neighbours: d
+            .reports
+            .iter()
+            .map(|r| f64::from(r.planning.neighbours))
+            .sum::<f64>()
+            / ids.len() as f64,
+    };
+    let mut agent_times = Vec::with_capacity(ids.len());
+    let mut plans = Vec::with_capacity(ids.len());
+    let mut assignment = Vec::with_capacity(ids.len());
+    for (r, a) in d.reports.iter().zip(call.live) {
+        let id = r.agent;
+        let out = &r.planning;
+        planning.iterations = planning.iterations.max(out.iters);
+        planning.settled += usize::from(out.settled);
+        planning.solves += out.solves;
+        if out.fell_back {
+            planning.fell_back.push(id);
+            events.push(Event {
+                t,
+                agent: Some(id),
+                kind: "fallback".into(),
+                detail: format!(
+                    "no plan keeping r_col from its more important neighbours after {} iterations: kept its previous plan",
+                    out.iters
+                ),
+            });
+        } else if !out.settled {
+            events.push(Event {
+                t,
+                agent: Some(id),
+                kind: "unsettled".into(),
+                detail: format!(
+                    "stopped by the iteration bound ({}) and no safe previous plan: flies the last plan",
+                    out.iters
+                ),
+            });
+        }
+        if let Some(e) = &out.error {
+            planning.errors.push((id, e.clone()));
+            events.push(Event {
+                t,
+                agent: Some(id),
+                kind: "solve_error".into(),
+                detail: format!("{e}; kept the previous nominal (Alg. 3, lines 7-12)"),
+            });
+        }
+        let plan = r.plan.as_ref().and_then(round_agent::from_wire);
+        let Some(plan) = plan.filter(|p| p.t.len() == grid.times().len()) else {
+            return Err(MissionError::Unflyable {
+                agent: id,
+                round: index,
+                t,
+                reason: format!(
+                    "no trajectory from ({:.1}, {:.1}) to its goal ({:.1}, {:.1}) at rest by t_f = {} s: {}",
+                    a.p[0],
+                    a.p[1],
+                    r.goal[0],
+                    r.goal[1],
+                    s.horizon.t_f,
+                    out.error.clone().unwrap_or_else(|| "no solution".into())
+                ),
+            });
+        };
+        agent_times.push(AgentTimes {
+            agent: id,
+            costs_ms: r.times.costs_ms,
+            coalition_ms: r.times.coalition_ms,
+            position_ms: r.times.position_ms,
+            planning_ms: r.times.planning_ms,
+            solves: out.solves,
+        });
+        assignment.push(Assigned {
+            agent: id,
+            task: r.task,
+            position_index: r.position_index,
+            goal: r.goal,
+        });
+        plans.push(plan);
+    }
+    let paths: Vec<&[Vec2]> = plans.iter().map(|p| p.p.as_slice()).collect();
+    planning.min_separation = swarm::min_separation(&paths, grid.inner);
+    if planning.min_separation < s.dynamics.r_col - tolerance {
+        events.push(Event {
+            t,
+            agent: None,
+            kind: "conflict".into(),
+            detail: format!(
+                "accepted plans come {:.3} m close inside the horizon (r_col = {} m)",
+                planning.min_separation, s.dynamics.r_col
+            ),
+        });
+    }
+    let sum = |f: &dyn Fn(&AgentTimes) -> f64| agent_times.iter().map(f).sum::<f64>();
+    let times = RoundTimes {
+        index,
+        epoch: call.epoch,
+        computed_at: call.computed_at,
+        swarm_costs_ms: sum(&|a| a.costs_ms),
+        swarm_coalition_ms: sum(&|a| a.coalition_ms),
+        swarm_position_ms: sum(&|a| a.position_ms),
+        swarm_planning_ms: sum(&|a| a.planning_ms),
+        agents: agent_times,
+        wall_ms: d.wall_ms,
+    };
+    let min_rsi = first.rsi.iter().copied().fold(f64::INFINITY, f64::min);
+    let rec = RoundRecord {
+        index,
+        epoch: call.epoch,
+        computed_at: call.computed_at,
+        window_start: t,
+        members: ids,
+        assignment,
+        rsi: first.rsi.clone(),
+        min_rsi,
+        lhr: first.lhr,
+        dummy_lhr,
+        alg1_iterations: first.iterations,
+        guard: first.guard,
+        adopted: first.adopted,
+        kept_min_rsi: first.kept_min_rsi,
+        coalition_messages: d.reports.iter().map(|r| r.coalition_frames).sum(),
+        planning,
+    };
+    Ok((rec, times, plans))
 }
 
 /// The agents a scheduled failure stops: the listed ones, or `fraction` (rounded, at least
@@ -692,383 +1101,15 @@ fn record_sample(
     });
 }
 
-/// One round: coalition formation and position allocation on the live agents' states, then
-/// Algorithm 3 for every live agent, from `t` to t_f.
-#[allow(clippy::too_many_arguments)]
-fn decide_round(
-    s: &Scenario,
-    opts: &Options,
-    map: &ObstacleMap,
-    fl: &mut [Flyer],
-    index: u32,
-    epoch: u32,
-    computed_at: f64,
-    t: f64,
-    previous: &mut Option<Partition>,
-    events: &mut Vec<Event>,
-) -> Result<(RoundRecord, RoundTimes), MissionError> {
-    let wall = Instant::now();
-    let tag = RoundTag {
-        round: index,
-        epoch,
-    };
-    let live: Vec<usize> = (0..fl.len()).filter(|&i| fl[i].alive).collect();
-    let states: Vec<AgentState> = live
-        .iter()
-        .map(|&i| AgentState {
-            position: fl[i].p,
-            k_a: fl[i].k_a,
-        })
-        .collect();
-    let members: Vec<usize> = live.iter().map(|&i| fl[i].idx).collect();
-    // The previous partition of the agents still live, as the game's start (sorted by id,
-    // the order `run_round` uses).
-    let mut by_id: Vec<usize> = live.clone();
-    by_id.sort_by_key(|&i| fl[i].id);
-    let initial: Option<Partition> = previous.as_ref().map(|_| {
-        by_id
-            .iter()
-            .map(|&i| {
-                fl[i]
-                    .assigned
-                    .as_ref()
-                    .and_then(|a| a.task)
-                    .map_or(VOID, crate::partition::task_slot)
-            })
-            .collect()
-    });
-    let members_changed = previous.as_ref().is_some_and(|p| p.len() != by_id.len());
-    let round = allocate::run_round(s, &members, &states, tag, initial.clone(), &opts.alloc)
-        .map_err(|source| MissionError::Alloc {
-            round: index,
-            t,
-            source,
-        })?;
-    // Keep or adopt (see the module docs): the partition in force, evaluated on this
-    // round's instance, against the one coalition formation just found.
-    let current: Option<Partition> = initial.clone();
-    let kept_rsi = current.as_ref().map(|p| round.instance.min_rsi(p));
-    let adopt = match (kept_rsi, previous.as_ref()) {
-        (Some(kept), Some(_)) if !members_changed => {
-            kept < 1.0 || round.min_rsi > kept * (1.0 + s.algorithm.eps_cf)
-        }
-        _ => true,
-    };
-    let partition = if adopt {
-        round.decision.partition.clone()
-    } else {
-        current.clone().expect("kept partition")
-    };
-    *previous = Some(partition.clone());
-    // Position allocation (Sec. 5) for the partition in force: a task whose members did
-    // not change keeps its positions, unless its members are near (Assumption 6 fails,
-    // the exact assignment applies) and the exact assignment from where they are now is
-    // better (see the module docs); a changed coalition is allocated afresh.
-    let nb = by_id.len();
-    let by_id_states: Vec<AgentState> = by_id
-        .iter()
-        .map(|&i| AgentState {
-            position: fl[i].p,
-            k_a: fl[i].k_a,
-        })
-        .collect();
-    let by_id_ids: Vec<AgentId> = by_id.iter().map(|&i| fl[i].id).collect();
-    let mut assignment: Vec<Option<Assigned>> = vec![None; nb];
-    let mut position_ns = vec![0u64; nb];
-    for j in 0..s.tasks.len() {
-        let task_t0 = Instant::now();
-        let ks: Vec<usize> = (0..nb)
-            .filter(|&q| slot_task(partition[q]) == Some(j))
-            .collect();
-        if ks.is_empty() {
-            continue;
-        }
-        let before: Vec<usize> = (0..nb)
-            .filter(|&q| current.as_ref().is_some_and(|c| slot_task(c[q]) == Some(j)))
-            .collect();
-        let unchanged = !members_changed && ks == before;
-        let (positions, alloc) = allocate::place_task(
-            s,
-            map,
-            opts.alloc.method,
-            &round.instance,
-            &by_id_states,
-            &by_id_ids,
-            &ks,
-            j,
-            position::reach(s.dynamics.v_max, s.dynamics.u_max, s.horizon.t_f - t),
-        )
-        .map_err(|source| MissionError::Alloc {
-            round: index,
-            t,
-            source,
-        })?;
-        let path_err = |q: usize, e| MissionError::Alloc {
-            round: index,
-            t,
-            source: AllocError::Path {
-                agent: fl[by_id[q]].id,
-                source: e,
-            },
-        };
-        let fresh: Vec<usize> = alloc.positions.clone();
-        let chosen = if unchanged && alloc.method != position::Method::Exact {
-            None
-        } else if unchanged {
-            // True weights (Eq. 1) of the kept and of the fresh assignment.
-            let weight = |q: usize, m: usize| -> Result<f64, MissionError> {
-                let d = map
-                    .path_length(fl[by_id[q]].p, positions[m])
-                    .map_err(|e| path_err(q, e))?;
-                let eta = s.model.efficiency(dist(positions[m], s.tasks[j].center));
-                Ok(eta * (s.model.initial_resource(fl[by_id[q]].k_a) - s.model.cost(d)))
-            };
-            let mut kept_w = 0.0;
-            let mut fresh_w = 0.0;
-            for (r, &q) in ks.iter().enumerate() {
-                let old = fl[by_id[q]]
-                    .assigned
-                    .as_ref()
-                    .and_then(|a| a.position_index)
-                    .expect("kept position");
-                kept_w += weight(q, old)?;
-                fresh_w += weight(q, fresh[r])?;
-            }
-            (fresh_w > kept_w + 1e-9 * kept_w.abs()).then_some(fresh)
-        } else {
-            Some(fresh)
-        };
-        for (r, &q) in ks.iter().enumerate() {
-            let f = &fl[by_id[q]];
-            assignment[q] = Some(match &chosen {
-                Some(c) => Assigned {
-                    agent: f.id,
-                    task: Some(j),
-                    position_index: Some(c[r]),
-                    goal: positions[c[r]],
-                },
-                None => f.assigned.clone().expect("kept assignment"),
-            });
-        }
-        // Every member of the coalition computes this same pure function.
-        let ns = task_t0.elapsed().as_nanos() as u64;
-        for &q in &ks {
-            position_ns[q] = ns;
-        }
-    }
-    let assignment: Vec<Assigned> = assignment
-        .into_iter()
-        .enumerate()
-        .map(|(q, a)| {
-            let f = &fl[by_id[q]];
-            a.unwrap_or_else(|| match &f.assigned {
-                // A void agent keeps holding where it held.
-                Some(o) if o.task.is_none() => o.clone(),
-                _ => Assigned {
-                    agent: f.id,
-                    task: None,
-                    position_index: None,
-                    goal: f.p,
-                },
-            })
-        })
-        .collect();
-    for (q, a) in assignment.iter().enumerate() {
-        fl[by_id[q]].assigned = Some(a.clone());
-    }
-
-    // Algorithm 3 for every live agent, one state machine each.
-    let grid = std::sync::Arc::new(Grid::from_horizon(&s.horizon, t));
-    let map_arc = std::sync::Arc::new(map.clone());
-    let plan_members: Vec<Member> = by_id
-        .iter()
-        .map(|&i| Member {
-            id: fl[i].id,
-            importance: fl[i].importance,
-            p0: fl[i].p,
-        })
-        .collect();
-    let mut nodes = Vec::with_capacity(by_id.len());
-    let mut setup_ns = Vec::with_capacity(by_id.len());
-    for (k, &i) in by_id.iter().enumerate() {
-        let f = &fl[i];
-        let t0 = Instant::now();
-        let input = AgentInput {
-            importance: f.importance,
-            p0: f.p,
-            v0: f.v,
-            goal: assignment[k].goal,
-            previous: f.plan.clone(),
-        };
-        nodes.push(PlannerAgent::new(
-            f.id,
-            tag,
-            opts.plan_net.mission,
-            grid.clone(),
-            map_arc.clone(),
-            input,
-            &plan_members,
-            opts.plan,
-            None,
-        ));
-        setup_ns.push(t0.elapsed().as_nanos() as u64);
-    }
-    let topo = match s.algorithm.r_comm {
-        Some(r) => Topology::by_radius(&plan_members.iter().map(|m| m.p0).collect::<Vec<_>>(), r),
-        None => Topology::Complete,
-    };
-    let mut net = opts.plan_net.clone();
-    net.seed ^= u64::from(index) << 32 | u64::from(epoch);
-    let report = sim::run(
-        &mut nodes,
-        &topo,
-        &net,
-        opts.alloc.limit_us,
-        opts.alloc.max_events,
-    );
-    let mut planning = PlanningRecord {
-        iterations: 0,
-        settled: 0,
-        solves: 0,
-        fell_back: Vec::new(),
-        errors: Vec::new(),
-        min_separation: f64::INFINITY,
-        messages: report.broadcasts,
-        mean_neighbours: nodes.iter().map(|n| n.neighbours().count()).sum::<usize>() as f64
-            / nodes.len().max(1) as f64,
-    };
-    let mut agent_times = Vec::with_capacity(by_id.len());
-    let mut new_plans: Vec<Plan> = Vec::with_capacity(by_id.len());
-    for (k, node) in nodes.iter().enumerate() {
-        let id = node.id();
-        let Some(out) = node.outcome() else {
-            return Err(MissionError::Unflyable {
-                agent: id,
-                round: index,
-                t,
-                reason: "path planning did not finish within the simulator's limits".into(),
-            });
-        };
-        planning.iterations = planning.iterations.max(out.iters);
-        planning.settled += usize::from(out.settled);
-        planning.solves += out.solves;
-        if out.fell_back {
-            planning.fell_back.push(id);
-            events.push(Event {
-                t,
-                agent: Some(id),
-                kind: "fallback".into(),
-                detail: format!(
-                    "no plan keeping r_col from its more important neighbours after {} iterations: kept its previous plan",
-                    out.iters
-                ),
-            });
-        } else if !out.settled {
-            events.push(Event {
-                t,
-                agent: Some(id),
-                kind: "unsettled".into(),
-                detail: format!(
-                    "stopped by the iteration bound ({}) and no safe previous plan: flies the last plan",
-                    out.iters
-                ),
-            });
-        }
-        if let Some(e) = &out.error {
-            planning.errors.push((id, e.to_string()));
-            events.push(Event {
-                t,
-                agent: Some(id),
-                kind: "solve_error".into(),
-                detail: format!("{e}; kept the previous nominal (Alg. 3, lines 7-12)"),
-            });
-        }
-        let Some(plan) = out.plan.clone() else {
-            return Err(MissionError::Unflyable {
-                agent: id,
-                round: index,
-                t,
-                reason: format!(
-                    "no trajectory from ({:.1}, {:.1}) to its goal ({:.1}, {:.1}) at rest by t_f = {} s: {}",
-                    fl[by_id[k]].p[0],
-                    fl[by_id[k]].p[1],
-                    assignment[k].goal[0],
-                    assignment[k].goal[1],
-                    s.horizon.t_f,
-                    out.error.as_ref().map_or("no solution".into(), |e| e.to_string())
-                ),
-            });
-        };
-        let r = &round;
-        agent_times.push(AgentTimes {
-            agent: id,
-            costs_ms: r.costs_ns[k] as f64 / 1e6,
-            coalition_ms: r.sim.compute_ns[k] as f64 / 1e6,
-            position_ms: position_ns[k] as f64 / 1e6,
-            planning_ms: (report.compute_ns[k] + setup_ns[k]) as f64 / 1e6,
-            solves: out.solves,
-        });
-        new_plans.push(plan);
-    }
-    let paths: Vec<&[Vec2]> = new_plans.iter().map(|p| p.p.as_slice()).collect();
-    planning.min_separation = swarm::min_separation(&paths, grid.inner);
-    if planning.min_separation < s.dynamics.r_col - opts.tolerance {
-        events.push(Event {
-            t,
-            agent: None,
-            kind: "conflict".into(),
-            detail: format!(
-                "accepted plans come {:.3} m close inside the horizon (r_col = {} m)",
-                planning.min_separation, s.dynamics.r_col
-            ),
-        });
-    }
-    for (k, &i) in by_id.iter().enumerate() {
-        fl[i].plan = Some(new_plans[k].clone());
-    }
-    let sum = |f: &dyn Fn(&AgentTimes) -> f64| agent_times.iter().map(f).sum::<f64>();
-    let times = RoundTimes {
-        index,
-        epoch,
-        computed_at,
-        swarm_costs_ms: sum(&|a| a.costs_ms),
-        swarm_coalition_ms: sum(&|a| a.coalition_ms),
-        swarm_position_ms: sum(&|a| a.position_ms),
-        swarm_planning_ms: sum(&|a| a.planning_ms),
-        agents: agent_times,
-        wall_ms: wall.elapsed().as_secs_f64() * 1e3,
-    };
-    let rec = RoundRecord {
-        index,
-        epoch,
-        computed_at,
-        window_start: t,
-        members: round.members.clone(),
-        assignment,
-        rsi: round.instance.rsi(&partition),
-        min_rsi: round.instance.min_rsi(&partition),
-        lhr: round.lhr,
-        dummy_lhr: round.dummy_lhr,
-        alg1_iterations: round.decision.iterations,
-        guard: round.decision.guard,
-        adopted: adopt,
-        kept_min_rsi: kept_rsi,
-        coalition_messages: round.sim.broadcasts,
-        planning,
-    };
-    Ok((rec, times))
-}
-
 /// The acceptance checks on what was flown.
 fn assess(
     s: &Scenario,
-    opts: &Options,
+    tol: f64,
     map: &ObstacleMap,
     fl: &[Flyer],
     tracks: &[AgentTrack],
     series: &[SeriesPoint],
 ) -> Result<Outcome, MissionError> {
-    let tol = opts.tolerance;
     let last = series.last().expect("at least one sample");
     let rsi = last.rsi.clone();
     let j_a = rsi.iter().copied().fold(f64::INFINITY, f64::min);

@@ -96,37 +96,54 @@ impl Clock {
     }
 }
 
-/// Publishes everything `node` has to send as frames of agent `id`.
+/// Publishes everything `node` has to send as frames of agent `id`; the CPU time of the
+/// node's own work is charged to `c`.
 pub async fn flush<N: crate::sim::Node>(
     session: &zenoh::Session,
     mission: MissionId,
     id: AgentId,
     node: &mut N,
     now: u64,
-) -> Result<(u64, u64), String> {
+    c: &mut Counters,
+) -> Result<(), String> {
     let key = keys::agent_frames(mission, id);
-    let (mut sent, mut total) = (0, 0);
-    while let Some(body) = node.poll_transmit(now) {
+    loop {
+        let st = node.stage();
+        let t0 = Instant::now();
+        let next = node.poll_transmit(now);
+        c.charge(st, t0);
+        let Some(body) = next else {
+            return Ok(());
+        };
         let bytes = protocol::encode(mission, id, &body);
-        total += bytes.len() as u64;
+        c.bytes += bytes.len() as u64;
         session
             .put(&key, bytes)
             .congestion_control(CongestionControl::Block)
             .await
             .map_err(|e| format!("publishing a frame: {e}"))?;
-        sent += 1;
+        c.frames += 1;
     }
-    Ok((sent, total))
 }
 
 /// What [`drive`] measured.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Counters {
-    /// CPU time spent inside the node, ns.
+    /// CPU time spent inside the node, ns, in all and by the stage it was in
+    /// ([`crate::sim::Node::stage`]).
     pub busy_ns: u64,
+    pub stage_ns: [u64; crate::sim::STAGES],
     /// Frames and encoded bytes published.
     pub frames: u64,
     pub bytes: u64,
+}
+
+impl Counters {
+    fn charge(&mut self, stage: usize, since: Instant) {
+        let ns = since.elapsed().as_nanos() as u64;
+        self.busy_ns += ns;
+        self.stage_ns[stage.min(crate::sim::STAGES - 1)] += ns;
+    }
 }
 
 /// Why [`drive`] returned.
@@ -158,9 +175,7 @@ pub async fn drive<N: crate::sim::Node, T>(
     let mut c = Counters::default();
     loop {
         let now = clock.now_us();
-        let (f, b) = flush(session, mission, id, node, now).await?;
-        c.frames += f;
-        c.bytes += b;
+        flush(session, mission, id, node, now, &mut c).await?;
         if until_done && node.is_done() {
             return Ok((c, Stop::Done));
         }
@@ -180,14 +195,16 @@ pub async fn drive<N: crate::sim::Node, T>(
                     continue;
                 }
                 let bytes = sample.payload().to_bytes();
+                let st = node.stage();
                 let t0 = Instant::now();
                 node.handle_bytes(clock.now_us(), &bytes);
-                c.busy_ns += t0.elapsed().as_nanos() as u64;
+                c.charge(st, t0);
             }
             _ = tokio::time::sleep_until(wake) => {
+                let st = node.stage();
                 let t0 = Instant::now();
                 node.handle_timeout(clock.now_us());
-                c.busy_ns += t0.elapsed().as_nanos() as u64;
+                c.charge(st, t0);
             }
         }
     }

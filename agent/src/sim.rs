@@ -25,7 +25,15 @@ pub trait Node {
     fn poll_transmit(&mut self, now: u64) -> Option<Body>;
     fn poll_timeout(&self) -> Option<u64>;
     fn is_done(&self) -> bool;
+    /// The stage of its work the node is in (index below [`STAGES`]): the driver charges
+    /// the CPU time of each call to the stage the node was in when called.
+    fn stage(&self) -> usize {
+        0
+    }
 }
+
+/// Number of stages a node reports through [`Node::stage`].
+pub const STAGES: usize = 3;
 
 impl Node for crate::coalition::CoalitionAgent {
     fn id(&self) -> AgentId {
@@ -166,6 +174,8 @@ pub struct Report {
     pub garbage: u64,
     /// CPU time spent inside each node, ns.
     pub compute_ns: Vec<u64>,
+    /// The same split by the stage the node was in ([`Node::stage`]), ns.
+    pub stage_ns: Vec<[u64; STAGES]>,
     /// Every node reported done before the limits.
     pub finished: bool,
     pub events: u64,
@@ -213,7 +223,13 @@ pub fn run<N: Node>(
     let mut timer_at: Vec<Option<u64>> = vec![None; n];
     let mut report = Report {
         compute_ns: vec![0; n],
+        stage_ns: vec![[0; STAGES]; n],
         ..Report::default()
+    };
+    // Charges `ns` of CPU time to node `i` in stage `st`.
+    let charge = |report: &mut Report, i: usize, st: usize, ns: u64| {
+        report.compute_ns[i] += ns;
+        report.stage_ns[i][st.min(STAGES - 1)] += ns;
     };
     let batch = net.delay_us.0 == net.delay_us.1 && net.loss == 0.0 && !net.codec;
     let mut done = vec![false; n];
@@ -234,6 +250,7 @@ pub fn run<N: Node>(
         ($i:expr, $now:expr) => {{
             let i = $i;
             let now = $now;
+            let st = nodes[i].stage();
             let t0 = Instant::now();
             while let Some(msg) = nodes[i].poll_transmit(now) {
                 report.broadcasts += 1;
@@ -311,7 +328,7 @@ pub fn run<N: Node>(
                     push(&mut heap, &mut payloads, t, Payload::Timer { node: i });
                 }
             }
-            report.compute_ns[i] += t0.elapsed().as_nanos() as u64;
+            charge(&mut report, i, st, t0.elapsed().as_nanos() as u64);
             if !done[i] && nodes[i].is_done() {
                 done[i] = true;
                 n_done += 1;
@@ -343,40 +360,39 @@ pub fn run<N: Node>(
                 };
                 match p {
                     Payload::One { to, from, msg } => {
+                        let st = nodes[to].stage();
                         let t0 = Instant::now();
                         nodes[to].handle_message(now, ids[from], &msg);
-                        report.compute_ns[to] += t0.elapsed().as_nanos() as u64;
+                        charge(&mut report, to, st, t0.elapsed().as_nanos() as u64);
                         touch(to, &mut mark);
                     }
                     Payload::Bytes { to, bytes, junk } => {
                         report.garbage += u64::from(junk);
+                        let st = nodes[to].stage();
                         let t0 = Instant::now();
                         nodes[to].handle_bytes(now, &bytes);
-                        report.compute_ns[to] += t0.elapsed().as_nanos() as u64;
+                        charge(&mut report, to, st, t0.elapsed().as_nanos() as u64);
                         touch(to, &mut mark);
                     }
                     Payload::All { from, msg } => {
-                        // One clock read per batch; its time is split evenly among the
-                        // receivers (each does the same O(1) merge work).
-                        let t0 = Instant::now();
-                        let mut count = 0u64;
+                        // Timed per receiver: a message can trigger an SCP solve in one
+                        // receiver and an O(1) merge in the next.
                         for j in topo.out_neighbours(n, from) {
+                            let st = nodes[j].stage();
+                            let t0 = Instant::now();
                             nodes[j].handle_message(now, ids[from], &msg);
+                            charge(&mut report, j, st, t0.elapsed().as_nanos() as u64);
                             touch(j, &mut mark);
-                            count += 1;
-                        }
-                        let share = t0.elapsed().as_nanos() as u64 / count.max(1);
-                        for j in topo.out_neighbours(n, from) {
-                            report.compute_ns[j] += share;
                         }
                     }
                     Payload::Timer { node } => {
                         if timer_at[node] == Some(at) {
                             timer_at[node] = None;
                             if nodes[node].poll_timeout().is_some_and(|t| t <= now) {
+                                let st = nodes[node].stage();
                                 let t0 = Instant::now();
                                 nodes[node].handle_timeout(now);
-                                report.compute_ns[node] += t0.elapsed().as_nanos() as u64;
+                                charge(&mut report, node, st, t0.elapsed().as_nanos() as u64);
                             }
                             // Flushing re-arms the timer for a later deadline.
                             touch(node, &mut mark);

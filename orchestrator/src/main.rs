@@ -37,7 +37,8 @@ enum Cmd {
     /// figures and DIR/summary.md.
     Sim(sim_cmd::Args),
     /// The real deployment: embeds the Zenoh router, (with --spawn) launches one agent
-    /// process per agent, and runs the decision round at t = 0 across the processes.
+    /// process per agent, and flies the whole mission across the processes with a lockstep
+    /// clock (failures by SIGKILL); writes the same files as `sim` plus DIR/run.json.
     Run(run_cmd::Args),
     /// Redraws the figures and summary.md of a mission directory from its results.json
     /// (and timings.json).

@@ -1,25 +1,42 @@
 //! `orchestrator run SCENARIO --spawn`: the real deployment, one agent per OS process over
-//! Zenoh. The orchestrator embeds the router (a session in router mode, loopback by
-//! default), answers the agents' request for the mission, waits for every expected agent's
-//! liveliness token (naming the missing ones on timeout), starts the round, collects every
-//! agent's decision, and writes `DIR/run.json`. With `--spawn` it launches the agent
-//! processes itself (one log file each in `DIR/logs/`) and kills every one of them on exit,
-//! Ctrl-C and error.
+//! Zenoh, the whole mission in lockstep.
 //!
-//! What runs over the network today: the decision round at t = 0 (coalition formation and
-//! position allocation). The mission's moving horizon, path planning, failures by kill and
-//! the lockstep clock do not run across processes yet (issue 4).
+//! The orchestrator embeds the router (a session in router mode, loopback by default) or
+//! connects to one, answers the agents' request for the mission, waits for every expected
+//! agent's liveliness token (naming the missing ones on timeout), and then runs the mission
+//! loop of the in-process simulator ([`agent::mission_loop::run_with`]) with the rounds
+//! decided by the agent processes: the **lockstep clock**. For each round it publishes
+//! `Control::Round` (round, epoch, window start, live members) and waits until every live
+//! member has published its `RoundReport` (state, decision, plan); only then does mission
+//! time advance over the window, so the results do not depend on CPU speed. It flies the
+//! reported plans exactly as the agents do (each agent's reported start state is checked
+//! against it, bit for bit), injects the scenario's failures (and `--kill-random`) at their
+//! mission time (SIGKILL with `--spawn`, else a failure command the agent obeys by exiting)
+//! and waits until their tokens are gone before the next round. It writes the same
+//! results.json, timings.json, figures and summary.md as `sim`, plus `run.json` (the
+//! deployment's own numbers: start-up, wall time, frames and bytes per agent per round,
+//! compute versus waiting), and publishes the results on `keys::results`. With `--spawn` it
+//! launches the agents itself (one log file each in `DIR/logs/`) and kills every one of them
+//! on exit, Ctrl-C and error.
+//!
+//! An agent lost without the orchestrator's doing (its token gone during a round) ends the
+//! mission with an error naming it: the lockstep clock does not restart rounds for
+//! unscheduled failures yet.
 
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use agent::mission::scenario::FailureSpec;
 use agent::mission::Scenario;
+use agent::mission_loop::{self, Decider, Decisions, MissionError, Progress, RoundCall};
 use agent::runtime::{self, Mode};
-use protocol::control::{Control, Telemetry};
-use protocol::{keys, AgentId};
+use protocol::control::{Control, RoundReport, Telemetry};
+use protocol::{keys, AgentId, MissionId};
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::pubsub::Subscriber;
 use zenoh::qos::CongestionControl;
-use zenoh::sample::SampleKind;
+use zenoh::sample::{Sample, SampleKind};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -43,14 +60,20 @@ pub struct Args {
     /// The agent binary to spawn (default: `agent` next to this binary).
     #[arg(long)]
     pub agent_bin: Option<PathBuf>,
-    /// Seconds to wait for every agent's token, and then for every decision.
+    /// Seconds to wait for every agent's token, and then for each round's reports.
     #[arg(long, default_value_t = 60.0)]
     pub timeout: f64,
-    /// Kill K random agents T seconds after the start (SIGKILL with --spawn, else a
-    /// failure command they obey by exiting), e.g. 1@0.05.
+    /// Kill K random live agents at mission time T s (SIGKILL with --spawn, else a failure
+    /// command they obey by exiting), besides the scenario's failures, e.g. 1@30. The
+    /// agents are drawn with the scenario's seed.
     #[arg(long, value_parser = parse_kill)]
     pub kill_random: Option<(usize, f64)>,
-    /// Output directory: run.json and logs/.
+    /// Also fly the mission in the in-process simulator and compare partitions, positions
+    /// and trajectories with the deployment's (written to run.json; a difference is an
+    /// error).
+    #[arg(long)]
+    pub compare: bool,
+    /// Output directory: results.json, timings.json, figures, summary.md, run.json, logs/.
     #[arg(long, default_value = "out/run")]
     pub out: PathBuf,
 }
@@ -58,7 +81,7 @@ pub struct Args {
 fn parse_kill(v: &str) -> Result<(usize, f64), String> {
     let (k, t) = v
         .split_once('@')
-        .ok_or_else(|| format!("`{v}`: expected K@T, e.g. 1@0.05"))?;
+        .ok_or_else(|| format!("`{v}`: expected K@T, e.g. 1@30"))?;
     let k = k
         .parse()
         .map_err(|_| format!("`{k}` is not a count of agents"))?;
@@ -85,20 +108,260 @@ impl Drop for Fleet {
     }
 }
 
-pub fn run(a: Args) -> Result<(), String> {
-    let rt = runtime::async_runtime()?;
-    rt.block_on(async move {
-        tokio::select! {
-            r = deploy(a) => r,
-            _ = tokio::signal::ctrl_c() => Err("interrupted (Ctrl-C): every agent process was stopped".into()),
-        }
-    })
+
+type Sub = Subscriber<FifoChannelHandler<Sample>>;
+
+/// Measured per round of the deployment.
+#[derive(Debug, Clone, serde::Serialize)]
+struct RoundNet {
+    index: u32,
+    epoch: u32,
+    t: f64,
+    agents: usize,
+    /// Wall time from the round's announcement to the last report, s.
+    wall_s: f64,
+    frames_per_agent: f64,
+    bytes_per_agent: f64,
+    /// Mean CPU time of an agent in the round (all stages), ms.
+    compute_ms_per_agent: f64,
+    /// compute_ms_per_agent over the round's wall time: the rest of the round an agent
+    /// waited (on the network and on the other processes sharing the CPU).
+    compute_share: f64,
+    dropped_per_agent: f64,
 }
 
-async fn deploy(a: Args) -> Result<(), String> {
-    let s = Scenario::load(&a.scenario).map_err(|e| e.to_string())?;
+/// The lockstep clock's side of the deployment: publishes rounds, collects reports,
+/// injects failures.
+struct Deployment<'r> {
+    rt: &'r tokio::runtime::Runtime,
+    session: zenoh::Session,
+    alive: Sub,
+    telemetry: Sub,
+    fleet: Fleet,
+    mission: MissionId,
+    timeout: Duration,
+    gone: std::collections::BTreeSet<AgentId>,
+    rounds: Vec<RoundNet>,
+    killed: Vec<(f64, AgentId)>,
+}
+
+fn driver(m: impl Into<String>) -> MissionError {
+    MissionError::Driver(m.into())
+}
+
+impl Deployment<'_> {
+    /// Notes lost tokens of `ids` seen on the liveliness subscriber.
+    fn note_gone(&mut self, sample: &Sample) -> Option<AgentId> {
+        if sample.kind() != SampleKind::Delete {
+            return None;
+        }
+        let id = keys::agent_of_frames_key(sample.key_expr().as_str())?;
+        self.gone.insert(id).then_some(id)
+    }
+}
+
+impl Decider for Deployment<'_> {
+    fn decide(&mut self, _s: &Scenario, call: &RoundCall) -> Result<Decisions, MissionError> {
+        let members: Vec<AgentId> = call.live.iter().map(|a| a.id).collect();
+        let (mission, timeout) = (self.mission, self.timeout);
+        let control = Control::Round {
+            mission,
+            round: call.index,
+            epoch: call.epoch,
+            t: call.t,
+            members: members.clone(),
+        };
+        let t0 = Instant::now();
+        let rt = self.rt;
+        let mut got: std::collections::BTreeMap<AgentId, RoundReport> = Default::default();
+        rt.block_on(async {
+            self.session
+                .put(keys::control(mission), control.to_json())
+                .congestion_control(CongestionControl::Block)
+                .await
+                .map_err(|e| driver(format!("publishing round {}: {e}", call.index)))?;
+            let deadline = tokio::time::Instant::now() + timeout;
+            while got.len() < members.len() {
+                tokio::select! {
+                    r = self.telemetry.recv_async() => {
+                        let Ok(sample) = r else {
+                            return Err(driver("the telemetry subscription closed"));
+                        };
+                        match Telemetry::from_json(&sample.payload().to_bytes()) {
+                            Ok(Telemetry::Round(r))
+                                if r.mission == mission
+                                    && r.round == call.index
+                                    && r.epoch == call.epoch
+                                    && members.contains(&r.agent) =>
+                            {
+                                got.insert(r.agent, *r);
+                            }
+                            Ok(Telemetry::Error { agent, mission: m, round, reason, .. })
+                                if m == mission && members.contains(&agent) =>
+                            {
+                                return Err(MissionError::Agent { agent, round, t: call.t, reason });
+                            }
+                            Ok(_) => {}
+                            Err(e) => tracing::warn!("ignored telemetry: {e}"),
+                        }
+                    }
+                    r = self.alive.recv_async() => {
+                        let Ok(sample) = r else {
+                            return Err(driver("the liveliness subscription closed"));
+                        };
+                        if let Some(id) = self.note_gone(&sample) {
+                            if members.contains(&id) {
+                                return Err(driver(format!(
+                                    "agent {id} was lost during round {} (its liveliness token is gone); the lockstep clock does not restart rounds for unscheduled failures",
+                                    call.index
+                                )));
+                            }
+                        }
+                    }
+                    _ = tokio::time::sleep_until(deadline) => {
+                        let missing: Vec<String> = members
+                            .iter()
+                            .filter(|i| !got.contains_key(*i))
+                            .map(|i| i.to_string())
+                            .collect();
+                        return Err(driver(format!(
+                            "round {} (t = {} s): no report within {} s from agents {}",
+                            call.index,
+                            call.t,
+                            timeout.as_secs_f64(),
+                            missing.join(", ")
+                        )));
+                    }
+                    _ = tokio::signal::ctrl_c() => {
+                        return Err(driver("interrupted (Ctrl-C): every agent process was stopped"));
+                    }
+                }
+            }
+            Ok(())
+        })?;
+        let wall_s = t0.elapsed().as_secs_f64();
+        let reports: Vec<RoundReport> = got.into_values().collect();
+        let n = reports.len().max(1) as f64;
+        let mean = |f: &dyn Fn(&RoundReport) -> f64| reports.iter().map(f).sum::<f64>() / n;
+        let compute = mean(&|r| {
+            r.times.costs_ms + r.times.coalition_ms + r.times.position_ms + r.times.planning_ms
+        });
+        self.rounds.push(RoundNet {
+            index: call.index,
+            epoch: call.epoch,
+            t: call.t,
+            agents: reports.len(),
+            wall_s,
+            frames_per_agent: mean(&|r| (r.coalition_frames + r.planning_frames) as f64),
+            bytes_per_agent: mean(&|r| r.bytes as f64),
+            compute_ms_per_agent: compute,
+            compute_share: compute / (wall_s * 1e3).max(1e-9),
+            dropped_per_agent: mean(&|r| r.dropped as f64),
+        });
+        tracing::info!(
+            round = call.index,
+            epoch = call.epoch,
+            t = call.t,
+            agents = reports.len(),
+            wall_s,
+            "round decided by the agent processes"
+        );
+        Ok(Decisions {
+            reports,
+            wall_ms: wall_s * 1e3,
+        })
+    }
+
+    fn fail(&mut self, agents: &[AgentId], t: f64) -> Result<(), MissionError> {
+        let mission = self.mission;
+        let mut by_command = Vec::new();
+        for &id in agents {
+            match self.fleet.0.iter_mut().find(|(i, _)| *i == id) {
+                Some((_, child)) => {
+                    let _ = child.kill();
+                }
+                None => by_command.push(id),
+            }
+            self.killed.push((t, id));
+        }
+        tracing::warn!(?agents, t, "failures injected");
+        let rt = self.rt;
+        rt.block_on(async {
+            if !by_command.is_empty() {
+                self.session
+                    .put(
+                        keys::control(mission),
+                        Control::Fail {
+                            mission,
+                            agents: by_command,
+                        }
+                        .to_json(),
+                    )
+                    .congestion_control(CongestionControl::Block)
+                    .await
+                    .map_err(|e| driver(format!("publishing a failure: {e}")))?;
+            }
+            // The next round waits until every failed agent's token is gone.
+            let deadline = tokio::time::Instant::now() + self.timeout;
+            while agents.iter().any(|i| !self.gone.contains(i)) {
+                tokio::select! {
+                    r = self.alive.recv_async() => {
+                        let Ok(sample) = r else {
+                            return Err(driver("the liveliness subscription closed"));
+                        };
+                        self.note_gone(&sample);
+                    }
+                    _ = tokio::time::sleep_until(deadline) => {
+                        let left: Vec<String> = agents
+                            .iter()
+                            .filter(|i| !self.gone.contains(*i))
+                            .map(|i| i.to_string())
+                            .collect();
+                        return Err(driver(format!(
+                            "failed agents {} still hold their tokens after {} s",
+                            left.join(", "),
+                            self.timeout.as_secs_f64()
+                        )));
+                    }
+                    _ = tokio::signal::ctrl_c() => {
+                        return Err(driver("interrupted (Ctrl-C): every agent process was stopped"));
+                    }
+                }
+            }
+            Ok(())
+        })
+    }
+}
+
+/// `--kill-random K@T` as a scheduled failure: K agents drawn with the scenario's seed
+/// (those already failed by then are skipped).
+fn random_failure(s: &Scenario, k: usize, t: f64) -> FailureSpec {
+    let mut ids: Vec<AgentId> = s.agents.iter().map(|a| a.id).collect();
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(s.seed ^ 0x6b11);
+    rand::seq::SliceRandom::shuffle(ids.as_mut_slice(), &mut rng);
+    ids.truncate(k);
+    FailureSpec {
+        at: t,
+        agents: ids,
+        task: None,
+        fraction: None,
+    }
+}
+
+pub fn run(a: Args) -> Result<(), String> {
+    let rt = runtime::async_runtime()?;
+    let mut s = Scenario::load(&a.scenario).map_err(|e| e.to_string())?;
     let text = std::fs::read_to_string(&a.scenario)
         .map_err(|e| format!("cannot read {}: {e}", a.scenario.display()))?;
+    if let Some((k, t)) = a.kill_random {
+        if t > s.horizon.t_f {
+            return Err(format!(
+                "--kill-random at {t} s is after the mission's end (t_f = {} s)",
+                s.horizon.t_f
+            ));
+        }
+        s.failures.push(random_failure(&s, k, t));
+    }
     let mission = s.mission_id();
     std::fs::create_dir_all(a.out.join("logs"))
         .map_err(|e| format!("cannot create {}: {e}", a.out.display()))?;
@@ -116,15 +379,203 @@ async fn deploy(a: Args) -> Result<(), String> {
             a.zenoh_config.as_deref(),
         )?,
     };
+    let endpoint = a.connect.clone().unwrap_or_else(|| a.listen.clone());
+    let timeout = Duration::from_secs_f64(a.timeout);
+    let started = Instant::now();
+    let mut fleet = Fleet(Vec::new());
+    let setup = rt.block_on(async {
+        tokio::select! {
+            r = start(&a, &s, &text, cfg, &endpoint, &mut fleet) => r,
+            _ = tokio::signal::ctrl_c() => Err("interrupted (Ctrl-C): every agent process was stopped".into()),
+        }
+    });
+    let Started {
+        session,
+        _token,
+        alive,
+        telemetry,
+        serve,
+    } = setup?;
+    let startup_s = started.elapsed().as_secs_f64();
+    tracing::info!(startup_s, "every agent is live; starting the lockstep clock");
+    let mut dep = Deployment {
+        rt: &rt,
+        session: session.clone(),
+        alive,
+        telemetry,
+        fleet,
+        mission,
+        timeout,
+        gone: Default::default(),
+        rounds: Vec::new(),
+        killed: Vec::new(),
+    };
+    let t_mission = Instant::now();
+    let mut show = |p: Progress| {
+        tracing::info!(
+            "round {:>2}/{}: window from t = {:>5.1} s, {} live agents, min RSI {:.3}",
+            p.round,
+            p.rounds,
+            p.t,
+            p.live,
+            p.min_rsi
+        );
+    };
+    let tolerance = mission_loop::Options::for_scenario(&s).tolerance;
+    let flown = mission_loop::run_with(&s, &mut dep, tolerance, &mut show);
+    let mission_s = t_mission.elapsed().as_secs_f64();
+    // Stop the agents whatever happened, give them a moment, then the fleet guard kills
+    // the rest.
+    rt.block_on(async {
+        let _ = session
+            .put(keys::control(mission), Control::Stop { mission }.to_json())
+            .congestion_control(CongestionControl::Block)
+            .await;
+        let wait_until = Instant::now() + Duration::from_secs(5);
+        for (_, c) in &mut dep.fleet.0 {
+            while Instant::now() < wait_until {
+                if let Ok(Some(_)) = c.try_wait() {
+                    break;
+                }
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+        }
+    });
+    let Deployment {
+        fleet,
+        rounds,
+        killed,
+        ..
+    } = dep;
+    drop(fleet);
+    let (results, timings) = flown.map_err(|e| e.to_string())?;
+    crate::sim_cmd::write_outputs(&a.out, &results, &timings)?;
+
+    let comparison = if a.compare {
+        let (local, _) = mission_loop::run(&s, &mission_loop::Options::for_scenario(&s), &mut |_| {})
+            .map_err(|e| format!("the in-process run failed: {e}"))?;
+        Some(compare(&results, &local))
+    } else {
+        None
+    };
+    let n_rounds = rounds.len().max(1) as f64;
+    let mean = |f: &dyn Fn(&RoundNet) -> f64| rounds.iter().map(f).sum::<f64>() / n_rounds;
+    let run = serde_json::json!({
+        "schema": "swarm-decide/run/v2",
+        "scenario": s.name,
+        "mission_id": format!("{mission:016x}"),
+        "endpoint": endpoint,
+        "clock": "lockstep",
+        "agents": s.agents.len(),
+        "spawned": a.spawn,
+        "startup_s": startup_s,
+        "mission_wall_s": mission_s,
+        "killed": killed.iter().map(|(t, id)| serde_json::json!({"t": t, "agent": id})).collect::<Vec<_>>(),
+        "per_agent_per_round": {
+            "frames": mean(&|r| r.frames_per_agent),
+            "bytes": mean(&|r| r.bytes_per_agent),
+            "compute_ms": mean(&|r| r.compute_ms_per_agent),
+            "compute_share": mean(&|r| r.compute_share),
+            "dropped": mean(&|r| r.dropped_per_agent),
+        },
+        "rounds": rounds,
+        "in_process": comparison,
+    });
+    crate::sim_cmd::write_json(&a.out.join("run.json"), &run)?;
+    rt.block_on(async {
+        let body = serde_json::to_vec(&results).unwrap_or_default();
+        if let Err(e) = session
+            .put(keys::results(mission), body)
+            .congestion_control(CongestionControl::Block)
+            .await
+        {
+            tracing::warn!("could not publish the results: {e}");
+        }
+        serve.abort();
+        let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
+    });
+    println!(
+        "{} (deployment, {} agent processes, lockstep): mission in {:.1} s wall, start-up {:.2} s; {}",
+        s.name,
+        s.agents.len(),
+        mission_s,
+        startup_s,
+        crate::sim_cmd::headline(&s, &results, &a.out)
+    );
+    if let Some(c) = comparison {
+        println!("same as the in-process simulator: {}", c["same"]);
+        if c["same"] != serde_json::Value::Bool(true) {
+            return Err(format!(
+                "the deployment differs from the in-process simulator: {}",
+                c["first_difference"]
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Partitions, positions and trajectories of a deployment against the in-process run.
+fn compare(net: &mission_loop::Results, local: &mission_loop::Results) -> serde_json::Value {
+    let mut diff: Option<String> = None;
+    let mut note = |what: String| {
+        if diff.is_none() {
+            diff = Some(what);
+        }
+    };
+    if net.rounds.len() != local.rounds.len() {
+        note(format!(
+            "{} rounds vs {}",
+            net.rounds.len(),
+            local.rounds.len()
+        ));
+    }
+    for (a, b) in net.rounds.iter().zip(&local.rounds) {
+        if a.members != b.members {
+            note(format!("round {}: members differ", a.index));
+        }
+        if a.assignment != b.assignment {
+            note(format!("round {}: partition or positions differ", a.index));
+        }
+    }
+    let mut max_dp: f64 = 0.0;
+    for (a, b) in net.agents.iter().zip(&local.agents) {
+        if a.samples.len() != b.samples.len() {
+            note(format!("agent {}: {} samples vs {}", a.id, a.samples.len(), b.samples.len()));
+        }
+        for (x, y) in a.samples.iter().zip(&b.samples) {
+            max_dp = max_dp.max(agent::geometry::dist(x.p, y.p));
+        }
+    }
+    if max_dp > 0.0 {
+        note(format!("trajectories differ by up to {max_dp} m"));
+    }
+    serde_json::json!({
+        "same": diff.is_none(),
+        "first_difference": diff,
+        "max_position_difference_m": max_dp,
+        "j_a": [net.outcome.j_a, local.outcome.j_a],
+    })
+}
+
+/// Opens the session, serves the mission, spawns the agents (with `--spawn`) and waits for
+/// every expected token.
+async fn start(
+    a: &Args,
+    s: &Scenario,
+    text: &str,
+    cfg: zenoh::Config,
+    endpoint: &str,
+    fleet: &mut Fleet,
+) -> Result<Started, String> {
+    let mission = s.mission_id();
     let session = zenoh::open(cfg)
         .await
-        .map_err(|e| format!("cannot open the Zenoh session on {}: {e}", a.listen))?;
-    let endpoint = a.connect.clone().unwrap_or_else(|| a.listen.clone());
+        .map_err(|e| format!("cannot open the Zenoh session on {endpoint}: {e}"))?;
     tracing::info!(%endpoint, mission = %format!("{mission:016x}"), "orchestrator up");
 
     // Subscribers and the token first: agents can only join once the mission is served,
     // so none of their tokens is declared before the subscriber that must see it.
-    let _token = session
+    let token = session
         .liveliness()
         .declare_token(keys::orchestrator_alive(mission))
         .await
@@ -139,13 +590,11 @@ async fn deploy(a: Args) -> Result<(), String> {
         .declare_subscriber(keys::all_telemetry(mission))
         .await
         .map_err(|e| e.to_string())?;
-
-    // The mission, for every agent that asks.
     let queryable = session
         .declare_queryable(keys::scenario())
         .await
         .map_err(|e| e.to_string())?;
-    let scenario_text = text.clone();
+    let scenario_text = text.to_string();
     let serve = tokio::spawn(async move {
         while let Ok(q) = queryable.recv_async().await {
             let _ = q
@@ -154,8 +603,6 @@ async fn deploy(a: Args) -> Result<(), String> {
         }
     });
     let expected: Vec<AgentId> = s.agents.iter().map(|a| a.id).collect();
-    let started = Instant::now();
-    let mut fleet = Fleet(Vec::new());
     if a.spawn {
         let bin = match &a.agent_bin {
             Some(b) => b.clone(),
@@ -167,7 +614,7 @@ async fn deploy(a: Args) -> Result<(), String> {
             let log = std::fs::File::create(a.out.join("logs").join(format!("agent-{id}.log")))
                 .map_err(|e| format!("cannot create the log of agent {id}: {e}"))?;
             let child = Command::new(&bin)
-                .args(["--id", &id.to_string(), "--connect", &endpoint])
+                .args(["--id", &id.to_string(), "--connect", endpoint])
                 .args(["--timeout", &a.timeout.to_string()])
                 .stdin(Stdio::null())
                 .stdout(log.try_clone().map_err(|e| e.to_string())?)
@@ -178,8 +625,6 @@ async fn deploy(a: Args) -> Result<(), String> {
         }
         tracing::info!("spawned {} agent processes", fleet.0.len());
     }
-
-    // Wait for every expected token.
     let deadline = Instant::now() + Duration::from_secs_f64(a.timeout);
     let mut seen = std::collections::BTreeSet::new();
     while seen.len() < expected.len() {
@@ -216,227 +661,20 @@ async fn deploy(a: Args) -> Result<(), String> {
             }
         }
     }
-    let startup_s = started.elapsed().as_secs_f64();
-    tracing::info!(startup_s, "every agent is live; starting");
-    session
-        .put(keys::control(mission), Control::Start { mission }.to_json())
-        .congestion_control(CongestionControl::Block)
-        .await
-        .map_err(|e| e.to_string())?;
+    Ok(Started {
+        session,
+        _token: token,
+        alive,
+        telemetry,
+        serve,
+    })
+}
 
-    // Collect every decision of the live agents on the live set (a failure restarts the
-    // round with the survivors: decisions of older epochs are superseded).
-    let t_round = Instant::now();
-    let deadline = Instant::now() + Duration::from_secs_f64(a.timeout);
-    let mut decided: std::collections::BTreeMap<AgentId, protocol::control::Decided> =
-        std::collections::BTreeMap::new();
-    let mut failed = std::collections::BTreeSet::new();
-    let mut kill_at = a
-        .kill_random
-        .map(|(k, t)| (k, tokio::time::Instant::now() + Duration::from_secs_f64(t)));
-    let mut killed: Vec<AgentId> = Vec::new();
-    loop {
-        let live: Vec<AgentId> = expected
-            .iter()
-            .copied()
-            .filter(|i| !failed.contains(i))
-            .collect();
-        let complete = live
-            .iter()
-            .all(|i| decided.get(i).is_some_and(|d| d.members == live));
-        if complete && kill_at.is_none() {
-            break;
-        }
-        let left = deadline.saturating_duration_since(Instant::now());
-        if left.is_zero() {
-            let missing: Vec<String> = live
-                .iter()
-                .filter(|i| decided.get(*i).is_none_or(|d| d.members != live))
-                .map(|i| i.to_string())
-                .collect();
-            return Err(format!(
-                "no decision on the {} live agents within {} s from agents {}",
-                live.len(),
-                a.timeout,
-                missing.join(", ")
-            ));
-        }
-        let kill_sleep = async {
-            match kill_at {
-                Some((_, at)) => tokio::time::sleep_until(at).await,
-                None => std::future::pending().await,
-            }
-        };
-        tokio::select! {
-            r = tokio::time::timeout(left, telemetry.recv_async()) => {
-                if let Ok(Ok(sample)) = r {
-                    match Telemetry::from_json(&sample.payload().to_bytes()) {
-                        Ok(Telemetry::Decided(d)) if d.mission == mission => {
-                            let newer = decided.get(&d.agent).is_none_or(|o| d.epoch >= o.epoch);
-                            if newer {
-                                decided.insert(d.agent, d);
-                            }
-                        }
-                        Ok(_) => {}
-                        Err(e) => tracing::warn!("ignored telemetry: {e}"),
-                    }
-                }
-            }
-            r = alive.recv_async() => {
-                if let Ok(sample) = r {
-                    if sample.kind() == SampleKind::Delete {
-                        if let Some(id) = keys::agent_of_frames_key(sample.key_expr().as_str()) {
-                            if expected.contains(&id) && failed.insert(id) {
-                                tracing::warn!(agent = id, "an agent's token is gone: it failed");
-                            }
-                        }
-                    }
-                }
-            }
-            _ = kill_sleep => {
-                let (k, _) = kill_at.take().expect("armed");
-                let mut pool: Vec<usize> = (0..fleet.0.len()).collect();
-                let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(s.seed ^ 0x6b11);
-                rand::seq::SliceRandom::shuffle(pool.as_mut_slice(), &mut rng);
-                for &q in pool.iter().take(k) {
-                    let (id, child) = &mut fleet.0[q];
-                    let _ = child.kill();
-                    killed.push(*id);
-                }
-                if fleet.0.is_empty() && k > 0 {
-                    // Agents started by hand: ask k of them to exit at once.
-                    let mut ids = expected.clone();
-                    rand::seq::SliceRandom::shuffle(ids.as_mut_slice(), &mut rng);
-                    ids.truncate(k);
-                    killed.extend(ids.iter().copied());
-                    let _ = session
-                        .put(keys::control(mission), Control::Fail { mission, agents: ids }.to_json())
-                        .congestion_control(CongestionControl::Block)
-                        .await;
-                }
-                tracing::warn!(?killed, "failures injected");
-            }
-        }
-    }
-    let round_s = t_round.elapsed().as_secs_f64();
-    let live: Vec<AgentId> = expected
-        .iter()
-        .copied()
-        .filter(|i| !failed.contains(i))
-        .collect();
-    let decided: std::collections::BTreeMap<AgentId, protocol::control::Decided> = decided
-        .into_iter()
-        .filter(|(i, _)| live.contains(i))
-        .collect();
-    let first = decided.values().next().ok_or("no live agent decided")?;
-    let agree = decided.values().all(|d| d.partition == first.partition);
-    // The same round in the in-process simulator on the same live set, for comparison.
-    let members: Vec<usize> = live
-        .iter()
-        .map(|i| s.agents.iter().position(|x| x.id == *i).expect("agent"))
-        .collect();
-    let starts = agent::mission::costs::start_states(&s);
-    let states: Vec<agent::mission::costs::AgentState> =
-        members.iter().map(|&k| starts[k]).collect();
-    let local = agent::allocate::run_round(
-        &s,
-        &members,
-        &states,
-        protocol::RoundTag {
-            round: 0,
-            epoch: first.epoch,
-        },
-        None,
-        &agent::allocate::Options::for_scenario(&s),
-    )
-    .map_err(|e| e.to_string())?;
-    let local_partition: Vec<Option<usize>> = local
-        .decision
-        .partition
-        .iter()
-        .map(|&x| agent::partition::slot_task(x))
-        .collect();
-    let inst = &local.instance;
-    let net_partition: Vec<u16> = first
-        .partition
-        .iter()
-        .map(|t| t.map_or(agent::partition::VOID, agent::partition::task_slot))
-        .collect();
-    let net_rsi = inst.rsi(&net_partition);
-    let report = serde_json::json!({
-        "schema": "swarm-decide/run/v1",
-        "scenario": s.name,
-        "mission_id": format!("{mission:016x}"),
-        "endpoint": endpoint,
-        "agents": expected.len(),
-        "startup_s": startup_s,
-        "round_s": round_s,
-        "agree": agree,
-        "failed": failed.iter().collect::<Vec<_>>(),
-        "killed": killed,
-        "live": live,
-        "epoch": first.epoch,
-        "partition": first.partition,
-        "rsi": net_rsi,
-        "min_rsi": net_rsi.iter().copied().fold(f64::INFINITY, f64::min),
-        "in_process": {
-            "partition": local_partition,
-            "rsi": local.rsi,
-            "min_rsi": local.min_rsi,
-            "same_partition": local_partition == first.partition,
-        },
-        "per_agent": {
-            "frames_mean": decided.values().map(|d| d.sent as f64).sum::<f64>() / decided.len() as f64,
-            "bytes_mean": decided.values().map(|d| d.bytes as f64).sum::<f64>() / decided.len() as f64,
-            "compute_ms_mean": decided.values().map(|d| d.compute_ms).sum::<f64>() / decided.len() as f64,
-            // Share of the round an agent spent computing; the rest it waited on the network
-            // (and on the other processes sharing the CPU).
-            "compute_share": decided.values().map(|d| d.compute_ms).sum::<f64>() / decided.len() as f64 / (round_s * 1e3),
-        },
-        "decisions": decided.values().collect::<Vec<_>>(),
-    });
-    session
-        .put(
-            keys::results(mission),
-            serde_json::to_vec(&report).unwrap_or_default(),
-        )
-        .congestion_control(CongestionControl::Block)
-        .await
-        .map_err(|e| e.to_string())?;
-    crate::sim_cmd::write_json(&a.out.join("run.json"), &report)?;
-    // Stop the agents, give them a moment to exit, then the fleet guard kills the rest.
-    let _ = session
-        .put(keys::control(mission), Control::Stop { mission }.to_json())
-        .congestion_control(CongestionControl::Block)
-        .await;
-    let wait_until = Instant::now() + Duration::from_secs(5);
-    for (_, c) in &mut fleet.0 {
-        while Instant::now() < wait_until {
-            if let Ok(Some(_)) = c.try_wait() {
-                break;
-            }
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
-    }
-    drop(fleet);
-    serve.abort();
-    let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
-    println!(
-        "{}: {} of {} agent processes live ({} failed), decided in {:.2} s (start-up {:.2} s); agree: {}; min RSI {:.4} (in process: {:.4}, same partition: {}). Wrote {}",
-        s.name,
-        live.len(),
-        expected.len(),
-        failed.len(),
-        round_s,
-        startup_s,
-        agree,
-        report["min_rsi"].as_f64().unwrap_or(f64::NAN),
-        local.min_rsi,
-        local_partition == first.partition,
-        a.out.join("run.json").display()
-    );
-    if !agree {
-        return Err("the agents did not agree on the partition".into());
-    }
-    Ok(())
+/// What [`start`] set up.
+struct Started {
+    session: zenoh::Session,
+    _token: zenoh::liveliness::LivelinessToken,
+    alive: Sub,
+    telemetry: Sub,
+    serve: tokio::task::JoinHandle<()>,
 }

@@ -22,8 +22,7 @@ pub struct Args {
 pub fn run(a: Args) -> Result<(), String> {
     let s = Scenario::load(&a.scenario).map_err(|e| e.to_string())?;
     let mut opts = Options::for_scenario(&s);
-    opts.alloc.net.codec = a.codec;
-    opts.plan_net.codec = a.codec;
+    opts.net.codec = a.codec;
     let tty = std::io::stderr().is_terminal();
     let mut show = |p: Progress| {
         let line = format!(
@@ -45,13 +44,27 @@ pub fn run(a: Args) -> Result<(), String> {
     if tty {
         eprintln!();
     }
-    std::fs::create_dir_all(&a.out)
-        .map_err(|e| format!("cannot create {}: {e}", a.out.display()))?;
-    write_json(&a.out.join("results.json"), &results)?;
-    write_json(&a.out.join("timings.json"), &timings)?;
-    crate::report::draw(&a.out)?;
+    write_outputs(&a.out, &results, &timings)?;
+    println!("{}", headline(&s, &results, &a.out));
+    Ok(())
+}
+
+/// Writes results.json, timings.json, the figures and summary.md into `dir`.
+pub fn write_outputs(
+    dir: &Path,
+    results: &mission_loop::Results,
+    timings: &mission_loop::Timings,
+) -> Result<(), String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    write_json(&dir.join("results.json"), results)?;
+    write_json(&dir.join("timings.json"), timings)?;
+    crate::report::draw(dir)
+}
+
+/// One line on the outcome of a mission.
+pub fn headline(s: &Scenario, results: &mission_loop::Results, dir: &Path) -> String {
     let o = &results.outcome;
-    println!(
+    format!(
         "{}: J_A = {:.4}, RSI at t_f = [{}], Prop. 6 bound J_A/J*_LHR = {:.4}; collision-free: {} (min separation {:.2} m, obstacle clearance {:.2} m); all parked: {}; {} events. Wrote {}",
         s.name,
         o.j_a,
@@ -62,9 +75,8 @@ pub fn run(a: Args) -> Result<(), String> {
         o.check.min_obstacle_clearance,
         o.all_parked,
         results.events.len(),
-        a.out.display()
-    );
-    Ok(())
+        dir.display()
+    )
 }
 
 pub fn write_json<T: serde::Serialize>(path: &Path, v: &T) -> Result<(), String> {

@@ -10,8 +10,18 @@ use crate::{AgentId, MissionId};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "cmd", rename_all = "snake_case")]
 pub enum Control {
-    /// Every expected agent is live: start the decision round.
-    Start { mission: MissionId },
+    /// Decide round `round` (epoch `epoch`) for the window that starts at mission time `t`
+    /// (s), among `members` (the live agents, as the mission clock knows them). In lockstep
+    /// the clock sends round r + 1 once every member reported round r and the window's
+    /// failures were injected; a higher epoch of the same round restarts it with fewer
+    /// members (an agent was lost while the round ran).
+    Round {
+        mission: MissionId,
+        round: u32,
+        epoch: u32,
+        t: f64,
+        members: Vec<AgentId>,
+    },
     /// The listed agents must exit at once (a failure injected without `--spawn`).
     Fail {
         mission: MissionId,
@@ -24,7 +34,7 @@ pub enum Control {
 impl Control {
     pub fn mission(&self) -> MissionId {
         match self {
-            Control::Start { mission }
+            Control::Round { mission, .. }
             | Control::Fail { mission, .. }
             | Control::Stop { mission } => *mission,
         }
@@ -40,36 +50,104 @@ impl Control {
     }
 }
 
-/// An agent's decision of one round, published on [`crate::keys::telemetry`].
+/// A trajectory on a round's time grid: states at `t`, controls of the steps between them
+/// (one fewer), SI units. Floats survive JSON exactly (shortest round-trip form).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Decided {
+pub struct Trajectory {
+    pub t: Vec<f64>,
+    pub p: Vec<[f64; 2]>,
+    pub v: Vec<[f64; 2]>,
+    pub u: Vec<[f64; 2]>,
+    /// The solver reported reduced accuracy for it.
+    pub reduced_accuracy: bool,
+}
+
+/// How one agent's Algorithm 3 ended in a round.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlanningSummary {
+    /// Last SCP iteration, solves made, and whether the stopping test (not the bound)
+    /// ended it.
+    pub iters: u32,
+    pub solves: u32,
+    pub settled: bool,
+    /// Took its previous plan after the bound (no safe plan found).
+    pub fell_back: bool,
+    /// The last solve error, if any (it kept its previous nominal).
+    pub error: Option<String>,
+    /// |K_i|: the more important neighbours it avoided.
+    pub neighbours: u32,
+}
+
+/// CPU time of one agent in one round per stage, ms (measured by the driver).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageTimes {
+    /// Its row of abstracted costs (Alg. 4, line 4).
+    pub costs_ms: f64,
+    pub coalition_ms: f64,
+    pub position_ms: f64,
+    pub planning_ms: f64,
+}
+
+/// One agent's whole decision of one round, published on [`crate::keys::telemetry`] when
+/// it is done (the orchestrator's lockstep clock waits for these).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RoundReport {
     pub agent: AgentId,
     pub mission: MissionId,
     pub round: u32,
-    /// Restarts of the round after failures (the members are the survivors).
     pub epoch: u32,
-    /// Task of every member (ids sorted), `None`: void.
-    pub partition: Vec<Option<usize>>,
+    /// Start of the window decided for (mission time, s).
+    pub t: f64,
+    /// The members of the round (sorted).
     pub members: Vec<AgentId>,
+    /// This agent's state at `t`: position, velocity, k^A.
+    pub p: [f64; 2],
+    pub v: [f64; 2],
+    pub k_a: f64,
+    /// Task of every member (members' order), `None`: void, for the partition in force.
+    pub partition: Vec<Option<usize>>,
+    /// Whether coalition formation's new partition was adopted (else the one in force was
+    /// kept), the kept one's minimum RSI on this round's instance, and the new one's.
+    pub adopted: bool,
+    pub kept_min_rsi: Option<f64>,
+    pub found_min_rsi: f64,
+    /// Abstracted RSI of every task for the partition in force, and the LHR value J_LHR.
+    pub rsi: Vec<f64>,
+    pub lhr: f64,
     /// Iterations of Algorithm 1 and whether its guard fired.
     pub iterations: u32,
     pub guard: bool,
-    /// This agent's work position (task, index) when it has a task.
-    pub position: Option<(usize, usize)>,
-    /// Frames sent and dropped (undecodable, foreign, stale) by this agent, and the encoded
-    /// bytes it published until it decided.
-    pub sent: u64,
+    /// This agent's task and work position (index into the task's positions), and its goal
+    /// (where it will be at rest at t_f; a void agent's hold point).
+    pub task: Option<usize>,
+    pub position_index: Option<usize>,
+    pub goal: [f64; 2],
+    /// The plan from `t` to t_f it flies (none: no plan; `planning.error` says why).
+    pub plan: Option<Trajectory>,
+    pub planning: PlanningSummary,
+    /// Frames this agent sent in coalition formation and in path planning, the bytes it
+    /// published, and the frames it dropped (undecodable, foreign, stale).
+    pub coalition_frames: u64,
+    pub planning_frames: u64,
     pub bytes: u64,
     pub dropped: u64,
-    /// CPU time of this agent in the round, ms.
-    pub compute_ms: f64,
+    pub times: StageTimes,
 }
 
 /// Telemetry of one agent.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Telemetry {
-    Decided(Decided),
+    /// The agent finished a round.
+    Round(Box<RoundReport>),
+    /// The agent could not take part in a round (it stops; the reason says why).
+    Error {
+        agent: AgentId,
+        mission: MissionId,
+        round: u32,
+        epoch: u32,
+        reason: String,
+    },
 }
 
 impl Telemetry {

@@ -12,7 +12,7 @@ pub mod control;
 pub mod keys;
 
 /// Version of the wire format. Bump on any change of [`Body`] or of the header.
-pub const PROTOCOL_VERSION: u16 = 1;
+pub const PROTOCOL_VERSION: u16 = 2;
 
 /// Size of the fixed header: version (u16 LE), mission (u64 LE), sender (u32 LE).
 pub const HEADER_LEN: usize = 2 + 8 + 4;
@@ -47,6 +47,10 @@ pub struct Profile {
     pub reaches_all: bool,
     pub w: Vec<f64>,
     pub c: Vec<f64>,
+    /// The owner's position (m) and k^A at the round's start: what its coalition needs for
+    /// position allocation (Sec. 5) and its neighbours for K_i (Assumption 8).
+    pub position: [f64; 2],
+    pub k_a: f64,
 }
 
 /// Stage of the coalition-formation state, ordered as it proceeds.

@@ -112,6 +112,10 @@ pub fn run_instance(
                 topo.out_degree(n, i) + 1 == n,
                 w,
                 c,
+                agent::mission::costs::AgentState {
+                    position: [i as f64, 0.0],
+                    k_a: 0.0,
+                },
                 inst.r.clone(),
                 None,
                 seed ^ (i as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15),

@@ -203,6 +203,10 @@ fn other_rounds_and_strangers_are_ignored() {
             true,
             (0..2).map(|j| inst.w(i, j)).collect(),
             (0..2).map(|j| inst.c(i, j)).collect(),
+            agent::mission::costs::AgentState {
+                position: [0.0, 0.0],
+                k_a: 0.0,
+            },
             inst.r.clone(),
             None,
             7,

@@ -1,28 +1,35 @@
 //! `agent --id I --connect tcp/HOST:PORT`: one swarm-decide agent, one OS process.
 //!
 //! It connects to the orchestrator's Zenoh router, fetches the mission (the scenario),
-//! declares its subscribers and then its liveliness token, waits for the orchestrator's
-//! start, and runs the decision round through the same state machines as the in-process
-//! simulator: coalition formation (Alg. 1, 2, 5 and the improvement phase) and position
-//! allocation for its coalition. It publishes its decision as telemetry, keeps answering
-//! until told to stop (or until the orchestrator's token is gone), and exits. Path planning
-//! and the moving horizon do not run in this binary yet (issue 4).
+//! declares its subscribers and then its liveliness token, and then flies the mission: for
+//! every round the orchestrator's clock announces (round, epoch, window start, members) it
+//! follows its own plan to the window's start, runs the round through the same state machine
+//! as the in-process simulator ([`swarm_agent::round_agent::RoundAgent`]: its cost row,
+//! coalition formation, keep-or-adopt and position allocation, Algorithm 3), publishes its
+//! report (state, decision, plan, counters, CPU time per stage) as telemetry, and keeps
+//! answering its neighbours' frames until the next round. A higher epoch of the same round
+//! restarts it with the members the clock names (an agent was lost). It exits on a stop or
+//! failure command, or when the orchestrator's token is gone.
 //!
 //! Logs go to stderr through `tracing` (`RUST_LOG`).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use clap::Parser;
-use protocol::control::{Control, Decided, Telemetry};
-use protocol::{keys, AgentId, RoundTag};
-use swarm_agent::allocate::{agent_seed, place_task, Options};
-use swarm_agent::coalition::CoalitionAgent;
+use protocol::control::{Control, StageTimes, Telemetry};
+use protocol::{keys, AgentId, MissionId, RoundTag};
+use swarm_agent::allocate::agent_seed;
 use swarm_agent::geometry::ObstacleMap;
-use swarm_agent::mission::costs::{abstract_row, centers, start_states};
 use swarm_agent::mission::Scenario;
-use swarm_agent::partition::slot_task;
+use swarm_agent::planner::convex::Plan;
+use swarm_agent::planner::grid::{self, Grid};
+use swarm_agent::round_agent::{
+    self, Context, Memory, Own, RoundAgent, Settings, STAGE_COALITION, STAGE_PLANNING,
+    STAGE_POSITION,
+};
 use swarm_agent::runtime::{self, Clock, Mode, Stop};
 use zenoh::sample::SampleKind;
 
@@ -39,7 +46,7 @@ struct Args {
     /// A Zenoh configuration file (JSON5) for anything else; --connect still applies.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// How long to wait for the mission and the start, s.
+    /// How long to wait for the mission and for the first round, s.
     #[arg(long, default_value_t = 60.0)]
     timeout: f64,
 }
@@ -93,6 +100,74 @@ async fn fetch_scenario(session: &zenoh::Session, deadline: Instant) -> Result<S
     }
 }
 
+/// A round the clock announced.
+#[derive(Debug, Clone, PartialEq)]
+struct Order {
+    tag: RoundTag,
+    t: f64,
+    members: Vec<AgentId>,
+}
+
+/// What interrupts waiting or a round.
+#[derive(Debug)]
+enum Event {
+    Exit(String),
+    Round(Order),
+}
+
+/// The agent's own flight: its state at `t`, the plan in force (on the grid from `plan_t`),
+/// and what it carries into the next round.
+struct Flight {
+    t: f64,
+    p: [f64; 2],
+    v: [f64; 2],
+    k_a: f64,
+    plan: Option<(f64, Plan)>,
+    memory: Option<Memory>,
+    /// The last round it finished, not yet in force: (tag, memory, plan).
+    pending: Option<(RoundTag, Memory, Plan)>,
+}
+
+impl Flight {
+    /// Makes the finished round in force once a later round is announced, and flies the
+    /// plan in force from `self.t` to `t` (the mission loop's exact arithmetic).
+    fn advance(&mut self, s: &Scenario, order: &Order) -> Result<(), String> {
+        if let Some((tag, _, _)) = &self.pending {
+            if tag.round < order.tag.round {
+                let (_, m, p) = self.pending.take().expect("pending");
+                self.memory = Some(m);
+                self.plan = Some((self.t, p));
+            }
+        }
+        let dt = s.horizon.dt_inner;
+        let steps = ((order.t - self.t) / dt).round();
+        if steps < 0.0 || ((order.t - self.t) - steps * dt).abs() > 1e-6 {
+            return Err(format!(
+                "round {} starts at t = {} s, not a whole number of steps after t = {} s",
+                order.tag.round, order.t, self.t
+            ));
+        }
+        if steps > 0.0 {
+            let (_, plan) = self
+                .plan
+                .as_ref()
+                .ok_or_else(|| format!("no plan to fly from t = {} s", self.t))?;
+            for k in 0..steps as usize {
+                round_agent::fly_step(s, &mut self.p, &mut self.v, &mut self.k_a, plan, k);
+            }
+            self.t = order.t;
+        }
+        Ok(())
+    }
+
+    /// The plan in force on the grid of a round from `t`.
+    fn previous(&self, g: &Grid) -> Option<Plan> {
+        self.plan
+            .as_ref()
+            .and_then(|(_, p)| grid::resample(p, g))
+    }
+}
+
 async fn run(args: Args) -> Result<(), String> {
     let deadline = Instant::now() + Duration::from_secs_f64(args.timeout);
     let cfg = runtime::config(Mode::Client, &[], &args.connect, args.config.as_deref())?;
@@ -112,8 +187,9 @@ async fn run(args: Args) -> Result<(), String> {
     let me = s
         .agents
         .iter()
-        .position(|a| a.id == args.id)
-        .ok_or_else(|| format!("agent {} is not in mission {}", args.id, s.name))?;
+        .find(|a| a.id == args.id)
+        .ok_or_else(|| format!("agent {} is not in mission {}", args.id, s.name))?
+        .clone();
     tracing::info!(agent = args.id, mission = %format!("{mission:016x}"), "joined {}", s.name);
 
     // Subscribers first, then the token (NOTES.md: no buffering before matching).
@@ -131,29 +207,32 @@ async fn run(args: Args) -> Result<(), String> {
         .history(true)
         .await
         .map_err(|e| e.to_string())?;
-    let alive = session
-        .liveliness()
-        .declare_subscriber(keys::all_alive(mission))
-        .history(true)
-        .await
-        .map_err(|e| e.to_string())?;
     let _token = session
         .liveliness()
         .declare_token(keys::alive(mission, args.id))
         .await
         .map_err(|e| e.to_string())?;
 
-    let mut expected: Vec<AgentId> = s.agents.iter().map(|a| a.id).collect();
-    expected.sort_unstable();
-    // Everything that can interrupt a round: the orchestrator's word, its lost token, or
-    // a member's lost token (that member's failure).
-    let failed = std::cell::RefCell::new(std::collections::BTreeSet::<AgentId>::new());
-    let started = std::cell::Cell::new(false);
+    // The latest round announced; every older or equal one is ignored.
+    let latest = std::cell::RefCell::new(None::<RoundTag>);
     let poll = || -> Option<Event> {
+        let mut event = None;
         while let Ok(Some(sample)) = control.try_recv() {
             match Control::from_json(&sample.payload().to_bytes()) {
                 Ok(c) if c.mission() != mission => {}
-                Ok(Control::Start { .. }) => started.set(true),
+                Ok(Control::Round {
+                    round,
+                    epoch,
+                    t,
+                    members,
+                    ..
+                }) => {
+                    let tag = RoundTag { round, epoch };
+                    if latest.borrow().is_none_or(|l| tag > l) && members.contains(&args.id) {
+                        *latest.borrow_mut() = Some(tag);
+                        event = Some(Event::Round(Order { tag, t, members }));
+                    }
+                }
                 Ok(Control::Stop { .. }) => {
                     return Some(Event::Exit("stopped by the orchestrator".into()))
                 }
@@ -169,162 +248,192 @@ async fn run(args: Args) -> Result<(), String> {
                 return Some(Event::Exit("the orchestrator is gone".into()));
             }
         }
-        let mut new = false;
-        while let Ok(Some(sample)) = alive.try_recv() {
-            if sample.kind() != SampleKind::Delete {
-                continue;
-            }
-            if let Some(id) = keys::agent_of_frames_key(sample.key_expr().as_str()) {
-                if id != args.id && expected.contains(&id) && failed.borrow_mut().insert(id) {
-                    tracing::warn!(agent = id, "lost a member's token: it failed");
-                    new = true;
-                }
-            }
-        }
-        new.then_some(Event::Failed)
+        event
     };
-    while !started.get() {
-        match poll() {
-            Some(Event::Exit(why)) => {
-                tracing::info!("{why} before the start");
-                let _ = session.close().await;
-                return Ok(());
-            }
-            Some(Event::Failed) | None => {}
-        }
-        if Instant::now() > deadline {
-            return Err("no start from the orchestrator in time".into());
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
 
-    let mut opts = Options::for_scenario(&s);
-    // Frames of an epoch an agent has not reached yet are stale to it and dropped, so after
-    // a failure the first frames of the survivors' new epoch can miss the slower ones:
-    // re-broadcast (and re-request missing profiles) while nothing else is sent.
-    opts.cfg.retransmit_us = Some(200_000);
-    let map = ObstacleMap::new(&s.circles());
-    let states = start_states(&s);
+    let mut settings = Settings::for_scenario(&s);
+    // Frames of a round an agent has not reached yet are stale to it and dropped, so the
+    // first frames of a round can miss the slower agents: re-broadcast (and re-request
+    // missing profiles) while nothing else is sent.
+    settings.coalition.retransmit_us = Some(200_000);
+    settings.plan_retransmit_us = Some(200_000);
+    let scenario = Arc::new(s.clone());
+    let map = Arc::new(ObstacleMap::new(&s.circles()));
     let clock = Clock::start();
-    // One epoch per set of live members: a failure restarts the round with the survivors
-    // (every agent derives the same epoch and members from the failures it has seen;
-    // frames of other epochs are stale to the cores).
+    let mut flight = Flight {
+        t: 0.0,
+        p: me.position,
+        v: me.velocity,
+        k_a: me.k_a,
+        plan: None,
+        memory: None,
+        pending: None,
+    };
+    let mut next: Option<Order> = None;
     loop {
-        let lost = failed.borrow().clone();
-        let ids: Vec<AgentId> = expected
-            .iter()
-            .copied()
-            .filter(|i| !lost.contains(i))
-            .collect();
-        let tag = RoundTag {
-            round: 0,
-            epoch: lost.len() as u32,
+        // Wait for the next round (the first within the timeout).
+        let order = match next.take() {
+            Some(o) => o,
+            None => loop {
+                match poll() {
+                    Some(Event::Round(o)) => break o,
+                    Some(Event::Exit(why)) => return exit(&session, &why).await,
+                    None => {}
+                }
+                if flight.memory.is_none()
+                    && flight.pending.is_none()
+                    && Instant::now() > deadline
+                {
+                    return Err("no round from the orchestrator in time".into());
+                }
+                tokio::time::sleep(Duration::from_millis(5)).await;
+            },
         };
-        let t_cpu = Instant::now();
-        let row = abstract_row(&s.model, &map, &centers(&s), &states[me])
-            .map_err(|e| format!("agent {}: {e}", args.id))?;
-        let mut node = CoalitionAgent::new(
-            opts.cfg,
+        flight.advance(&s, &order)?;
+        let grid = Arc::new(Grid::from_horizon(&s.horizon, order.t));
+        let ctx = Arc::new(Context {
+            scenario: scenario.clone(),
+            map: map.clone(),
+            grid: grid.clone(),
+            settings: settings.clone(),
             mission,
-            tag,
-            args.id,
-            &ids,
+            tag: order.tag,
+            t: order.t,
+        });
+        let t_costs = Instant::now();
+        let own = Own {
+            id: args.id,
+            p: flight.p,
+            v: flight.v,
+            k_a: flight.k_a,
+            previous: flight.previous(&grid),
+        };
+        let mut node = match RoundAgent::new(
+            ctx,
+            own,
+            &order.members,
+            flight.memory.clone(),
             true,
-            row.w,
-            row.c,
-            s.requirements(),
-            None,
-            agent_seed(&s, args.id, tag),
-        )?;
-        let setup_ns = t_cpu.elapsed().as_nanos() as u64;
+            agent_seed(&s, args.id, order.tag),
+        ) {
+            Ok(n) => n,
+            Err(reason) => {
+                report_error(&session, mission, args.id, order.tag, &reason).await;
+                return Err(reason);
+            }
+        };
+        let costs_ns = t_costs.elapsed().as_nanos() as u64;
+        tracing::debug!(round = order.tag.round, epoch = order.tag.epoch, t = order.t, "round");
         let (counters, why) = runtime::drive(
-            &session, mission, args.id, &mut node, clock, &frames, poll, true,
+            &session,
+            mission,
+            args.id,
+            &mut node,
+            clock,
+            &frames,
+            &poll,
+            true,
         )
         .await?;
         match why {
-            Stop::Interrupted(Event::Exit(why)) => {
-                tracing::info!("{why} during coalition formation");
-                let _ = session.close().await;
-                return Ok(());
+            Stop::Interrupted(Event::Exit(why)) => return exit(&session, &why).await,
+            Stop::Interrupted(Event::Round(o)) => {
+                tracing::info!(round = o.tag.round, epoch = o.tag.epoch, "round superseded");
+                next = Some(o);
+                continue;
             }
-            Stop::Interrupted(Event::Failed) => continue,
             Stop::Closed => return Err("the frame subscription closed".into()),
             Stop::Done => {}
         }
-        let decision = node.decision().cloned().ok_or("no decision")?;
-        // Position allocation for this agent's coalition: a pure function of the decision
-        // and the members' states (all known at t = 0).
-        let k_me = ids.iter().position(|&i| i == args.id).expect("member");
-        let my_task = slot_task(decision.partition[k_me]);
-        let t_pos = Instant::now();
-        let mut position = None;
-        if let (Some(j), Some(inst)) = (my_task, node.instance()) {
-            let ks: Vec<usize> = (0..ids.len())
-                .filter(|&k| slot_task(decision.partition[k]) == Some(j))
-                .collect();
-            let member_states: Vec<_> = ids
-                .iter()
-                .map(|i| states[s.agents.iter().position(|a| a.id == *i).expect("agent")])
-                .collect();
-            let (_, alloc) = place_task(
-                &s,
-                &map,
-                opts.method,
-                inst,
-                &member_states,
-                &ids,
-                &ks,
-                j,
-                f64::INFINITY,
-            )
-            .map_err(|e| e.to_string())?;
-            let q = ks.iter().position(|&k| k == k_me).expect("in coalition");
-            position = Some((j, alloc.positions[q]));
+        if let Some(reason) = node.error() {
+            let reason = reason.to_string();
+            report_error(&session, mission, args.id, order.tag, &reason).await;
+            return Err(reason);
         }
-        let compute_ms =
-            (setup_ns + counters.busy_ns + t_pos.elapsed().as_nanos() as u64) as f64 / 1e6;
-        let stats = node.stats();
-        let t = Telemetry::Decided(Decided {
-            agent: args.id,
-            mission,
-            round: 0,
-            epoch: tag.epoch,
-            partition: decision.partition.iter().map(|&x| slot_task(x)).collect(),
-            members: ids.clone(),
-            iterations: decision.iterations,
-            guard: decision.guard,
-            position,
-            sent: stats.sent,
-            bytes: counters.bytes,
-            dropped: stats.dropped,
-            compute_ms,
-        });
-        session
-            .put(keys::telemetry(mission, args.id), t.to_json())
-            .congestion_control(zenoh::qos::CongestionControl::Block)
-            .await
-            .map_err(|e| e.to_string())?;
-        tracing::info!(epoch = tag.epoch, ?my_task, ?position, "decided");
-        // Keep serving frames (late members may still need ours) until told to stop, or
-        // until a member fails (then decide again with the survivors).
+        let ms = |ns: u64| ns as f64 / 1e6;
+        let times = StageTimes {
+            costs_ms: ms(costs_ns),
+            coalition_ms: ms(counters.stage_ns[STAGE_COALITION]),
+            position_ms: ms(counters.stage_ns[STAGE_POSITION]),
+            planning_ms: ms(counters.stage_ns[STAGE_PLANNING]),
+        };
+        let report = node
+            .report(times, counters.bytes)
+            .ok_or("the round ended without a report")?;
+        let plan = report.plan.as_ref().and_then(round_agent::from_wire);
+        tracing::info!(
+            round = order.tag.round,
+            epoch = order.tag.epoch,
+            task = ?report.task,
+            position = ?report.position_index,
+            iters = report.planning.iters,
+            "decided"
+        );
+        publish(&session, mission, args.id, &Telemetry::Round(Box::new(report))).await?;
+        match (node.memory(), plan) {
+            (Some(m), Some(p)) => flight.pending = Some((order.tag, m, p)),
+            _ => {
+                // No plan: the clock ends the mission with this agent named (see the
+                // report); wait to be stopped.
+                tracing::warn!("no plan in this round");
+            }
+        }
+        // Keep serving frames (slower members may still need ours) until the next round
+        // or the end.
         let (_, why) = runtime::drive(
-            &session, mission, args.id, &mut node, clock, &frames, poll, false,
+            &session,
+            mission,
+            args.id,
+            &mut node,
+            clock,
+            &frames,
+            &poll,
+            false,
         )
         .await?;
         match why {
-            Stop::Interrupted(Event::Failed) => continue,
-            other => {
-                tracing::info!("exiting: {other:?}");
-                let _ = session.close().await;
-                return Ok(());
-            }
+            Stop::Interrupted(Event::Round(o)) => next = Some(o),
+            Stop::Interrupted(Event::Exit(why)) => return exit(&session, &why).await,
+            Stop::Closed => return Err("the frame subscription closed".into()),
+            Stop::Done => {}
         }
     }
 }
 
-/// What interrupts a round.
-#[derive(Debug)]
-enum Event {
-    Exit(String),
-    Failed,
+async fn publish(
+    session: &zenoh::Session,
+    mission: MissionId,
+    id: AgentId,
+    t: &Telemetry,
+) -> Result<(), String> {
+    session
+        .put(keys::telemetry(mission, id), t.to_json())
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .await
+        .map_err(|e| e.to_string())
+}
+
+async fn report_error(
+    session: &zenoh::Session,
+    mission: MissionId,
+    id: AgentId,
+    tag: RoundTag,
+    reason: &str,
+) {
+    let t = Telemetry::Error {
+        agent: id,
+        mission,
+        round: tag.round,
+        epoch: tag.epoch,
+        reason: reason.to_string(),
+    };
+    if let Err(e) = publish(session, mission, id, &t).await {
+        tracing::warn!("could not report the error: {e}");
+    }
+}
+
+async fn exit(session: &zenoh::Session, why: &str) -> Result<(), String> {
+    tracing::info!("exiting: {why}");
+    let _ = session.close().await;
+    Ok(())
 }

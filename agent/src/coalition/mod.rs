@@ -42,6 +42,7 @@ use protocol::{
     Stage,
 };
 
+use crate::mission::costs::AgentState;
 use crate::mission::Instance;
 use crate::partition::{Partition, Slot, VOID};
 
@@ -163,6 +164,8 @@ pub struct CoalitionAgent {
     n_tasks: usize,
     requirements: Vec<f64>,
     profiles: Vec<Option<(Vec<f64>, Vec<f64>)>>,
+    /// Members' states from their profiles (kept after the instance is built).
+    states: Vec<Option<AgentState>>,
     /// Members known to reach every member directly (their bits need no relaying).
     direct: Vec<bool>,
     n_profiles: usize,
@@ -218,6 +221,7 @@ impl CoalitionAgent {
         reaches_all: bool,
         own_w: Vec<f64>,
         own_c: Vec<f64>,
+        own_state: AgentState,
         requirements: Vec<f64>,
         initial: Option<Partition>,
         seed: u64,
@@ -246,9 +250,13 @@ impl CoalitionAgent {
             reaches_all,
             w: own_w.clone(),
             c: own_c.clone(),
+            position: own_state.position,
+            k_a: own_state.k_a,
         };
         let mut profiles = vec![None; members.len()];
         profiles[my] = Some((own_w, own_c));
+        let mut states = vec![None; members.len()];
+        states[my] = Some(own_state);
         let mut direct = vec![false; members.len()];
         direct[my] = reaches_all;
         let mut agent = CoalitionAgent {
@@ -260,6 +268,7 @@ impl CoalitionAgent {
             n_tasks,
             requirements,
             profiles,
+            states,
             direct,
             n_profiles: 1,
             own,
@@ -316,6 +325,10 @@ impl CoalitionAgent {
     }
     pub fn instance(&self) -> Option<&Instance> {
         self.tables.as_deref().map(|t| &t.inst)
+    }
+    /// Every member's state from its profile (members sorted by id), once all are in.
+    pub fn member_states(&self) -> Option<Vec<AgentState>> {
+        self.states.iter().copied().collect()
     }
     pub fn stats(&self) -> Stats {
         self.stats
@@ -438,12 +451,18 @@ impl CoalitionAgent {
             self.stats.dropped += 1;
             return;
         };
-        if !self.valid_rows(&p.w, &p.c) {
+        if !self.valid_rows(&p.w, &p.c)
+            || !(p.position.iter().all(|x| x.is_finite()) && p.k_a.is_finite())
+        {
             self.stats.dropped += 1;
             return;
         }
         if self.tables.is_none() && self.profiles[k].is_none() {
             self.profiles[k] = Some((p.w.clone(), p.c.clone()));
+            self.states[k] = Some(AgentState {
+                position: p.position,
+                k_a: p.k_a,
+            });
             self.direct[k] = p.reaches_all;
             self.n_profiles += 1;
             if !p.reaches_all {
@@ -480,13 +499,15 @@ impl CoalitionAgent {
                 (None, Some(Some((w, c)))) => Some((w.clone(), c.clone())),
                 _ => None,
             };
-            if let Some((w, c)) = row {
+            if let (Some((w, c)), Some(Some(st))) = (row, self.states.get(k)) {
                 self.out.push_back(Body::Profile(Profile {
                     tag: self.tag,
                     owner: self.members[k],
                     reaches_all: false,
                     w,
                     c,
+                    position: st.position,
+                    k_a: st.k_a,
                 }));
             }
         }
