@@ -605,6 +605,95 @@ impl RoundAgent {
     }
 }
 
+/// Frames of rounds an agent process has not reached yet, kept for the round they belong
+/// to: over a reliable transport nothing then needs re-sending when agents start a round at
+/// different moments. Bounded: beyond `cap` frames the oldest are dropped (and counted).
+#[derive(Debug, Default)]
+pub struct Stash {
+    frames: std::collections::VecDeque<(RoundTag, Vec<u8>)>,
+    cap: usize,
+    pub overflow: u64,
+}
+
+impl Stash {
+    pub fn new(cap: usize) -> Stash {
+        Stash {
+            cap,
+            ..Stash::default()
+        }
+    }
+
+    /// Keeps `bytes` if it is a frame of `mission` for a round after `current`; returns
+    /// whether it did.
+    pub fn keep_if_early(
+        &mut self,
+        mission: MissionId,
+        current: RoundTag,
+        bytes: &[u8],
+    ) -> bool {
+        let Ok(f) = protocol::decode(bytes, mission) else {
+            return false;
+        };
+        let tag = f.body.tag();
+        if tag <= current {
+            return false;
+        }
+        if self.frames.len() >= self.cap.max(1) {
+            self.frames.pop_front();
+            self.overflow += 1;
+        }
+        self.frames.push_back((tag, bytes.to_vec()));
+        true
+    }
+
+    /// Takes the frames of round `tag` and forgets those of earlier rounds.
+    pub fn take(&mut self, tag: RoundTag) -> Vec<Vec<u8>> {
+        let (now, later): (Vec<_>, Vec<_>) = std::mem::take(&mut self.frames)
+            .into_iter()
+            .filter(|(t, _)| *t >= tag)
+            .partition(|(t, _)| *t == tag);
+        self.frames = later.into();
+        now.into_iter().map(|(_, b)| b).collect()
+    }
+}
+
+/// A [`RoundAgent`] whose frames of later rounds go to a [`Stash`] (the agent process's
+/// driver; the simulator has no later rounds in flight).
+pub struct Stashing<'a> {
+    pub node: &'a mut RoundAgent,
+    pub stash: &'a mut Stash,
+}
+
+impl crate::sim::Node for Stashing<'_> {
+    fn id(&self) -> AgentId {
+        self.node.id()
+    }
+    fn handle_message(&mut self, now: u64, from: AgentId, msg: &Body) {
+        self.node.handle_message(now, from, msg)
+    }
+    fn handle_bytes(&mut self, now: u64, bytes: &[u8]) {
+        let (mission, tag) = (self.node.ctx.mission, self.node.ctx.tag);
+        if !self.stash.keep_if_early(mission, tag, bytes) {
+            self.node.handle_bytes(now, bytes)
+        }
+    }
+    fn handle_timeout(&mut self, now: u64) {
+        self.node.handle_timeout(now)
+    }
+    fn poll_transmit(&mut self, now: u64) -> Option<Body> {
+        self.node.poll_transmit(now)
+    }
+    fn poll_timeout(&self) -> Option<u64> {
+        self.node.poll_timeout()
+    }
+    fn is_done(&self) -> bool {
+        self.node.is_done()
+    }
+    fn stage(&self) -> usize {
+        self.node.stage
+    }
+}
+
 impl crate::sim::Node for RoundAgent {
     fn id(&self) -> AgentId {
         self.own.id

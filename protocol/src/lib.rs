@@ -134,6 +134,18 @@ pub enum Body {
     Nominal(std::sync::Arc<Nominal>),
 }
 
+impl Body {
+    /// The round the message belongs to.
+    pub fn tag(&self) -> RoundTag {
+        match self {
+            Body::Profile(p) => p.tag,
+            Body::ProfileRequest(r) => r.tag,
+            Body::Coalition(c) => c.tag,
+            Body::Nominal(n) => n.tag,
+        }
+    }
+}
+
 /// A decoded frame: header plus body.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Frame {

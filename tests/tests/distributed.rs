@@ -8,11 +8,11 @@
 //! - Soundness of the answer: Conditions 1 and 2 hold at the end (no useful agent is void;
 //!   every RSI is at least the final nominal value), the improved answer is a local leximin
 //!   optimum, and garbage on the network changes nothing.
-//! - Determinism: the same seeds give the same partition.
-//!
-//! What is not guaranteed: that different delivery orders give the same partition. Which
-//!   evolution wins each mutex contest depends on arrival order, and the game has many
-//!   Nash-stable partitions; the paper's algorithm allows any of them.
+//! - Determinism: the same seeds give the same partition, whatever the delays, the delivery
+//!   order, the losses repaired by retransmission and the back-off slot (of the agents that
+//!   want to move, only the first in each state's turn order evolves it; see
+//!   `CoalitionAgent::my_turn`). This is what lets the agent processes and the in-process
+//!   simulator agree.
 
 use agent::coalition::improve::best_move;
 use agent::partition::VOID;
@@ -59,6 +59,49 @@ fn agreement_on_random_graphs_with_random_delivery() {
                 "case {case}: agent {i} can still improve"
             );
         }
+    }
+}
+
+#[test]
+fn delivery_and_slots_do_not_change_the_outcome() {
+    let mut r = rng(16);
+    for case in 0..25 {
+        let n = r.random_range(5..=14);
+        let t = r.random_range(2..=4);
+        let inst = random_instance(&mut r, n, t);
+        let topo = random_strongly_connected(&mut r, n, 0.3);
+        let ideal = Network {
+            delay_us: (1000, 1000),
+            ..jittery(case)
+        };
+        let mut outcomes = Vec::new();
+        for (k, (slot, loss)) in [(0, 0.0), (3000, 0.0), (1000, 0.0), (0, 0.15), (3000, 0.15)]
+            .into_iter()
+            .enumerate()
+        {
+            let mut cfg = config(true);
+            cfg.slot_us = slot;
+            cfg.retransmit_us = (loss > 0.0).then_some(20_000);
+            let net = match k {
+                0 => ideal.clone(),
+                _ => Network {
+                    loss,
+                    seed: case * 31 + k as u64,
+                    ..jittery(case)
+                },
+            };
+            let out = run_instance(&inst, cfg, &topo, &net, case);
+            assert!(out.report.finished, "case {case} variant {k}: not finished");
+            let d = out
+                .agreed()
+                .unwrap_or_else(|| panic!("case {case} variant {k}: agents disagree"))
+                .clone();
+            outcomes.push(d.partition);
+        }
+        assert!(
+            outcomes.iter().all(|p| *p == outcomes[0]),
+            "case {case}: partitions differ between deliveries: {outcomes:?}"
+        );
     }
 }
 

@@ -27,11 +27,16 @@ use swarm_agent::mission::Scenario;
 use swarm_agent::planner::convex::Plan;
 use swarm_agent::planner::grid::{self, Grid};
 use swarm_agent::round_agent::{
-    self, Context, Memory, Own, RoundAgent, Settings, STAGE_COALITION, STAGE_PLANNING,
+    self, Context, Memory, Own, RoundAgent, Settings, Stashing, STAGE_COALITION, STAGE_PLANNING,
     STAGE_POSITION,
 };
 use swarm_agent::runtime::{self, Clock, Mode, Stop};
 use zenoh::sample::SampleKind;
+
+/// Frames the subscription queues (and the stash keeps) at most.
+const FRAME_QUEUE: usize = 65_536;
+/// Re-broadcast period of the latest coalition state and nominal, µs.
+const RETRANSMIT_US: u64 = 2_000_000;
 
 /// One swarm-decide agent process.
 #[derive(Parser)]
@@ -193,8 +198,10 @@ async fn run(args: Args) -> Result<(), String> {
     tracing::info!(agent = args.id, mission = %format!("{mission:016x}"), "joined {}", s.name);
 
     // Subscribers first, then the token (NOTES.md: no buffering before matching).
+    // A deep queue: a process busy in a solve must not stall the router's link to it.
     let frames = session
         .declare_subscriber(keys::all_agent_frames(mission))
+        .with(zenoh::handlers::FifoChannel::new(FRAME_QUEUE))
         .await
         .map_err(|e| e.to_string())?;
     let control = session
@@ -252,11 +259,12 @@ async fn run(args: Args) -> Result<(), String> {
     };
 
     let mut settings = Settings::for_scenario(&s);
-    // Frames of a round an agent has not reached yet are stale to it and dropped, so the
-    // first frames of a round can miss the slower agents: re-broadcast (and re-request
-    // missing profiles) while nothing else is sent.
-    settings.coalition.retransmit_us = Some(200_000);
-    settings.plan_retransmit_us = Some(200_000);
+    // Frames of a round this agent has not reached yet wait in the stash for it, so over
+    // the reliable transport nothing is lost; a slow re-broadcast (and re-request of missing
+    // profiles) only guards against the unforeseen.
+    settings.coalition.retransmit_us = Some(RETRANSMIT_US);
+    settings.plan_retransmit_us = Some(RETRANSMIT_US);
+    let mut stash = round_agent::Stash::new(FRAME_QUEUE);
     let scenario = Arc::new(s.clone());
     let map = Arc::new(ObstacleMap::new(&s.circles()));
     let clock = Clock::start();
@@ -323,12 +331,19 @@ async fn run(args: Args) -> Result<(), String> {
             }
         };
         let costs_ns = t_costs.elapsed().as_nanos() as u64;
+        let now = clock.now_us();
+        for bytes in stash.take(order.tag) {
+            node.handle_bytes(now, &bytes);
+        }
         tracing::debug!(round = order.tag.round, epoch = order.tag.epoch, t = order.t, "round");
         let (counters, why) = runtime::drive(
             &session,
             mission,
             args.id,
-            &mut node,
+            &mut Stashing {
+                node: &mut node,
+                stash: &mut stash,
+            },
             clock,
             &frames,
             &poll,
@@ -384,7 +399,10 @@ async fn run(args: Args) -> Result<(), String> {
             &session,
             mission,
             args.id,
-            &mut node,
+            &mut Stashing {
+                node: &mut node,
+                stash: &mut stash,
+            },
             clock,
             &frames,
             &poll,

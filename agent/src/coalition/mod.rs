@@ -103,12 +103,11 @@ pub struct Config {
     pub retransmit_us: Option<u64>,
     /// Back-off slot (µs). 0: every agent evaluates every state at once, as Algorithm 2
     /// reads. Otherwise each agent evaluates a state only when its pseudo-random slot in
-    /// [0, n) comes, and only if nobody evolved the state before; if it wants to move it
-    /// evolves the state at once, else it sets its bit and holds the broadcast back until
-    /// n + 2 slots after the state arrived. With a slot of about one message delay, most
-    /// evolutions cost one broadcast and a few evaluations instead of one of each per agent;
-    /// the outcome is still a run of Algorithm 2 (which is asynchronous), only the timing
-    /// changes.
+    /// [0, n) comes, and only if nobody evolved the state before. Either way an agent that
+    /// stays sets its bit and broadcasts it, and an agent that wants to move evolves the
+    /// state only on its turn (every member before it in the state's order has set its
+    /// bit): the outcome is the same for any slot, delay or CPU speed, and with a slot of
+    /// about one message delay most agents after the first mover never evaluate the state.
     pub slot_us: u64,
 }
 
@@ -193,6 +192,8 @@ pub struct CoalitionAgent {
     pending_eval: Option<(mutex::Key, u64, u64)>,
     /// The key whose evaluation slot has come.
     fire: Option<mutex::Key>,
+    /// This agent's move on the state of this key, waiting for its turn (see `my_turn`).
+    waiting: Option<(mutex::Key, Partition, bool)>,
     /// When the held-back broadcast of the current state goes out.
     pending_send: Option<u64>,
     evaluator: Option<game::Evaluator>,
@@ -287,6 +288,7 @@ impl CoalitionAgent {
             all_direct: false,
             pending_eval: None,
             fire: None,
+            waiting: None,
             pending_send: None,
             evaluator: None,
             improver: improve::Improver::default(),
@@ -591,6 +593,7 @@ impl CoalitionAgent {
                 // What we planned for the old state is moot.
                 self.pending_eval = None;
                 self.fire = None;
+                self.waiting = None;
                 self.pending_send = None;
                 // Forward it unless its maker reached everyone directly.
                 self.changed |= !self.all_direct;
@@ -638,20 +641,29 @@ impl CoalitionAgent {
     /// move the one with the earliest slot usually evolves the state alone and the others
     /// see its evolution before their own slot comes.
     fn backoff(&self, st: &Coalition) -> u64 {
-        if self.cfg.slot_us == 0 {
-            return 0;
-        }
-        let h = mutex::mix(
-            st.s ^ u64::from(st.r).rotate_left(32)
-                ^ u64::from(self.members[self.me]).wrapping_mul(0x9e37_79b9_7f4a_7c15),
-        );
-        (h % self.members.len() as u64) * self.cfg.slot_us
+        self.rank(st, self.me).0 * self.cfg.slot_us
     }
 
-    /// How long a satisfied agent holds back the broadcast of its bit: longer than any
-    /// back-off, so the bit goes out only if nobody evolved the state meanwhile.
-    fn hold(&self) -> u64 {
-        self.cfg.slot_us * (self.members.len() as u64 + 2)
+    /// Member k's turn on state `st`: (slot in [0, n), id), a pseudo-random order of the
+    /// members derived from the state.
+    fn rank(&self, st: &Coalition, k: usize) -> (u64, AgentId) {
+        let id = self.members[k];
+        let h = mutex::mix(
+            st.s ^ u64::from(st.r).rotate_left(32) ^ u64::from(id).wrapping_mul(0x9e37_79b9_7f4a_7c15),
+        );
+        (h % self.members.len() as u64, id)
+    }
+
+    /// Whether this agent may evolve `st`: every member before it in the state's turn order
+    /// has set its bit (declared it stays). Of the agents that want to move, only the first
+    /// in that order ever evolves a state, so the run of Algorithm 2 (and the round's
+    /// outcome) is a function of the instance and the seeds alone, whatever the message
+    /// delays and the CPU speed: the in-process simulator and the agent processes agree.
+    /// The back-off slots only save messages (agents after the first mover rarely evaluate).
+    fn my_turn(&self, st: &Coalition) -> bool {
+        let mine = self.rank(st, self.me);
+        (0..self.members.len())
+            .all(|k| k == self.me || bits::get(&st.satisfied, k) || self.rank(st, k) > mine)
     }
 
     /// This agent's own decision on `st`: a new partition to propose (with Remark 2's
@@ -755,6 +767,7 @@ impl CoalitionAgent {
                 // Commit point (see `mutex`): every agent derives the same next state.
                 self.pending_eval = None;
                 self.fire = None;
+                self.waiting = None;
                 match st.stage {
                     Stage::Game { iter } => {
                         let next = binary_search::conclude(
@@ -783,10 +796,24 @@ impl CoalitionAgent {
             if bits::get(&st.satisfied, self.me) {
                 break;
             }
+            let key = mutex::key(&st);
+            // A move already found on this state waits for its turn (`my_turn`).
+            if let Some((k, p, notice)) = self.waiting.clone() {
+                if k == key {
+                    if !self.my_turn(&st) {
+                        break;
+                    }
+                    self.waiting = None;
+                    let next = self.evolve(inst, &st, p, notice);
+                    self.state = Some(Arc::new(next));
+                    urgent = true;
+                    continue;
+                }
+                self.waiting = None;
+            }
             // With back-off slots the agent looks at a state only when its slot comes, and
             // only if nobody evolved the state before: most agents never evaluate most
             // states.
-            let key = mutex::key(&st);
             let due = self.cfg.slot_us == 0 || self.fire == Some(key);
             if !due {
                 if self.pending_eval.is_none_or(|x| x.0 != key) {
@@ -795,23 +822,17 @@ impl CoalitionAgent {
                 break;
             }
             self.fire = None;
-            let since = self.pending_eval.take().map_or(now, |x| x.2);
+            self.pending_eval = None;
             match self.evaluate(inst, orders, &st) {
                 None => {
+                    // It stays: its bit goes out at once (the agents after it in the turn
+                    // order wait for it).
                     let s = Arc::make_mut(self.state.as_mut().expect("state present"));
                     bits::set(&mut s.satisfied, self.me);
-                    if self.cfg.slot_us == 0 {
-                        self.changed = true;
-                    } else {
-                        // Out once every slot of this state has passed with no evolution.
-                        let at = (since + self.hold()).max(now);
-                        self.pending_send = Some(self.pending_send.map_or(at, |t| t.min(at)));
-                    }
+                    self.changed = true;
                 }
                 Some((p, notice)) => {
-                    let next = self.evolve(inst, &st, p, notice);
-                    self.state = Some(Arc::new(next));
-                    urgent = true;
+                    self.waiting = Some((key, p, notice));
                 }
             }
         }
