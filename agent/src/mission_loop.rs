@@ -10,6 +10,14 @@
 //! exactly (the exact discretisation of Eq. 51), so predicted and flown states agree; in
 //! lockstep the computing time does not advance the mission clock.
 //!
+//! **Drivers.** The loop owns mission time, flight, failures and the results; a
+//! [`Decider`] decides each round: [`InProcess`] runs every live agent's
+//! [`crate::round_agent::RoundAgent`] in one [`crate::sim::run`], the orchestrator's
+//! deployment has the agent processes run the same machine and report. Each report's start
+//! state is checked against the loop's flight, bit for bit. An agent a driver loses while
+//! it decides a round (a process that died, not a scheduled failure) stops at the window's
+//! start and the round restarts (epoch + 1) without it.
+//!
 //! **Failures.** At a scheduled failure time the chosen agents stop and leave the network:
 //! they are removed from the airspace and from every later check (they are no obstacle).
 //! The survivors notice at once (Sec. 8.2: "shortly"); the round in flight for the next
@@ -59,12 +67,12 @@ use crate::allocate::{self, AllocError};
 use crate::geometry::{dist, norm, ObstacleMap, Vec2};
 use crate::mission::costs::AgentState;
 use crate::mission::Scenario;
-pub use crate::round_agent::Assigned;
-use crate::round_agent::{self, Context, Memory, Own, RoundAgent};
 use crate::planner::check::{self, Sampled};
 use crate::planner::convex::Plan;
 use crate::planner::grid::{self, Grid};
 use crate::planner::swarm;
+pub use crate::round_agent::Assigned;
+use crate::round_agent::{self, Context, Memory, Own, RoundAgent};
 use crate::sim::{self, Network, Topology};
 
 /// Schema tag of [`Results`].
@@ -172,7 +180,6 @@ pub struct AgentTrack {
     /// Samples every dt_inner from t = 0 until t_f or the failure.
     pub samples: Vec<Sample>,
 }
-
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PlanningRecord {
@@ -380,6 +387,12 @@ pub struct Decisions {
     pub reports: Vec<RoundReport>,
     /// Wall time of the round in the driver, ms.
     pub wall_ms: f64,
+    /// With a real-time clock: how many mission seconds after the window's start the last
+    /// report came (the plan missed its deadline, Assumption 9).
+    pub late_s: Option<f64>,
+    /// Members the driver lost during the round without a scheduled failure (their
+    /// processes died): the round is restarted without them and `reports` is ignored.
+    pub lost: Vec<AgentId>,
 }
 
 /// Runs the rounds of a mission: the in-process simulator ([`InProcess`]) or agent
@@ -504,8 +517,9 @@ impl Decider for InProcess {
             };
             let r = node.report(times, 0).ok_or_else(|| {
                 fail(match node.settled() {
-                    None => "coalition formation did not finish within the simulator's limits"
-                        .into(),
+                    None => {
+                        "coalition formation did not finish within the simulator's limits".into()
+                    }
                     Some(_) => "path planning did not finish within the simulator's limits".into(),
                 })
             })?;
@@ -519,6 +533,8 @@ impl Decider for InProcess {
         Ok(Decisions {
             reports,
             wall_ms: wall.elapsed().as_secs_f64() * 1e3,
+            late_s: None,
+            lost: Vec::new(),
         })
     }
 }
@@ -601,18 +617,37 @@ pub fn run_with(
         for f in fl.iter_mut().filter(|f| f.alive) {
             f.plan = f.plan.as_ref().and_then(|p| grid::resample(p, &g));
         }
-        let mut live: Vec<&Flyer> = fl.iter().filter(|f| f.alive).collect();
-        live.sort_by_key(|f| f.id);
-        let live: Vec<LiveAgent> = live
-            .iter()
-            .map(|f| LiveAgent {
-                id: f.id,
-                p: f.p,
-                v: f.v,
-                k_a: f.k_a,
-                previous: f.plan.clone(),
-            })
-            .collect();
+        // Decide the round; an agent the driver lost meanwhile (not scheduled) stops at the
+        // window's start and the round restarts (epoch + 1) without it.
+        let (live, decisions) = loop {
+            let live = live_agents(&fl);
+            let call = RoundCall {
+                index,
+                epoch,
+                t,
+                computed_at,
+                live: &live,
+            };
+            let d = decider.decide(s, &call)?;
+            if d.lost.is_empty() {
+                break (live, d);
+            }
+            for id in &d.lost {
+                if let Some(i) = fl.iter().position(|f| f.alive && f.id == *id) {
+                    fl[i].alive = false;
+                    tracks[i].failed_at = Some(t);
+                    events.push(Event {
+                        t,
+                        agent: Some(*id),
+                        kind: "lost".into(),
+                        detail: format!(
+                            "agent {id} was lost while round {index} was decided (not a scheduled failure): the round restarted without it"
+                        ),
+                    });
+                }
+            }
+            epoch += 1;
+        };
         let call = RoundCall {
             index,
             epoch,
@@ -620,7 +655,16 @@ pub fn run_with(
             computed_at,
             live: &live,
         };
-        let decisions = decider.decide(s, &call)?;
+        if let Some(late) = decisions.late_s {
+            events.push(Event {
+                t,
+                agent: None,
+                kind: "deadline_missed".into(),
+                detail: format!(
+                    "the round for the window from t = {t} s was decided {late:.2} s of mission time after the window began (Assumption 9)"
+                ),
+            });
+        }
         let (rec, times, plans) = assemble(s, &map, &call, &decisions, tolerance, &mut events)?;
         for (a, plan) in rec.assignment.iter().zip(plans) {
             if let Some(f) = fl.iter_mut().find(|f| f.id == a.agent) {
@@ -753,6 +797,21 @@ pub fn run_with(
     Ok((results, timings))
 }
 
+/// The live agents, sorted by id, as a round sees them.
+fn live_agents(fl: &[Flyer]) -> Vec<LiveAgent> {
+    let mut live: Vec<&Flyer> = fl.iter().filter(|f| f.alive).collect();
+    live.sort_by_key(|f| f.id);
+    live.iter()
+        .map(|f| LiveAgent {
+            id: f.id,
+            p: f.p,
+            v: f.v,
+            k_a: f.k_a,
+            previous: f.plan.clone(),
+        })
+        .collect()
+}
+
 fn flyers(s: &Scenario) -> Vec<Flyer> {
     s.agents
         .iter()
@@ -815,9 +874,7 @@ fn assemble(
     let (index, t) = (call.index, call.t);
     let ids: Vec<AgentId> = call.live.iter().map(|a| a.id).collect();
     let driver = |m: String| MissionError::Driver(format!("round {index} (t = {t} s): {m}"));
-    if d.reports.len() != ids.len()
-        || d.reports.iter().zip(&ids).any(|(r, &id)| r.agent != id)
-    {
+    if d.reports.len() != ids.len() || d.reports.iter().zip(&ids).any(|(r, &id)| r.agent != id) {
         return Err(driver(format!(
             "expected reports of agents {ids:?}, got {:?}",
             d.reports.iter().map(|r| r.agent).collect::<Vec<_>>()
@@ -841,6 +898,28 @@ fn assemble(
                 },
             });
         }
+        let task_ok = |j: &Option<usize>| j.is_none_or(|j| j < s.tasks.len());
+        let position_ok = match (r.task, r.position_index) {
+            (Some(j), Some(m)) => j < s.tasks.len() && m < s.positions(j).len(),
+            (None, None) => true,
+            _ => false,
+        };
+        if r.partition.len() != ids.len()
+            || !r.partition.iter().all(task_ok)
+            || !position_ok
+            || r.partition
+                .get(ids.iter().position(|&i| i == r.agent).unwrap_or(usize::MAX))
+                != Some(&r.task)
+            || !r.goal.iter().all(|x| x.is_finite())
+        {
+            return Err(driver(format!(
+                "agent {} reported a decision that does not fit the mission (task {:?}, position {:?}, partition of {} members)",
+                r.agent,
+                r.task,
+                r.position_index,
+                r.partition.len()
+            )));
+        }
         if r.p != a.p || r.v != a.v || r.k_a != a.k_a {
             return Err(driver(format!(
                 "agent {} started the round from p {:?} v {:?} k_A {} but flew to p {:?} v {:?} k_A {}",
@@ -856,16 +935,15 @@ fn assemble(
             k_a: a.k_a,
         })
         .collect();
-    let dummy_lhr = crate::mission::costs::dummy_lhr(s, map, &states).map_err(|e| {
-        MissionError::Alloc {
+    let dummy_lhr =
+        crate::mission::costs::dummy_lhr(s, map, &states).map_err(|e| MissionError::Alloc {
             round: index,
             t,
             source: AllocError::Path {
                 agent: ids[0],
                 source: e,
             },
-        }
-    })?;
+        })?;
     let grid = Grid::from_horizon(&s.horizon, t);
     let mut planning = PlanningRecord {
         iterations: 0,

@@ -123,11 +123,7 @@ pub struct Settled {
 pub fn partition_in_force(memory: Option<&Memory>, ids: &[AgentId]) -> Option<Partition> {
     memory.map(|m| {
         ids.iter()
-            .map(|id| {
-                m.members
-                    .binary_search(id)
-                    .map_or(VOID, |k| m.partition[k])
-            })
+            .map(|id| m.members.binary_search(id).map_or(VOID, |k| m.partition[k]))
             .collect()
     })
 }
@@ -192,16 +188,11 @@ pub fn settle(
         .collect();
     // Kept positions of the coalition, when it did not change and they are all known.
     let kept: Option<Vec<usize>> = (!members_changed && ks == before)
-        .then(|| memory)
+        .then_some(memory)
         .flatten()
         .and_then(|m| {
             ks.iter()
-                .map(|&q| {
-                    m.positions
-                        .iter()
-                        .find(|(a, _)| *a == ids[q])
-                        .map(|x| x.1)
-                })
+                .map(|&q| m.positions.iter().find(|(a, _)| *a == ids[q]).map(|x| x.1))
                 .collect()
         });
     let (positions, alloc) = allocate::place_task(
@@ -625,12 +616,7 @@ impl Stash {
 
     /// Keeps `bytes` if it is a frame of `mission` for a round after `current`; returns
     /// whether it did.
-    pub fn keep_if_early(
-        &mut self,
-        mission: MissionId,
-        current: RoundTag,
-        bytes: &[u8],
-    ) -> bool {
+    pub fn keep_if_early(&mut self, mission: MissionId, current: RoundTag, bytes: &[u8]) -> bool {
         let Ok(f) = protocol::decode(bytes, mission) else {
             return false;
         };

@@ -375,14 +375,30 @@ pub fn run<N: Node>(
                         touch(to, &mut mark);
                     }
                     Payload::All { from, msg } => {
-                        // Timed per receiver: a message can trigger an SCP solve in one
-                        // receiver and an O(1) merge in the next.
+                        // Receivers past stage 0 are timed one by one (a message can trigger
+                        // an SCP solve); the stage-0 ones (O(1) merges, the bulk of the
+                        // deliveries) share the rest of the batch's time evenly, which
+                        // spares two clock reads per delivery.
+                        let batch_t0 = Instant::now();
+                        let (mut timed_ns, mut cheap) = (0u64, Vec::new());
                         for j in topo.out_neighbours(n, from) {
                             let st = nodes[j].stage();
-                            let t0 = Instant::now();
-                            nodes[j].handle_message(now, ids[from], &msg);
-                            charge(&mut report, j, st, t0.elapsed().as_nanos() as u64);
+                            if st == 0 {
+                                nodes[j].handle_message(now, ids[from], &msg);
+                                cheap.push(j);
+                            } else {
+                                let t0 = Instant::now();
+                                nodes[j].handle_message(now, ids[from], &msg);
+                                let ns = t0.elapsed().as_nanos() as u64;
+                                timed_ns += ns;
+                                charge(&mut report, j, st, ns);
+                            }
                             touch(j, &mut mark);
+                        }
+                        let rest = (batch_t0.elapsed().as_nanos() as u64).saturating_sub(timed_ns);
+                        let share = rest / cheap.len().max(1) as u64;
+                        for j in cheap {
+                            charge(&mut report, j, 0, share);
                         }
                     }
                     Payload::Timer { node } => {

@@ -19,9 +19,14 @@
 //! launches the agents itself (one log file each in `DIR/logs/`) and kills every one of them
 //! on exit, Ctrl-C and error.
 //!
-//! An agent lost without the orchestrator's doing (its token gone during a round) ends the
-//! mission with an error naming it: the lockstep clock does not restart rounds for
-//! unscheduled failures yet.
+//! An agent lost without the orchestrator's doing (its liveliness token gone) is dropped
+//! at the start of the window being decided, and that round restarts (epoch + 1) among the
+//! others (event `lost`). With `--clock realtime` mission time runs at `--time-scale` ×
+//! wall time instead: each round is announced when the window before it begins (or at the
+//! failure that restarts it), failures happen at their wall time, and a round whose reports
+//! come in after its window began is recorded as a missed deadline (Assumption 9; event
+//! `deadline_missed`, and counted in run.json). Its plans are flown as if on time, so the
+//! results stay those of lockstep and the events say by how much the swarm was late.
 
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -68,6 +73,16 @@ pub struct Args {
     /// agents are drawn with the scenario's seed.
     #[arg(long, value_parser = parse_kill)]
     pub kill_random: Option<(usize, f64)>,
+    /// The mission clock: `lockstep` advances mission time only when every live agent has
+    /// reported the round (results independent of CPU speed); `realtime` runs mission time
+    /// at --time-scale × wall time, announces each round when its window's predecessor
+    /// begins (or at the failure that restarts it), and records every round decided after
+    /// its window began as a missed deadline (Assumption 9).
+    #[arg(long, value_enum, default_value_t = ClockMode::Lockstep)]
+    pub clock: ClockMode,
+    /// Mission seconds per wall second in `realtime` (e.g. 4: a 180 s mission in 45 s).
+    #[arg(long, default_value_t = 1.0, value_parser = parse_scale)]
+    pub time_scale: f64,
     /// Also fly the mission in the in-process simulator and compare partitions, positions
     /// and trajectories with the deployment's (written to run.json; a difference is an
     /// error).
@@ -76,6 +91,21 @@ pub struct Args {
     /// Output directory: results.json, timings.json, figures, summary.md, run.json, logs/.
     #[arg(long, default_value = "out/run")]
     pub out: PathBuf,
+}
+
+/// How mission time advances.
+#[derive(Debug, Clone, Copy, PartialEq, clap::ValueEnum)]
+pub enum ClockMode {
+    Lockstep,
+    Realtime,
+}
+
+fn parse_scale(v: &str) -> Result<f64, String> {
+    let x: f64 = v.parse().map_err(|_| format!("`{v}` is not a number"))?;
+    if !(x.is_finite() && x > 0.0) {
+        return Err(format!("{v}: the time scale must be positive"));
+    }
+    Ok(x)
 }
 
 fn parse_kill(v: &str) -> Result<(usize, f64), String> {
@@ -107,7 +137,6 @@ impl Drop for Fleet {
         }
     }
 }
-
 
 type Sub = Subscriber<FifoChannelHandler<Sample>>;
 
@@ -143,6 +172,9 @@ struct Deployment<'r> {
     gone: std::collections::BTreeSet<AgentId>,
     rounds: Vec<RoundNet>,
     killed: Vec<(f64, AgentId)>,
+    /// `realtime`: mission seconds per wall second, and the wall time of t = 0 (set when
+    /// round 0, decided before the start, is in).
+    realtime: Option<(f64, Option<Instant>)>,
 }
 
 fn driver(m: impl Into<String>) -> MissionError {
@@ -150,6 +182,25 @@ fn driver(m: impl Into<String>) -> MissionError {
 }
 
 impl Deployment<'_> {
+    /// With the real-time clock, waits until mission time `t` (once the clock runs).
+    fn wait_for(&self, t: f64) {
+        if let Some((scale, Some(t0))) = self.realtime {
+            let at = t0 + Duration::from_secs_f64((t / scale).max(0.0));
+            let now = Instant::now();
+            if at > now {
+                std::thread::sleep(at - now);
+            }
+        }
+    }
+
+    /// Mission time now (real-time clock running), s.
+    fn mission_now(&self) -> Option<f64> {
+        match self.realtime {
+            Some((scale, Some(t0))) => Some(t0.elapsed().as_secs_f64() * scale),
+            _ => None,
+        }
+    }
+
     /// Notes lost tokens of `ids` seen on the liveliness subscriber.
     fn note_gone(&mut self, sample: &Sample) -> Option<AgentId> {
         if sample.kind() != SampleKind::Delete {
@@ -171,10 +222,26 @@ impl Decider for Deployment<'_> {
             t: call.t,
             members: members.clone(),
         };
+        // Real time: the round is computed while the window before it is flown.
+        self.wait_for(call.computed_at);
         let t0 = Instant::now();
         let rt = self.rt;
         let mut got: std::collections::BTreeMap<AgentId, RoundReport> = Default::default();
-        rt.block_on(async {
+        // Members whose tokens were already gone (lost between rounds).
+        let gone: Vec<AgentId> = members
+            .iter()
+            .copied()
+            .filter(|i| self.gone.contains(i))
+            .collect();
+        if !gone.is_empty() {
+            return Ok(Decisions {
+                reports: Vec::new(),
+                wall_ms: 0.0,
+                late_s: None,
+                lost: gone,
+            });
+        }
+        let lost = rt.block_on(async {
             self.session
                 .put(keys::control(mission), control.to_json())
                 .congestion_control(CongestionControl::Block)
@@ -211,10 +278,8 @@ impl Decider for Deployment<'_> {
                         };
                         if let Some(id) = self.note_gone(&sample) {
                             if members.contains(&id) {
-                                return Err(driver(format!(
-                                    "agent {id} was lost during round {} (its liveliness token is gone); the lockstep clock does not restart rounds for unscheduled failures",
-                                    call.index
-                                )));
+                                tracing::warn!(agent = id, round = call.index, "lost an agent's token during the round: restarting it without the agent");
+                                return Ok(vec![id]);
                             }
                         }
                     }
@@ -237,8 +302,16 @@ impl Decider for Deployment<'_> {
                     }
                 }
             }
-            Ok(())
+            Ok(Vec::new())
         })?;
+        if !lost.is_empty() {
+            return Ok(Decisions {
+                reports: Vec::new(),
+                wall_ms: t0.elapsed().as_secs_f64() * 1e3,
+                late_s: None,
+                lost,
+            });
+        }
         let wall_s = t0.elapsed().as_secs_f64();
         let reports: Vec<RoundReport> = got.into_values().collect();
         let n = reports.len().max(1) as f64;
@@ -266,13 +339,36 @@ impl Decider for Deployment<'_> {
             wall_s,
             "round decided by the agent processes"
         );
+        let late_s = match self.realtime {
+            Some((_, None)) => {
+                // Round 0 is decided before the start: the clock starts now.
+                self.realtime = self
+                    .realtime
+                    .map(|(scale, _)| (scale, Some(Instant::now())));
+                None
+            }
+            _ => self
+                .mission_now()
+                .map(|now| now - call.t)
+                .filter(|&l| l > 0.0),
+        };
+        if let Some(l) = late_s {
+            tracing::warn!(
+                round = call.index,
+                late_s = l,
+                "the round missed its deadline"
+            );
+        }
         Ok(Decisions {
             reports,
             wall_ms: wall_s * 1e3,
+            late_s,
+            lost: Vec::new(),
         })
     }
 
     fn fail(&mut self, agents: &[AgentId], t: f64) -> Result<(), MissionError> {
+        self.wait_for(t);
         let mission = self.mission;
         let mut by_command = Vec::new();
         for &id in agents {
@@ -351,8 +447,6 @@ fn random_failure(s: &Scenario, k: usize, t: f64) -> FailureSpec {
 pub fn run(a: Args) -> Result<(), String> {
     let rt = runtime::async_runtime()?;
     let mut s = Scenario::load(&a.scenario).map_err(|e| e.to_string())?;
-    let text = std::fs::read_to_string(&a.scenario)
-        .map_err(|e| format!("cannot read {}: {e}", a.scenario.display()))?;
     if let Some((k, t)) = a.kill_random {
         if t > s.horizon.t_f {
             return Err(format!(
@@ -362,6 +456,8 @@ pub fn run(a: Args) -> Result<(), String> {
         }
         s.failures.push(random_failure(&s, k, t));
     }
+    // The agents get the mission as flown (with --kill-random's failure): one mission id.
+    let text = s.to_toml();
     let mission = s.mission_id();
     std::fs::create_dir_all(a.out.join("logs"))
         .map_err(|e| format!("cannot create {}: {e}", a.out.display()))?;
@@ -397,7 +493,10 @@ pub fn run(a: Args) -> Result<(), String> {
         serve,
     } = setup?;
     let startup_s = started.elapsed().as_secs_f64();
-    tracing::info!(startup_s, "every agent is live; starting the lockstep clock");
+    tracing::info!(
+        startup_s,
+        "every agent is live; starting the lockstep clock"
+    );
     let mut dep = Deployment {
         rt: &rt,
         session: session.clone(),
@@ -409,6 +508,7 @@ pub fn run(a: Args) -> Result<(), String> {
         gone: Default::default(),
         rounds: Vec::new(),
         killed: Vec::new(),
+        realtime: (a.clock == ClockMode::Realtime).then_some((a.time_scale, None)),
     };
     let t_mission = Instant::now();
     let mut show = |p: Progress| {
@@ -452,8 +552,9 @@ pub fn run(a: Args) -> Result<(), String> {
     crate::sim_cmd::write_outputs(&a.out, &results, &timings)?;
 
     let comparison = if a.compare {
-        let (local, _) = mission_loop::run(&s, &mission_loop::Options::for_scenario(&s), &mut |_| {})
-            .map_err(|e| format!("the in-process run failed: {e}"))?;
+        let (local, _) =
+            mission_loop::run(&s, &mission_loop::Options::for_scenario(&s), &mut |_| {})
+                .map_err(|e| format!("the in-process run failed: {e}"))?;
         Some(compare(&results, &local))
     } else {
         None
@@ -465,7 +566,11 @@ pub fn run(a: Args) -> Result<(), String> {
         "scenario": s.name,
         "mission_id": format!("{mission:016x}"),
         "endpoint": endpoint,
-        "clock": "lockstep",
+        "clock": match a.clock {
+            ClockMode::Lockstep => serde_json::json!("lockstep"),
+            ClockMode::Realtime => serde_json::json!({"realtime": {"time_scale": a.time_scale}}),
+        },
+        "deadlines_missed": results.events.iter().filter(|e| e.kind == "deadline_missed").count(),
         "agents": s.agents.len(),
         "spawned": a.spawn,
         "startup_s": startup_s,
@@ -495,9 +600,10 @@ pub fn run(a: Args) -> Result<(), String> {
         let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
     });
     println!(
-        "{} (deployment, {} agent processes, lockstep): mission in {:.1} s wall, start-up {:.2} s; {}",
+        "{} (deployment, {} agent processes, {:?} clock): mission in {:.1} s wall, start-up {:.2} s; {}",
         s.name,
         s.agents.len(),
+        a.clock,
         mission_s,
         startup_s,
         crate::sim_cmd::headline(&s, &results, &a.out)
@@ -540,7 +646,12 @@ fn compare(net: &mission_loop::Results, local: &mission_loop::Results) -> serde_
     let mut max_dp: f64 = 0.0;
     for (a, b) in net.agents.iter().zip(&local.agents) {
         if a.samples.len() != b.samples.len() {
-            note(format!("agent {}: {} samples vs {}", a.id, a.samples.len(), b.samples.len()));
+            note(format!(
+                "agent {}: {} samples vs {}",
+                a.id,
+                a.samples.len(),
+                b.samples.len()
+            ));
         }
         for (x, y) in a.samples.iter().zip(&b.samples) {
             max_dp = max_dp.max(agent::geometry::dist(x.p, y.p));

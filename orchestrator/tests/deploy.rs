@@ -56,6 +56,11 @@ impl Drop for Guard {
 
 /// Live processes whose command line connects to this port (read from /proc, Linux).
 fn agents_on(port: u16) -> Vec<String> {
+    agent_pids(port).into_iter().map(|(_, c)| c).collect()
+}
+
+/// The same with their process ids.
+fn agent_pids(port: u16) -> Vec<(u32, String)> {
     let needle = format!("tcp/127.0.0.1:{port}");
     let mut out = Vec::new();
     for e in std::fs::read_dir("/proc")
@@ -72,7 +77,9 @@ fn agents_on(port: u16) -> Vec<String> {
         // A zombie has an empty command line; only live agent processes count.
         let is_agent = cmd.first().is_some_and(|c| c.ends_with("/agent"));
         if is_agent && cmd.iter().any(|a| a == &needle) {
-            out.push(cmd.join(" "));
+            if let Some(pid) = e.file_name().to_str().and_then(|p| p.parse().ok()) {
+                out.push((pid, cmd.join(" ")));
+            }
         }
     }
     out
@@ -112,47 +119,76 @@ fn deploy(scenario: &str, name: &str, extra: &[&str]) -> Deployment {
     }
 }
 
+/// What a finished deployment wrote.
+struct Finished {
+    run: serde_json::Value,
+    results: serde_json::Value,
+    dir: PathBuf,
+}
+
 impl Deployment {
-    /// Waits (at most 120 s) for the orchestrator to succeed and returns its run.json, after
-    /// checking what every deployment must give: the live agents agree, every task is
-    /// satisfied, and no agent process is left.
-    fn finish(mut self) -> serde_json::Value {
+    /// Waits (at most 150 s) for the orchestrator to succeed and returns what it wrote,
+    /// after checking what every deployment must give: every task satisfied at t_f, every
+    /// survivor parked on a distinct position, no collision, and no agent process left.
+    fn finish(mut self) -> Finished {
         let t0 = Instant::now();
         let status = loop {
             if let Some(st) = self.guard.0.as_mut().unwrap().try_wait().unwrap() {
                 break st;
             }
             assert!(
-                t0.elapsed() < Duration::from_secs(120),
-                "the deployment did not finish in 120 s"
+                t0.elapsed() < Duration::from_secs(150),
+                "the deployment did not finish in 150 s"
             );
             std::thread::sleep(Duration::from_millis(50));
         };
         let out = self.guard.0.take().unwrap().wait_with_output().unwrap();
         assert!(status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-        let r: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(self.dir.join("run.json")).unwrap())
-                .unwrap();
-        assert_eq!(r["agree"], true);
-        for x in r["rsi"].as_array().unwrap() {
-            assert!(x.as_f64().unwrap() >= 1.0, "{}", r["rsi"]);
-        }
+        let read = |f: &str| -> serde_json::Value {
+            serde_json::from_str(&std::fs::read_to_string(self.dir.join(f)).unwrap()).unwrap()
+        };
+        let (run, results) = (read("run.json"), read("results.json"));
+        let o = &results["outcome"];
+        assert_eq!(o["every_task_satisfied"], true, "{}", o["rsi"]);
+        assert_eq!(o["all_parked"], true);
+        assert_eq!(o["check"]["holds"], true, "{}", o["check"]);
         let left = agents_on(self.port);
         assert!(left.is_empty(), "agent processes left behind: {left:?}");
-        r
+        Finished {
+            run,
+            results,
+            dir: self.dir.clone(),
+        }
     }
 }
 
+/// The lockstep deployment gives the in-process simulator's partitions, positions and
+/// trajectories (the orchestrator's `--compare`), through the scenario's failures.
 #[test]
-fn twelve_agent_processes_decide_together() {
-    let d = deploy("scenarios/small-12.toml", "deploy-12", &[]);
-    let dir = d.dir.clone();
-    let r = d.finish();
-    assert_eq!(r["agents"], 12);
-    assert_eq!(r["decisions"].as_array().unwrap().len(), 12);
-    // One log per agent process.
+fn twelve_agent_processes_fly_the_mission_like_the_simulator() {
+    let f = deploy("scenarios/small-12.toml", "deploy-12", &["--compare"]).finish();
+    assert_eq!(f.run["agents"], 12);
+    assert_eq!(f.run["clock"], "lockstep");
+    let cmp = &f.run["in_process"];
+    assert_eq!(cmp["same"], true, "{cmp}");
+    assert_eq!(cmp["max_position_difference_m"], 0.0);
+    // Every round was decided by the processes, and the scheduled failure happened.
+    assert_eq!(
+        f.run["rounds"].as_array().unwrap().len(),
+        f.results["rounds"].as_array().unwrap().len()
+    );
+    assert_eq!(f.run["killed"].as_array().unwrap().len(), 2);
+    // The figures and the summary are there, and one log per agent process.
+    for name in [
+        "results.json",
+        "timings.json",
+        "summary.md",
+        "separation.svg",
+    ] {
+        assert!(f.dir.join(name).exists(), "{name} missing");
+    }
     for i in 0..12 {
-        assert!(dir.join("logs").join(format!("agent-{i}.log")).exists());
+        assert!(f.dir.join("logs").join(format!("agent-{i}.log")).exists());
     }
 }
 
@@ -178,86 +214,333 @@ fn garbage_on_the_mission_keys_does_not_change_the_outcome() {
     let scenario = repo("scenarios/small-8.toml");
     let s = agent::mission::Scenario::load(&scenario).unwrap();
     let mission = s.mission_id();
-    let d = deploy("scenarios/small-8.toml", "deploy-garbage", &[]);
+    let d = deploy("scenarios/small-8.toml", "deploy-garbage", &["--compare"]);
     let port = d.port;
     // A foreign process floods the mission's frame keys: random bytes, a frame of another
-    // mission, and a well-formed frame from an agent that is not in the mission.
+    // mission, and well-formed frames of rounds 0 to 9 from an agent that is not in the
+    // mission, until the orchestrator is done.
     let rt = agent::runtime::async_runtime().unwrap();
-    let flood = rt.block_on(async {
-        let cfg = agent::runtime::config(
-            agent::runtime::Mode::Client,
-            &[],
-            &[format!("tcp/127.0.0.1:{port}")],
-            None,
-        )
-        .unwrap();
-        let t0 = Instant::now();
-        let session = loop {
-            match zenoh::open(cfg.clone()).await {
-                Ok(s) => break s,
-                Err(_) if t0.elapsed() < Duration::from_secs(30) => {
-                    tokio::time::sleep(Duration::from_millis(100)).await
+    let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stop = done.clone();
+    let flood = std::thread::spawn(move || {
+        rt.block_on(async {
+            let cfg = agent::runtime::config(
+                agent::runtime::Mode::Client,
+                &[],
+                &[format!("tcp/127.0.0.1:{port}")],
+                None,
+            )
+            .unwrap();
+            let t0 = Instant::now();
+            let session = loop {
+                match zenoh::open(cfg.clone()).await {
+                    Ok(s) => break s,
+                    Err(_) if t0.elapsed() < Duration::from_secs(30) => {
+                        tokio::time::sleep(Duration::from_millis(100)).await
+                    }
+                    Err(e) => panic!("cannot reach the router: {e}"),
                 }
-                Err(e) => panic!("cannot reach the router: {e}"),
-            }
-        };
-        let body = protocol::Body::ProfileRequest(protocol::ProfileRequest {
-            tag: protocol::RoundTag { round: 0, epoch: 0 },
-            missing: vec![u64::MAX],
-        });
-        let frames = [
-            vec![0xde, 0xad, 0xbe, 0xef, 1, 2, 3],
-            protocol::encode(mission ^ 1, 0, &body),
-            protocol::encode(mission, 999, &body),
-        ];
-        let mut sent = 0u32;
-        while t0.elapsed() < Duration::from_secs(8) {
-            for (k, f) in frames.iter().enumerate() {
-                let key = protocol::keys::agent_frames(mission, [3, 999, 5][k]);
-                session.put(key, f.clone()).await.unwrap();
+            };
+            let mut sent = 0u32;
+            while !stop.load(std::sync::atomic::Ordering::Relaxed)
+                && t0.elapsed() < Duration::from_secs(120)
+            {
+                let body = protocol::Body::ProfileRequest(protocol::ProfileRequest {
+                    tag: protocol::RoundTag {
+                        round: sent % 10,
+                        epoch: 0,
+                    },
+                    missing: vec![u64::MAX],
+                });
+                let frames = [
+                    vec![0xde, 0xad, 0xbe, 0xef, 1, 2, 3],
+                    protocol::encode(mission ^ 1, 0, &body),
+                    protocol::encode(mission, 999, &body),
+                ];
+                for (k, f) in frames.iter().enumerate() {
+                    let key = protocol::keys::agent_frames(mission, [3, 999, 5][k]);
+                    if session.put(key, f.clone()).await.is_err() {
+                        break;
+                    }
+                }
                 sent += 1;
+                tokio::time::sleep(Duration::from_millis(5)).await;
             }
-            tokio::time::sleep(Duration::from_millis(5)).await;
-        }
-        let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
-        sent
+            let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
+            sent
+        })
     });
-    assert!(flood > 100, "the flood sent only {flood} frames");
-    let r = d.finish();
-    // The garbage reached the agents during the round and was counted and dropped.
-    let dropped: u64 = r["decisions"]
+    let f = d.finish();
+    done.store(true, std::sync::atomic::Ordering::Relaxed);
+    let sent = flood.join().unwrap();
+    assert!(sent > 100, "the flood sent only {sent} rounds of garbage");
+    // The garbage reached the agents during the rounds and was counted and dropped, and the
+    // outcome is the simulator's.
+    let dropped: f64 = f.run["rounds"]
         .as_array()
         .unwrap()
         .iter()
-        .map(|d| d["dropped"].as_u64().unwrap())
+        .map(|r| r["dropped_per_agent"].as_f64().unwrap())
         .sum();
-    assert!(
-        dropped > 0,
-        "no garbage frame reached an agent during the round"
-    );
+    assert!(dropped > 0.0, "no garbage frame reached an agent");
+    assert_eq!(f.run["in_process"]["same"], true, "{}", f.run["in_process"]);
 }
 
+/// The smoke test of the issue: an agent SIGKILLed mid-mission is noticed, the survivors
+/// reallocate in the next round, and the mission ends well.
 #[test]
-fn a_killed_agent_is_noticed_and_the_survivors_reallocate() {
-    let r = deploy(
+fn an_agent_killed_mid_mission_is_replaced_by_the_survivors() {
+    let f = deploy(
         "scenarios/small-12.toml",
         "deploy-kill",
-        &["--kill-random", "1@0.05"],
+        &["--kill-random", "1@50"],
     )
     .finish();
-    // The SIGKILLed agent was noticed through its lost token, and only it.
-    assert_eq!(r["killed"].as_array().unwrap().len(), 1);
-    assert_eq!(r["failed"], r["killed"]);
-    let dead = r["killed"][0].as_u64().unwrap();
-    // The survivors decided again among themselves, and agree.
-    assert_eq!(r["live"].as_array().unwrap().len(), 11);
-    assert!(r["epoch"].as_u64().unwrap() >= 1);
-    assert_eq!(r["agree"], true);
-    for d in r["decisions"].as_array().unwrap() {
-        assert!(d["members"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .all(|m| m.as_u64() != Some(dead)));
+    let killed: Vec<u64> = f.run["killed"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|k| k["t"] == 50.0)
+        .map(|k| k["agent"].as_u64().unwrap())
+        .collect();
+    assert_eq!(killed.len(), 1, "{}", f.run["killed"]);
+    let dead = killed[0];
+    // The round after the kill (window from 60 s) is among the survivors only, and they
+    // re-formed their coalitions (the member set changed: the new partition is adopted).
+    let rounds = f.results["rounds"].as_array().unwrap();
+    let after = rounds.iter().find(|r| r["window_start"] == 60.0).unwrap();
+    let members: Vec<u64> = after["members"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m.as_u64().unwrap())
+        .collect();
+    assert!(!members.contains(&dead));
+    assert_eq!(after["adopted"], true);
+    let track = f.results["agents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|a| a["id"].as_u64() == Some(dead))
+        .unwrap();
+    assert_eq!(track["failed_at"], 50.0);
+}
+
+/// An agent process killed from outside (not by the orchestrator) during the mission: the
+/// clock sees its token go, restarts the round without it, and the mission ends well.
+#[test]
+fn an_agent_killed_from_outside_is_dropped_and_the_round_restarted() {
+    let d = deploy("scenarios/small-12.toml", "deploy-outside", &[]);
+    // Wait until every agent reported round 1, then SIGKILL agent 7's process.
+    let t0 = Instant::now();
+    let log = d.dir.join("logs").join("agent-7.log");
+    while !std::fs::read_to_string(&log)
+        .unwrap_or_default()
+        .contains("round=1")
+    {
+        assert!(
+            t0.elapsed() < Duration::from_secs(90),
+            "agent 7 never reached round 1"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let pids = agent_pids(d.port);
+    let (pid, _) = pids
+        .iter()
+        .find(|(_, c)| c.contains("--id 7 "))
+        .expect("agent 7 runs");
+    let st = Command::new("kill")
+        .args(["-9", &pid.to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let f = d.finish();
+    let events = f.results["events"].as_array().unwrap();
+    let lost: Vec<&serde_json::Value> = events.iter().filter(|e| e["kind"] == "lost").collect();
+    assert_eq!(lost.len(), 1, "{events:?}");
+    assert_eq!(lost[0]["agent"], 7);
+    let track = &f.results["agents"].as_array().unwrap()[7];
+    assert!(track["failed_at"].as_f64().is_some());
+    // Later rounds are among the others only.
+    let last = f.results["rounds"].as_array().unwrap().last().unwrap();
+    assert!(last["members"].as_array().unwrap().iter().all(|m| m != 7));
+}
+
+/// Network namespaces and a veth pair of the test's own, removed on drop (the processes in
+/// them are the test's to kill first).
+struct Netns {
+    names: [String; 2],
+}
+
+impl Netns {
+    /// Creates `<tag>a` and `<tag>b` joined by a veth pair with `10.<x>.0.1` and
+    /// `10.<x>.0.2`; `Err` says why when the machine denies it.
+    fn create(tag: &str, x: u8) -> Result<Netns, String> {
+        let names = [format!("{tag}a"), format!("{tag}b")];
+        let ip = |args: &[&str]| -> Result<(), String> {
+            let out = Command::new("ip")
+                .args(args)
+                .output()
+                .map_err(|e| format!("cannot run `ip`: {e}"))?;
+            if out.status.success() {
+                Ok(())
+            } else {
+                Err(format!(
+                    "`ip {}` failed: {}",
+                    args.join(" "),
+                    String::from_utf8_lossy(&out.stderr).trim()
+                ))
+            }
+        };
+        let _ = ip(&["netns", "del", &names[0]]);
+        let _ = ip(&["netns", "del", &names[1]]);
+        ip(&["netns", "add", &names[0]])?;
+        let ns = Netns {
+            names: names.clone(),
+        };
+        ip(&["netns", "add", &names[1]])?;
+        let (va, vb) = (format!("{tag}va"), format!("{tag}vb"));
+        ip(&["link", "add", &va, "type", "veth", "peer", "name", &vb])?;
+        ip(&["link", "set", &va, "netns", &names[0]])?;
+        ip(&["link", "set", &vb, "netns", &names[1]])?;
+        for (n, v, a) in [(&names[0], &va, 1), (&names[1], &vb, 2)] {
+            ip(&[
+                "-n",
+                n,
+                "addr",
+                "add",
+                &format!("10.{x}.0.{a}/24"),
+                "dev",
+                v,
+            ])?;
+            ip(&["-n", n, "link", "set", v, "up"])?;
+            ip(&["-n", n, "link", "set", "lo", "up"])?;
+        }
+        Ok(ns)
+    }
+
+    fn exec(&self, k: usize, program: &std::path::Path) -> Command {
+        let mut c = Command::new("ip");
+        c.args(["netns", "exec", &self.names[k]]).arg(program);
+        c
+    }
+}
+
+impl Drop for Netns {
+    fn drop(&mut self) {
+        // Deleting a namespace removes its end of the veth pair, and so the pair.
+        for n in &self.names {
+            let _ = Command::new("ip").args(["netns", "del", n]).status();
+        }
+    }
+}
+
+/// Kills every process it holds when dropped.
+struct Procs(Vec<Child>);
+impl Drop for Procs {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+        }
+        for c in &mut self.0 {
+            let _ = c.wait();
+        }
+    }
+}
+
+/// The LAN path for real: the orchestrator in one network namespace, the agents in another,
+/// reaching the router across a veth pair (not loopback); failures by the `fail` command.
+#[test]
+fn agents_in_another_network_namespace_fly_the_mission() {
+    let tag = format!("sw{}", std::process::id() % 100_000);
+    let x = 100 + (std::process::id() % 100) as u8;
+    let ns = match Netns::create(&tag, x) {
+        Ok(ns) => ns,
+        Err(why) => {
+            eprintln!("SKIPPED agents_in_another_network_namespace_fly_the_mission: {why}");
+            return;
+        }
+    };
+    let agent = agent_bin();
+    let dir = scratch("deploy-netns");
+    std::fs::create_dir_all(&dir).unwrap();
+    let endpoint = format!("tcp/10.{x}.0.1:{}", free_port());
+    let scenario = repo("scenarios/small-8.toml");
+    let mut procs = Procs(Vec::new());
+    let orchestrator = ns
+        .exec(0, std::path::Path::new(env!("CARGO_BIN_EXE_orchestrator")))
+        .args(["run", scenario.to_str().unwrap(), "--listen", &endpoint])
+        .args(["--timeout", "60", "--out", dir.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(dir.join("orchestrator.log")).unwrap())
+        .spawn()
+        .unwrap();
+    procs.0.push(orchestrator);
+    for i in 0..8 {
+        let log = std::fs::File::create(dir.join(format!("agent-{i}.log"))).unwrap();
+        let c = ns
+            .exec(1, &agent)
+            .args([
+                "--id",
+                &i.to_string(),
+                "--connect",
+                &endpoint,
+                "--timeout",
+                "60",
+            ])
+            .stdout(Stdio::null())
+            .stderr(log)
+            .spawn()
+            .unwrap();
+        procs.0.push(c);
+    }
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(st) = procs.0[0].try_wait().unwrap() {
+            break st;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(150),
+            "the deployment across namespaces did not finish in 150 s"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(
+        status.success(),
+        "{}",
+        std::fs::read_to_string(dir.join("orchestrator.log")).unwrap_or_default()
+    );
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).unwrap()).unwrap();
+    let o = &results["outcome"];
+    assert_eq!(o["every_task_satisfied"], true);
+    assert_eq!(o["all_parked"], true);
+    assert_eq!(o["check"]["holds"], true);
+    // The scheduled failure was injected by command: the failed agents exited by themselves.
+    let failed: Vec<usize> = results["agents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|a| !a["failed_at"].is_null())
+        .map(|a| a["id"].as_u64().unwrap() as usize)
+        .collect();
+    assert!(!failed.is_empty());
+    for &i in &failed {
+        let log = std::fs::read_to_string(dir.join(format!("agent-{i}.log"))).unwrap();
+        assert!(
+            log.contains("failed by the orchestrator"),
+            "agent {i}: {log}"
+        );
+    }
+    // Every agent exits once the orchestrator stops the mission.
+    let t1 = Instant::now();
+    for c in &mut procs.0[1..] {
+        while c.try_wait().unwrap().is_none() {
+            assert!(
+                t1.elapsed() < Duration::from_secs(20),
+                "an agent did not exit after the stop"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
     }
 }

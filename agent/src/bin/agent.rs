@@ -167,9 +167,7 @@ impl Flight {
 
     /// The plan in force on the grid of a round from `t`.
     fn previous(&self, g: &Grid) -> Option<Plan> {
-        self.plan
-            .as_ref()
-            .and_then(|(_, p)| grid::resample(p, g))
+        self.plan.as_ref().and_then(|(_, p)| grid::resample(p, g))
     }
 }
 
@@ -288,9 +286,7 @@ async fn run(args: Args) -> Result<(), String> {
                     Some(Event::Exit(why)) => return exit(&session, &why).await,
                     None => {}
                 }
-                if flight.memory.is_none()
-                    && flight.pending.is_none()
-                    && Instant::now() > deadline
+                if flight.memory.is_none() && flight.pending.is_none() && Instant::now() > deadline
                 {
                     return Err("no round from the orchestrator in time".into());
                 }
@@ -335,7 +331,12 @@ async fn run(args: Args) -> Result<(), String> {
         for bytes in stash.take(order.tag) {
             node.handle_bytes(now, &bytes);
         }
-        tracing::debug!(round = order.tag.round, epoch = order.tag.epoch, t = order.t, "round");
+        tracing::debug!(
+            round = order.tag.round,
+            epoch = order.tag.epoch,
+            t = order.t,
+            "round"
+        );
         let (counters, why) = runtime::drive(
             &session,
             mission,
@@ -384,7 +385,13 @@ async fn run(args: Args) -> Result<(), String> {
             iters = report.planning.iters,
             "decided"
         );
-        publish(&session, mission, args.id, &Telemetry::Round(Box::new(report))).await?;
+        publish(
+            &session,
+            mission,
+            args.id,
+            &Telemetry::Round(Box::new(report)),
+        )
+        .await?;
         match (node.memory(), plan) {
             (Some(m), Some(p)) => flight.pending = Some((order.tag, m, p)),
             _ => {

@@ -192,8 +192,9 @@ pub struct CoalitionAgent {
     pending_eval: Option<(mutex::Key, u64, u64)>,
     /// The key whose evaluation slot has come.
     fire: Option<mutex::Key>,
-    /// This agent's move on the state of this key, waiting for its turn (see `my_turn`).
-    waiting: Option<(mutex::Key, Partition, bool)>,
+    /// This agent's move on the state of this key, waiting for its turn (see `my_turn`),
+    /// with the members before it in that state's turn order.
+    waiting: Option<(mutex::Key, Partition, bool, Vec<usize>)>,
     /// When the held-back broadcast of the current state goes out.
     pending_send: Option<u64>,
     evaluator: Option<game::Evaluator>,
@@ -453,9 +454,8 @@ impl CoalitionAgent {
             self.stats.dropped += 1;
             return;
         };
-        if !self.valid_rows(&p.w, &p.c)
-            || !(p.position.iter().all(|x| x.is_finite()) && p.k_a.is_finite())
-        {
+        let state_ok = p.position.iter().all(|x| x.is_finite()) && p.k_a.is_finite();
+        if !(self.valid_rows(&p.w, &p.c) && state_ok) {
             self.stats.dropped += 1;
             return;
         }
@@ -649,7 +649,8 @@ impl CoalitionAgent {
     fn rank(&self, st: &Coalition, k: usize) -> (u64, AgentId) {
         let id = self.members[k];
         let h = mutex::mix(
-            st.s ^ u64::from(st.r).rotate_left(32) ^ u64::from(id).wrapping_mul(0x9e37_79b9_7f4a_7c15),
+            st.s ^ u64::from(st.r).rotate_left(32)
+                ^ u64::from(id).wrapping_mul(0x9e37_79b9_7f4a_7c15),
         );
         (h % self.members.len() as u64, id)
     }
@@ -660,10 +661,16 @@ impl CoalitionAgent {
     /// outcome) is a function of the instance and the seeds alone, whatever the message
     /// delays and the CPU speed: the in-process simulator and the agent processes agree.
     /// The back-off slots only save messages (agents after the first mover rarely evaluate).
-    fn my_turn(&self, st: &Coalition) -> bool {
+    fn my_turn(st: &Coalition, before: &[usize]) -> bool {
+        before.iter().all(|&k| bits::get(&st.satisfied, k))
+    }
+
+    /// The members before this agent in `st`'s turn order.
+    fn predecessors(&self, st: &Coalition) -> Vec<usize> {
         let mine = self.rank(st, self.me);
         (0..self.members.len())
-            .all(|k| k == self.me || bits::get(&st.satisfied, k) || self.rank(st, k) > mine)
+            .filter(|&k| k != self.me && self.rank(st, k) < mine)
+            .collect()
     }
 
     /// This agent's own decision on `st`: a new partition to propose (with Remark 2's
@@ -798,12 +805,12 @@ impl CoalitionAgent {
             }
             let key = mutex::key(&st);
             // A move already found on this state waits for its turn (`my_turn`).
-            if let Some((k, p, notice)) = self.waiting.clone() {
-                if k == key {
-                    if !self.my_turn(&st) {
+            if let Some((k, _, _, before)) = &self.waiting {
+                if *k == key {
+                    if !Self::my_turn(&st, before) {
                         break;
                     }
-                    self.waiting = None;
+                    let (_, p, notice, _) = self.waiting.take().expect("waiting");
                     let next = self.evolve(inst, &st, p, notice);
                     self.state = Some(Arc::new(next));
                     urgent = true;
@@ -832,7 +839,8 @@ impl CoalitionAgent {
                     self.changed = true;
                 }
                 Some((p, notice)) => {
-                    self.waiting = Some((key, p, notice));
+                    let before = self.predecessors(&st);
+                    self.waiting = Some((key, p, notice, before));
                 }
             }
         }
