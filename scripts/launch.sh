@@ -7,13 +7,15 @@
 #   SCENARIO  scenario file, e.g. scenarios/jamming-50.toml
 #   PORT      TCP port of the router on 127.0.0.1 (default 7447)
 #
-# Logs and run.json go to out/launch/. Every process started here is stopped on exit and
-# Ctrl-C. Builds the release binaries first.
+# The orchestrator flies the whole mission on its lockstep clock (failures by a `fail`
+# command, since it did not start the agents); results.json, timings.json, run.json, the
+# figures and one log per process go to out/launch/. Every process started here is stopped
+# on exit and Ctrl-C. Builds the release binaries first.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 if [ $# -lt 2 ]; then
-    sed -n '2,11p' "$0"
+    sed -n '2,13p' "$0"
     exit 2
 fi
 n="$1"
