@@ -523,6 +523,10 @@ pub fn run(a: Args) -> Result<(), String> {
     };
     let tolerance = mission_loop::Options::for_scenario(&s).tolerance;
     let flown = mission_loop::run_with(&s, &mut dep, tolerance, &mut show);
+    // Real time: the mission ends at t_f, not when its last round is in.
+    if flown.is_ok() {
+        dep.wait_for(s.horizon.t_f);
+    }
     let mission_s = t_mission.elapsed().as_secs_f64();
     // Stop the agents whatever happened, give them a moment, then the fleet guard kills
     // the rest.

@@ -366,6 +366,28 @@ fn an_agent_killed_from_outside_is_dropped_and_the_round_restarted() {
     assert!(last["members"].as_array().unwrap().iter().all(|m| m != 7));
 }
 
+/// The realtime clock paces the mission (180 s at ×20 takes at least 9 s), records late
+/// rounds as missed deadlines, and flies the simulator's trajectories.
+#[test]
+fn the_realtime_clock_paces_the_mission_and_reports_deadlines() {
+    let f = deploy(
+        "scenarios/small-8.toml",
+        "deploy-realtime",
+        &["--clock", "realtime", "--time-scale", "20", "--compare"],
+    )
+    .finish();
+    assert_eq!(f.run["clock"]["realtime"]["time_scale"], 20.0);
+    assert!(f.run["mission_wall_s"].as_f64().unwrap() >= 180.0 / 20.0 - 0.05);
+    let late = f.results["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["kind"] == "deadline_missed")
+        .count();
+    assert_eq!(f.run["deadlines_missed"].as_u64().unwrap() as usize, late);
+    assert_eq!(f.run["in_process"]["same"], true, "{}", f.run["in_process"]);
+}
+
 /// Network namespaces and a veth pair of the test's own, removed on drop (the processes in
 /// them are the test's to kill first).
 struct Netns {
