@@ -43,6 +43,10 @@
 //! rule on the same instance, so the choice stays decentralised (the paper allows the
 //! allocation modules a longer cycle than path planning, Sec. 7).
 //!
+//! An adopted partition is untangled first ([`crate::round_agent::untangle_coalitions`]):
+//! members of two tasks swap when that shortens their flows and keeps every task's RSI
+//! within 1 % of the partition's minimum.
+//!
 //! **Void agents** (the void coalition S_0) hold their position: their goal is where they are
 //! at the window's start, at rest. They still plan, and are avoided, like everyone.
 //!

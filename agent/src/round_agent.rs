@@ -157,7 +157,10 @@ pub fn settle(
     };
     let partition = match (&current, adopt) {
         (Some(c), false) => c.clone(),
-        _ => found.clone(),
+        _ => {
+            let pos: Vec<Vec2> = states.iter().map(|x| x.position).collect();
+            untangle_coalitions(instance, &pos, &centers(s), found)
+        }
     };
     let id = ids[me];
     let Some(j) = slot_task(partition[me]) else {
@@ -248,6 +251,55 @@ pub fn settle(
         },
         positions: ks.iter().zip(&chosen).map(|(&q, &m)| (ids[q], m)).collect(),
     })
+}
+
+/// Swaps pairs of members between two tasks when that shortens their straight-line
+/// distances to the task centres by more than a metre and neither task's RSI falls below the
+/// partition's minimum (so the minimum RSI, Problem 2's objective, never falls). The game
+/// is indifferent among its many near-equal partitions, and a partition drawn without
+/// regard to where agents are sends agents across each other to far sides of the swarm:
+/// crossing flows that path planning pays for. Greedy by largest gain, at most one pass per
+/// member; a pure function, so every agent derives the same partition.
+/// How far (relative) a swap may lower a task's RSI below the partition's minimum.
+pub const UNTANGLE_SLACK: f64 = 0.01;
+
+pub fn untangle_coalitions(
+    inst: &Instance,
+    positions: &[Vec2],
+    centers: &[Vec2],
+    p: &Partition,
+) -> Partition {
+    let mut p = p.clone();
+    let n = p.len().min(positions.len());
+    let mut rsi = inst.rsi(&p);
+    let floor = rsi.iter().copied().fold(f64::INFINITY, f64::min) * (1.0 - UNTANGLE_SLACK);
+    for _ in 0..n {
+        let mut best: Option<(f64, usize, usize)> = None;
+        for a in 0..n {
+            let Some(ja) = slot_task(p[a]) else { continue };
+            for b in a + 1..n {
+                let Some(jb) = slot_task(p[b]) else { continue };
+                if ja == jb {
+                    continue;
+                }
+                let gain = dist(positions[a], centers[ja]) + dist(positions[b], centers[jb])
+                    - dist(positions[a], centers[jb])
+                    - dist(positions[b], centers[ja]);
+                if gain <= 1.0 || best.is_some_and(|x| gain <= x.0) {
+                    continue;
+                }
+                let ra = rsi[ja] + (inst.w(b, ja) - inst.w(a, ja)) / inst.r[ja];
+                let rb = rsi[jb] + (inst.w(a, jb) - inst.w(b, jb)) / inst.r[jb];
+                if ra >= floor && rb >= floor {
+                    best = Some((gain, a, b));
+                }
+            }
+        }
+        let Some((_, a, b)) = best else { break };
+        p.swap(a, b);
+        rsi = inst.rsi(&p);
+    }
+    p
 }
 
 /// Stage indices (see the module docs).

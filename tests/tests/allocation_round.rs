@@ -157,3 +157,37 @@ fn every_jamming50_agent_can_fly_alone_to_its_position() {
         );
     }
 }
+
+/// Untangling coalitions (`round_agent::untangle_coalitions`) keeps every task's RSI within
+/// the slack of the partition's minimum and shortens the members' distances to their tasks.
+#[test]
+fn untangling_coalitions_keeps_the_objective_and_shortens_the_flows() {
+    use agent::geometry::dist;
+    use agent::partition::slot_task;
+    use agent::round_agent::{untangle_coalitions, UNTANGLE_SLACK};
+    let s = load("jamming-50.toml");
+    let r = run_start(&s, &Options::for_scenario(&s)).unwrap();
+    let pos: Vec<[f64; 2]> = r
+        .members
+        .iter()
+        .map(|id| s.agents.iter().find(|a| a.id == *id).unwrap().position)
+        .collect();
+    let centers = agent::mission::costs::centers(&s);
+    let before = &r.decision.partition;
+    let after = untangle_coalitions(&r.instance, &pos, &centers, before);
+    let flow = |p: &Vec<u16>| -> f64 {
+        p.iter()
+            .enumerate()
+            .filter_map(|(k, &x)| slot_task(x).map(|j| dist(pos[k], centers[j])))
+            .sum()
+    };
+    assert_ne!(&after, before, "nothing was swapped");
+    assert!(flow(&after) < flow(before) - 1.0);
+    let floor = r.instance.min_rsi(before) * (1.0 - UNTANGLE_SLACK);
+    assert!(r.instance.min_rsi(&after) >= floor - 1e-12);
+    // Swaps only: every task keeps its number of members, nobody joins or leaves the void.
+    for j in 0..s.tasks.len() {
+        let count = |p: &Vec<u16>| p.iter().filter(|&&x| slot_task(x) == Some(j)).count();
+        assert_eq!(count(&after), count(before));
+    }
+}
