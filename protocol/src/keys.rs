@@ -6,7 +6,8 @@ use crate::{AgentId, MissionId};
 /// Root of every key of the project.
 pub const ROOT: &str = "swarm";
 
-/// Where agent `from` publishes its protocol frames (profiles, coalition messages).
+/// Where agent `from` publishes its protocol frames (profiles, coalition states, nominal
+/// trajectories).
 pub fn agent_frames(mission: MissionId, from: AgentId) -> String {
     format!("{ROOT}/{mission:016x}/frames/{from}")
 }
@@ -22,7 +23,8 @@ pub fn scenario() -> String {
     format!("{ROOT}/mission/scenario")
 }
 
-/// Control messages from the orchestrator to every agent (JSON, see the runtime docs).
+/// Control messages from the orchestrator to every agent (JSON, [`crate::control::Control`]:
+/// the lockstep clock's rounds, failures, stop).
 pub fn control(mission: MissionId) -> String {
     format!("{ROOT}/{mission:016x}/control")
 }
@@ -42,7 +44,8 @@ pub fn orchestrator_alive(mission: MissionId) -> String {
     format!("{ROOT}/{mission:016x}/orchestrator")
 }
 
-/// Telemetry of agent `id` (JSON: its state and decisions), for any Zenoh client.
+/// Telemetry of agent `id` (JSON, [`crate::control::Telemetry`]: its state, decision and
+/// plan every round), for any Zenoh client.
 pub fn telemetry(mission: MissionId, id: AgentId) -> String {
     format!("{ROOT}/{mission:016x}/telemetry/{id}")
 }
