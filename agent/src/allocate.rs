@@ -22,9 +22,6 @@ pub struct Options {
     /// Complete graph, or by the scenario's R_comm when it has one.
     pub use_r_comm: bool,
     pub method: Method,
-    /// Allocate positions for the partition found (else `placements` and `allocations`
-    /// stay empty: the mission loop allocates them for the partition it keeps).
-    pub place: bool,
     /// Simulated-time limit, µs.
     pub limit_us: u64,
     pub max_events: u64,
@@ -42,7 +39,6 @@ impl Options {
             net,
             use_r_comm: true,
             method: Method::Auto,
-            place: true,
             limit_us: 3_600_000_000,
             max_events: 2_000_000_000,
         }
@@ -264,7 +260,7 @@ pub fn run_round(
     let mut placements = vec![None; n];
     let mut allocations = vec![None; s.tasks.len()];
     let mut position_ns = vec![0u64; n];
-    for j in (0..s.tasks.len()).filter(|_| opts.place) {
+    for (j, slot) in allocations.iter_mut().enumerate() {
         let ks: Vec<usize> = (0..n)
             .filter(|&k| slot_task(decision.partition[k]) == Some(j))
             .collect();
@@ -298,7 +294,7 @@ pub fn run_round(
                 weight: alloc.weights[q],
             });
         }
-        allocations[j] = Some(alloc);
+        *slot = Some(alloc);
     }
     Ok(Round {
         members: ids,

@@ -60,7 +60,7 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Instant;
 
-use protocol::control::{RoundReport, StageTimes};
+use protocol::control::RoundReport;
 use protocol::{AgentId, RoundTag};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -363,16 +363,9 @@ pub struct Progress {
     pub min_rsi: f64,
 }
 
-/// A live agent as the mission clock knows it at a window's start.
-#[derive(Debug, Clone, PartialEq)]
-pub struct LiveAgent {
-    pub id: AgentId,
-    pub p: Vec2,
-    pub v: Vec2,
-    pub k_a: f64,
-    /// Its plan, resampled onto the new round's grid.
-    pub previous: Option<Plan>,
-}
+/// A live agent as the mission clock knows it at a window's start: the state its
+/// [`RoundAgent`] starts from.
+pub type LiveAgent = Own;
 
 /// One round to decide: live agents sorted by id.
 #[derive(Debug, Clone, Copy)]
@@ -466,16 +459,9 @@ impl Decider for InProcess {
         let mut costs_ns = Vec::with_capacity(n);
         for (k, a) in call.live.iter().enumerate() {
             let t0 = Instant::now();
-            let own = Own {
-                id: a.id,
-                p: a.p,
-                v: a.v,
-                k_a: a.k_a,
-                previous: a.previous.clone(),
-            };
             let node = RoundAgent::new(
                 ctx.clone(),
-                own,
+                a.clone(),
                 &ids,
                 self.memories.get(&a.id).cloned(),
                 topo.out_degree(n, k) + 1 == n,
@@ -511,14 +497,7 @@ impl Decider for InProcess {
             if let Some(e) = node.error() {
                 return Err(fail(e.to_string()));
             }
-            let ms = |ns: u64| ns as f64 / 1e6;
-            let st = report.stage_ns[k];
-            let times = StageTimes {
-                costs_ms: ms(costs_ns[k]),
-                coalition_ms: ms(st[round_agent::STAGE_COALITION]),
-                position_ms: ms(st[round_agent::STAGE_POSITION]),
-                planning_ms: ms(st[round_agent::STAGE_PLANNING]),
-            };
+            let times = round_agent::stage_times(costs_ns[k], &report.stage_ns[k]);
             let r = node.report(times, 0).ok_or_else(|| {
                 fail(match node.settled() {
                     None => {
@@ -840,18 +819,7 @@ pub fn first_round(
     opts: &Options,
 ) -> Result<(RoundRecord, RoundTimes), MissionError> {
     let map = ObstacleMap::new(&s.circles());
-    let mut live: Vec<LiveAgent> = s
-        .agents
-        .iter()
-        .map(|a| LiveAgent {
-            id: a.id,
-            p: a.position,
-            v: a.velocity,
-            k_a: a.k_a,
-            previous: None,
-        })
-        .collect();
-    live.sort_by_key(|a| a.id);
+    let live = live_agents(&flyers(s));
     let call = RoundCall {
         index: 0,
         epoch: 0,

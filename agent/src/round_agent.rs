@@ -307,6 +307,18 @@ pub const STAGE_COALITION: usize = 0;
 pub const STAGE_POSITION: usize = 1;
 pub const STAGE_PLANNING: usize = 2;
 
+/// A round's CPU time per stage, ms, from what a driver measured: `costs_ns` around the
+/// machine's construction (its cost row), `stage_ns` by [`crate::sim::Node::stage`].
+pub fn stage_times(costs_ns: u64, stage_ns: &[u64; crate::sim::STAGES]) -> StageTimes {
+    let ms = |ns: u64| ns as f64 / 1e6;
+    StageTimes {
+        costs_ms: ms(costs_ns),
+        coalition_ms: ms(stage_ns[STAGE_COALITION]),
+        position_ms: ms(stage_ns[STAGE_POSITION]),
+        planning_ms: ms(stage_ns[STAGE_PLANNING]),
+    }
+}
+
 /// Counters of one agent's round.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Stats {
@@ -404,15 +416,6 @@ impl RoundAgent {
     pub fn id(&self) -> AgentId {
         self.own.id
     }
-    pub fn tag(&self) -> RoundTag {
-        self.ctx.tag
-    }
-    pub fn members(&self) -> &[AgentId] {
-        &self.ids
-    }
-    pub fn coalition(&self) -> &CoalitionAgent {
-        &self.coalition
-    }
     pub fn settled(&self) -> Option<&Settled> {
         self.settled.as_ref()
     }
@@ -426,7 +429,8 @@ impl RoundAgent {
     }
     pub fn stats(&self) -> Stats {
         let mut st = self.stats;
-        st.dropped += self.coalition.stats().dropped + self.coalition.stats().other_round;
+        let c = self.coalition.stats();
+        st.dropped += c.dropped + c.other_round;
         if let Some(p) = &self.planner {
             st.dropped += p.stats().dropped;
         }
@@ -650,12 +654,11 @@ impl RoundAgent {
 
 /// Frames of rounds an agent process has not reached yet, kept for the round they belong
 /// to: over a reliable transport nothing then needs re-sending when agents start a round at
-/// different moments. Bounded: beyond `cap` frames the oldest are dropped (and counted).
+/// different moments. Bounded: beyond `cap` frames the oldest are dropped.
 #[derive(Debug, Default)]
 pub struct Stash {
     frames: std::collections::VecDeque<(RoundTag, Vec<u8>)>,
     cap: usize,
-    pub overflow: u64,
 }
 
 impl Stash {
@@ -678,7 +681,6 @@ impl Stash {
         }
         if self.frames.len() >= self.cap.max(1) {
             self.frames.pop_front();
-            self.overflow += 1;
         }
         self.frames.push_back((tag, bytes.to_vec()));
         true

@@ -131,9 +131,8 @@ pub async fn flush<N: crate::sim::Node>(
 /// What [`drive`] measured.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Counters {
-    /// CPU time spent inside the node, ns, in all and by the stage it was in
+    /// CPU time spent inside the node, ns, by the stage it was in
     /// ([`crate::sim::Node::stage`]).
-    pub busy_ns: u64,
     pub stage_ns: [u64; crate::sim::STAGES],
     /// Frames and encoded bytes published.
     pub frames: u64,
@@ -143,7 +142,6 @@ pub struct Counters {
 impl Counters {
     fn charge(&mut self, stage: usize, since: Instant) {
         let ns = since.elapsed().as_nanos() as u64;
-        self.busy_ns += ns;
         self.stage_ns[stage.min(crate::sim::STAGES - 1)] += ns;
     }
 }

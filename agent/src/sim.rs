@@ -172,13 +172,18 @@ pub struct Report {
     pub bytes: u64,
     /// Garbage frames delivered.
     pub garbage: u64,
-    /// CPU time spent inside each node, ns.
-    pub compute_ns: Vec<u64>,
-    /// The same split by the stage the node was in ([`Node::stage`]), ns.
+    /// CPU time spent inside each node, ns, by the stage it was in ([`Node::stage`]).
     pub stage_ns: Vec<[u64; STAGES]>,
     /// Every node reported done before the limits.
     pub finished: bool,
     pub events: u64,
+}
+
+impl Report {
+    /// CPU time spent inside each node over all stages, ns.
+    pub fn compute_ns(&self) -> Vec<u64> {
+        self.stage_ns.iter().map(|s| s.iter().sum()).collect()
+    }
 }
 
 enum Payload {
@@ -222,13 +227,11 @@ pub fn run<N: Node>(
     // Time of each node's earliest timer event still in the heap.
     let mut timer_at: Vec<Option<u64>> = vec![None; n];
     let mut report = Report {
-        compute_ns: vec![0; n],
         stage_ns: vec![[0; STAGES]; n],
         ..Report::default()
     };
     // Charges `ns` of CPU time to node `i` in stage `st`.
     let charge = |report: &mut Report, i: usize, st: usize, ns: u64| {
-        report.compute_ns[i] += ns;
         report.stage_ns[i][st.min(STAGES - 1)] += ns;
     };
     let batch = net.delay_us.0 == net.delay_us.1 && net.loss == 0.0 && !net.codec;

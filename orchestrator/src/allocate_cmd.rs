@@ -196,7 +196,7 @@ fn print_tables(s: &Scenario, r: &Round, exact: Option<f64>, wall: std::time::Du
     println!();
     let mut cf: Vec<u64> = r
         .sim
-        .compute_ns
+        .compute_ns()
         .iter()
         .zip(&r.costs_ns)
         .map(|(a, b)| a + b)

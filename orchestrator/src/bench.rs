@@ -232,7 +232,7 @@ fn measure(s: &Scenario, opts: &Options) -> Result<Row, String> {
     let wall_ms = t0.elapsed().as_secs_f64() * 1e3;
     let mut per: Vec<f64> = r
         .sim
-        .compute_ns
+        .compute_ns()
         .iter()
         .zip(&r.costs_ns)
         .map(|(a, b)| (a + b) as f64 / 1e6)

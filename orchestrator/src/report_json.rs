@@ -16,6 +16,7 @@ pub fn allocation(
     let rows = |f: &dyn Fn(usize, usize) -> f64| -> Vec<Vec<f64>> {
         (0..n).map(|i| (0..t).map(|j| f(i, j)).collect()).collect()
     };
+    let compute_ns = r.sim.compute_ns();
     let agents: Vec<Value> = (0..n)
         .map(|k| {
             let id = r.members[k];
@@ -29,7 +30,7 @@ pub fn allocation(
                 "weight": p.as_ref().map(|p| p.weight),
                 "evolutions": r.stats[k].evolutions,
                 "sent": r.stats[k].sent,
-                "compute_ns": r.sim.compute_ns[k] + r.costs_ns[k],
+                "compute_ns": compute_ns[k] + r.costs_ns[k],
                 "position_ns": r.position_ns[k],
             })
         })

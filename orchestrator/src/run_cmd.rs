@@ -201,7 +201,8 @@ impl Deployment<'_> {
         }
     }
 
-    /// Notes lost tokens of `ids` seen on the liveliness subscriber.
+    /// Notes an agent's lost token from a liveliness sample; returns the agent when it is
+    /// newly gone.
     fn note_gone(&mut self, sample: &Sample) -> Option<AgentId> {
         if sample.kind() != SampleKind::Delete {
             return None;

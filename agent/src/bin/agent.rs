@@ -19,17 +19,14 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use clap::Parser;
-use protocol::control::{Control, StageTimes, Telemetry};
+use protocol::control::{Control, Telemetry};
 use protocol::{keys, AgentId, MissionId, RoundTag};
 use swarm_agent::allocate::agent_seed;
 use swarm_agent::geometry::ObstacleMap;
 use swarm_agent::mission::Scenario;
 use swarm_agent::planner::convex::Plan;
 use swarm_agent::planner::grid::{self, Grid};
-use swarm_agent::round_agent::{
-    self, Context, Memory, Own, RoundAgent, Settings, Stashing, STAGE_COALITION, STAGE_PLANNING,
-    STAGE_POSITION,
-};
+use swarm_agent::round_agent::{self, Context, Memory, Own, RoundAgent, Settings, Stashing};
 use swarm_agent::runtime::{self, Clock, Mode, Stop};
 use zenoh::sample::SampleKind;
 
@@ -120,14 +117,14 @@ enum Event {
     Round(Order),
 }
 
-/// The agent's own flight: its state at `t`, the plan in force (on the grid from `plan_t`),
-/// and what it carries into the next round.
+/// The agent's own flight: its state at `t`, the plan in force (on the grid from `t`), and
+/// what it carries into the next round.
 struct Flight {
     t: f64,
     p: [f64; 2],
     v: [f64; 2],
     k_a: f64,
-    plan: Option<(f64, Plan)>,
+    plan: Option<Plan>,
     memory: Option<Memory>,
     /// The last round it finished, not yet in force: (tag, memory, plan).
     pending: Option<(RoundTag, Memory, Plan)>,
@@ -141,7 +138,7 @@ impl Flight {
             if tag.round < order.tag.round {
                 let (_, m, p) = self.pending.take().expect("pending");
                 self.memory = Some(m);
-                self.plan = Some((self.t, p));
+                self.plan = Some(p);
             }
         }
         let dt = s.horizon.dt_inner;
@@ -153,7 +150,7 @@ impl Flight {
             ));
         }
         if steps > 0.0 {
-            let (_, plan) = self
+            let plan = self
                 .plan
                 .as_ref()
                 .ok_or_else(|| format!("no plan to fly from t = {} s", self.t))?;
@@ -167,7 +164,7 @@ impl Flight {
 
     /// The plan in force on the grid of a round from `t`.
     fn previous(&self, g: &Grid) -> Option<Plan> {
-        self.plan.as_ref().and_then(|(_, p)| grid::resample(p, g))
+        self.plan.as_ref().and_then(|p| grid::resample(p, g))
     }
 }
 
@@ -366,13 +363,7 @@ async fn run(args: Args) -> Result<(), String> {
             report_error(&session, mission, args.id, order.tag, &reason).await;
             return Err(reason);
         }
-        let ms = |ns: u64| ns as f64 / 1e6;
-        let times = StageTimes {
-            costs_ms: ms(costs_ns),
-            coalition_ms: ms(counters.stage_ns[STAGE_COALITION]),
-            position_ms: ms(counters.stage_ns[STAGE_POSITION]),
-            planning_ms: ms(counters.stage_ns[STAGE_PLANNING]),
-        };
+        let times = round_agent::stage_times(costs_ns, &counters.stage_ns);
         let report = node
             .report(times, counters.bytes)
             .ok_or("the round ended without a report")?;

@@ -189,7 +189,7 @@ pub struct CoalitionAgent {
     all_direct: bool,
     /// The evaluation waiting for this agent's slot: (key of the state, when, when the state
     /// arrived).
-    pending_eval: Option<(mutex::Key, u64, u64)>,
+    pending_eval: Option<(mutex::Key, u64)>,
     /// The key whose evaluation slot has come.
     fire: Option<mutex::Key>,
     /// This agent's move on the state of this key, waiting for its turn (see `my_turn`),
@@ -371,7 +371,7 @@ impl CoalitionAgent {
 
     /// Advances the timers: proposal back-off, held-back broadcasts, retransmission.
     pub fn handle_timeout(&mut self, now: u64) {
-        if let Some((key, at, _)) = self.pending_eval {
+        if let Some((key, at)) = self.pending_eval {
             if now >= at {
                 self.fire = Some(key);
             }
@@ -824,7 +824,7 @@ impl CoalitionAgent {
             let due = self.cfg.slot_us == 0 || self.fire == Some(key);
             if !due {
                 if self.pending_eval.is_none_or(|x| x.0 != key) {
-                    self.pending_eval = Some((key, now + self.backoff(&st), now));
+                    self.pending_eval = Some((key, now + self.backoff(&st)));
                 }
                 break;
             }
