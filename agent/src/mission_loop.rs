@@ -16,7 +16,9 @@
 //! deployment has the agent processes run the same machine and report. Each report's start
 //! state is checked against the loop's flight, bit for bit. An agent a driver loses while
 //! it decides a round (a process that died, not a scheduled failure) stops at the window's
-//! start and the round restarts (epoch + 1) without it.
+//! start and the round restarts without it (epoch + 1 per lost agent). With a real-time
+//! clock a driver may also name agents whose plan came in after its window began: they fly
+//! the plan they had through that window (event `late_plan`).
 //!
 //! **Failures.** At a scheduled failure time the chosen agents stop and leave the network:
 //! they are removed from the airspace and from every later check (they are no obstacle).
@@ -387,6 +389,11 @@ pub struct Decisions {
     /// With a real-time clock: how many mission seconds after the window's start the last
     /// report came (the plan missed its deadline, Assumption 9).
     pub late_s: Option<f64>,
+    /// With a real-time clock: the agents whose own report came after the window began.
+    /// Their new plan was not there when they had to fly: they fly the plan they had
+    /// through the window (the decision itself, task and position, holds), and the next
+    /// round plans from where that took them.
+    pub late: Vec<AgentId>,
     /// Members the driver lost during the round without a scheduled failure (their
     /// processes died): the round is restarted without them and `reports` is ignored.
     pub lost: Vec<AgentId>,
@@ -517,6 +524,7 @@ impl Decider for InProcess {
             reports,
             wall_ms: wall.elapsed().as_secs_f64() * 1e3,
             late_s: None,
+            late: Vec::new(),
             lost: Vec::new(),
         })
     }
@@ -629,7 +637,9 @@ pub fn run_with(
                     });
                 }
             }
-            epoch += 1;
+            // One epoch per lost agent: the rule the agents apply themselves when they see
+            // a member's token go mid-round, one loss at a time.
+            epoch += d.lost.len() as u32;
         };
         let call = RoundCall {
             index,
@@ -652,7 +662,20 @@ pub fn run_with(
         for (a, plan) in rec.assignment.iter().zip(plans) {
             if let Some(f) = fl.iter_mut().find(|f| f.id == a.agent) {
                 f.assigned = Some(a.clone());
-                f.plan = Some(plan);
+                // A late plan is not flown: the agent keeps the one it had (already on
+                // this window's grid), if it had one.
+                if decisions.late.contains(&a.agent) && f.plan.is_some() {
+                    events.push(Event {
+                        t,
+                        agent: Some(a.agent),
+                        kind: "late_plan".into(),
+                        detail: format!(
+                            "its plan for the window from t = {t} s came after the window began (Assumption 9): it flew its previous plan through the window"
+                        ),
+                    });
+                } else {
+                    f.plan = Some(plan);
+                }
             }
         }
         progress(Progress {

@@ -140,6 +140,15 @@ pub struct Counters {
 }
 
 impl Counters {
+    /// Adds what another [`drive`] of the same round measured.
+    pub fn add(&mut self, other: &Counters) {
+        for (a, b) in self.stage_ns.iter_mut().zip(other.stage_ns) {
+            *a += b;
+        }
+        self.frames += other.frames;
+        self.bytes += other.bytes;
+    }
+
     fn charge(&mut self, stage: usize, since: Instant) {
         let ns = since.elapsed().as_nanos() as u64;
         self.stage_ns[stage.min(crate::sim::STAGES - 1)] += ns;
@@ -159,6 +168,8 @@ pub enum Stop<T> {
 
 /// Runs `node` on the session until it is done or `interrupt` resolves: frames from other
 /// agents into `handle_bytes`, its timer into `handle_timeout`, its output published.
+/// `interrupt` is polled after every input and whenever `wake` is notified (e.g. by the
+/// callbacks of the subscriptions it reads), at the latest every 100 ms.
 /// Returns what it measured and why it stopped.
 #[allow(clippy::too_many_arguments)]
 pub async fn drive<N: crate::sim::Node, T>(
@@ -169,6 +180,7 @@ pub async fn drive<N: crate::sim::Node, T>(
     clock: Clock,
     frames: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
     mut interrupt: impl FnMut() -> Option<T>,
+    wake: &tokio::sync::Notify,
     until_done: bool,
 ) -> Result<(Counters, Stop<T>), String> {
     let own = keys::agent_frames(mission, id);
@@ -182,10 +194,9 @@ pub async fn drive<N: crate::sim::Node, T>(
         if let Some(why) = interrupt() {
             return Ok((c, Stop::Interrupted(why)));
         }
-        let wake = node
-            .poll_timeout()
-            .map(|t| clock.at(t))
-            .unwrap_or_else(|| tokio::time::Instant::now() + Duration::from_millis(100));
+        let latest = tokio::time::Instant::now() + Duration::from_millis(100);
+        let timer = node.poll_timeout().map(|t| clock.at(t));
+        let at = timer.map_or(latest, |t| t.min(latest));
         tokio::select! {
             s = frames.recv_async() => {
                 let Ok(sample) = s else {
@@ -200,11 +211,14 @@ pub async fn drive<N: crate::sim::Node, T>(
                 node.handle_bytes(clock.now_us(), &bytes);
                 c.charge(st, t0);
             }
-            _ = tokio::time::sleep_until(wake) => {
-                let st = node.stage();
-                let t0 = Instant::now();
-                node.handle_timeout(clock.now_us());
-                c.charge(st, t0);
+            _ = wake.notified() => {}
+            _ = tokio::time::sleep_until(at) => {
+                if timer.is_some_and(|t| t <= tokio::time::Instant::now()) {
+                    let st = node.stage();
+                    let t0 = Instant::now();
+                    node.handle_timeout(clock.now_us());
+                    c.charge(st, t0);
+                }
             }
         }
     }

@@ -20,13 +20,18 @@
 //! on exit, Ctrl-C and error.
 //!
 //! An agent lost without the orchestrator's doing (its liveliness token gone) is dropped
-//! at the start of the window being decided, and that round restarts (epoch + 1) among the
-//! others (event `lost`). With `--clock realtime` mission time runs at `--time-scale` ×
-//! wall time instead: each round is announced when the window before it begins (or at the
-//! failure that restarts it), failures happen at their wall time, and a round whose reports
-//! come in after its window began is recorded as a missed deadline (Assumption 9; event
-//! `deadline_missed`, and counted in run.json). Its plans are flown as if on time, so the
-//! results stay those of lockstep and the events say by how much the swarm was late.
+//! at the start of the window being decided, and that round restarts among the others
+//! (epoch + 1 per lost agent, event `lost`); the agents still deciding the round see the
+//! token go too and restart it by themselves under the same rule, without waiting for the
+//! announcement. With `--clock realtime` mission time runs at `--time-scale` × wall time
+//! instead: each round is announced when the window before it begins (or at the failure
+//! that restarts it), failures happen at their wall time, and a round whose reports come in
+//! after its window began is recorded as a missed deadline (Assumption 9; event
+//! `deadline_missed`, counted in run.json). An agent whose own report came late had no new
+//! plan when the window began: it flies the plan it had through the window (event
+//! `late_plan`; the next round's announcement tells it so, and its reported start state of
+//! that round is checked like any other), so late plans change the mission, as they would
+//! for real.
 
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -77,7 +82,8 @@ pub struct Args {
     /// reported the round (results independent of CPU speed); `realtime` runs mission time
     /// at --time-scale × wall time, announces each round when its window's predecessor
     /// begins (or at the failure that restarts it), and records every round decided after
-    /// its window began as a missed deadline (Assumption 9).
+    /// its window began as a missed deadline (Assumption 9); an agent whose plan came
+    /// late flies its previous plan through that window.
     #[arg(long, value_enum, default_value_t = ClockMode::Lockstep)]
     pub clock: ClockMode,
     /// Mission seconds per wall second in `realtime` (e.g. 4: a 180 s mission in 45 s).
@@ -85,7 +91,7 @@ pub struct Args {
     pub time_scale: f64,
     /// Also fly the mission in the in-process simulator and compare partitions, positions
     /// and trajectories with the deployment's (written to run.json; a difference is an
-    /// error).
+    /// error, unless a real-time plan came late and was not flown).
     #[arg(long)]
     pub compare: bool,
     /// Output directory: results.json, timings.json, figures, summary.md, run.json, logs/.
@@ -175,6 +181,10 @@ struct Deployment<'r> {
     /// `realtime`: mission seconds per wall second, and the wall time of t = 0 (set when
     /// round 0, decided before the start, is in).
     realtime: Option<(f64, Option<Instant>)>,
+    /// The agents late in the last round decided (told with the next round).
+    late: Vec<AgentId>,
+    /// Reports of a later epoch of the round being decided, kept for it.
+    early: Vec<RoundReport>,
 }
 
 fn driver(m: impl Into<String>) -> MissionError {
@@ -222,12 +232,24 @@ impl Decider for Deployment<'_> {
             epoch: call.epoch,
             t: call.t,
             members: members.clone(),
+            late: self.late.clone(),
         };
         // Real time: the round is computed while the window before it is flown.
         self.wait_for(call.computed_at);
         let t0 = Instant::now();
         let rt = self.rt;
-        let mut got: std::collections::BTreeMap<AgentId, RoundReport> = Default::default();
+        // Reports by agent, with the mission time they came in at (real-time clock).
+        let mut got: std::collections::BTreeMap<AgentId, (RoundReport, Option<f64>)> =
+            Default::default();
+        // Agents that restarted this round by themselves (they saw a member's token go
+        // first) may have reported it before it was announced here.
+        for r in std::mem::take(&mut self.early) {
+            if r.round == call.index && r.epoch == call.epoch && members.contains(&r.agent) {
+                got.insert(r.agent, (r, self.mission_now()));
+            } else if r.round == call.index && r.epoch > call.epoch {
+                self.early.push(r);
+            }
+        }
         // Members whose tokens were already gone (lost between rounds).
         let gone: Vec<AgentId> = members
             .iter()
@@ -239,6 +261,7 @@ impl Decider for Deployment<'_> {
                 reports: Vec::new(),
                 wall_ms: 0.0,
                 late_s: None,
+                late: Vec::new(),
                 lost: gone,
             });
         }
@@ -262,7 +285,14 @@ impl Decider for Deployment<'_> {
                                     && r.epoch == call.epoch
                                     && members.contains(&r.agent) =>
                             {
-                                got.insert(r.agent, *r);
+                                got.insert(r.agent, (*r, self.mission_now()));
+                            }
+                            Ok(Telemetry::Round(r))
+                                if r.mission == mission
+                                    && r.round == call.index
+                                    && r.epoch > call.epoch =>
+                            {
+                                self.early.push(*r);
                             }
                             Ok(Telemetry::Error { agent, mission: m, round, reason, .. })
                                 if m == mission && members.contains(&agent) =>
@@ -310,11 +340,19 @@ impl Decider for Deployment<'_> {
                 reports: Vec::new(),
                 wall_ms: t0.elapsed().as_secs_f64() * 1e3,
                 late_s: None,
+                late: Vec::new(),
                 lost,
             });
         }
         let wall_s = t0.elapsed().as_secs_f64();
-        let reports: Vec<RoundReport> = got.into_values().collect();
+        // Real time: an agent whose report came after the window began did not have its
+        // plan when it had to fly (round 0 is decided before the clock starts).
+        let late: Vec<AgentId> = got
+            .iter()
+            .filter(|(_, (_, at))| at.is_some_and(|at| at > call.t))
+            .map(|(&id, _)| id)
+            .collect();
+        let reports: Vec<RoundReport> = got.into_values().map(|(r, _)| r).collect();
         let n = reports.len().max(1) as f64;
         let mean = |f: &dyn Fn(&RoundReport) -> f64| reports.iter().map(f).sum::<f64>() / n;
         let compute = mean(&|r| {
@@ -357,13 +395,17 @@ impl Decider for Deployment<'_> {
             tracing::warn!(
                 round = call.index,
                 late_s = l,
-                "the round missed its deadline"
+                late_agents = late.len(),
+                "the round missed its deadline: late agents fly their previous plans"
             );
         }
+        // The next round's announcements tell the late agents.
+        self.late = late.clone();
         Ok(Decisions {
             reports,
             wall_ms: wall_s * 1e3,
             late_s,
+            late,
             lost: Vec::new(),
         })
     }
@@ -510,6 +552,8 @@ pub fn run(a: Args) -> Result<(), String> {
         rounds: Vec::new(),
         killed: Vec::new(),
         realtime: (a.clock == ClockMode::Realtime).then_some((a.time_scale, None)),
+        late: Vec::new(),
+        early: Vec::new(),
     };
     let t_mission = Instant::now();
     let mut show = |p: Progress| {
@@ -615,7 +659,16 @@ pub fn run(a: Args) -> Result<(), String> {
     );
     if let Some(c) = comparison {
         println!("same as the in-process simulator: {}", c["same"]);
-        if c["same"] != serde_json::Value::Bool(true) {
+        let late_plans = results
+            .events
+            .iter()
+            .filter(|e| e.kind == "late_plan")
+            .count();
+        if late_plans > 0 {
+            println!(
+                "({late_plans} late plans were not flown, so the missions may differ: see the `late_plan` events)"
+            );
+        } else if c["same"] != serde_json::Value::Bool(true) {
             return Err(format!(
                 "the deployment differs from the in-process simulator: {}",
                 c["first_difference"]

@@ -119,6 +119,27 @@ fn deploy(scenario: &str, name: &str, extra: &[&str]) -> Deployment {
     }
 }
 
+/// What [`Deployment::finish_with`] checks of the mission's outcome.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Check {
+    /// Tasks satisfied, survivors parked, no collision.
+    All,
+    /// Tasks satisfied and survivors parked, collisions allowed.
+    ButCollisions,
+    /// Only that the deployment succeeded.
+    Nothing,
+}
+
+/// SIGKILLs a process when dropped (one the test stopped, which would not exit by itself).
+struct KillOnDrop(u32);
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = Command::new("kill")
+            .args(["-9", &self.0.to_string()])
+            .status();
+    }
+}
+
 /// What a finished deployment wrote.
 struct Finished {
     run: serde_json::Value,
@@ -131,11 +152,12 @@ impl Deployment {
     /// after checking what every deployment must give: every task satisfied at t_f, every
     /// survivor parked on a distinct position, no collision, and no agent process left.
     fn finish(self) -> Finished {
-        self.finish_with(true)
+        self.finish_with(Check::All)
     }
 
-    /// [`Self::finish`], with the collision check only when `collision_free` is asked.
-    fn finish_with(mut self, collision_free: bool) -> Finished {
+    /// [`Self::finish`], with only the checks asked for (no agent process may be left in
+    /// any case).
+    fn finish_with(mut self, check: Check) -> Finished {
         let t0 = Instant::now();
         let status = loop {
             if let Some(st) = self.guard.0.as_mut().unwrap().try_wait().unwrap() {
@@ -154,9 +176,11 @@ impl Deployment {
         };
         let (run, results) = (read("run.json"), read("results.json"));
         let o = &results["outcome"];
-        assert_eq!(o["every_task_satisfied"], true, "{}", o["rsi"]);
-        assert_eq!(o["all_parked"], true);
-        if collision_free {
+        if check != Check::Nothing {
+            assert_eq!(o["every_task_satisfied"], true, "{}", o["rsi"]);
+            assert_eq!(o["all_parked"], true);
+        }
+        if check == Check::All {
             assert_eq!(o["check"]["holds"], true, "{}", o["check"]);
         }
         let left = agents_on(self.port);
@@ -364,7 +388,7 @@ fn an_agent_killed_from_outside_is_dropped_and_the_round_restarted() {
     // Which round the kill lands in depends on timing, and so does the rest of the mission:
     // collision-freedom is not guaranteed for every such mission (issue 3's known gap), so
     // it is not asserted here (the scheduled kills of the other tests are deterministic).
-    let f = d.finish_with(false);
+    let f = d.finish_with(Check::ButCollisions);
     let events = f.results["events"].as_array().unwrap();
     let lost: Vec<&serde_json::Value> = events.iter().filter(|e| e["kind"] == "lost").collect();
     assert_eq!(lost.len(), 1, "{events:?}");
@@ -376,8 +400,62 @@ fn an_agent_killed_from_outside_is_dropped_and_the_round_restarted() {
     assert!(last["members"].as_array().unwrap().iter().all(|m| m != 7));
 }
 
-/// The realtime clock paces the mission (180 s at ×20 takes at least 9 s), records late
-/// rounds as missed deadlines, and flies the simulator's trajectories.
+/// An agent process frozen (SIGSTOP) before the first round: its neighbours wait for it
+/// until its token goes (the Zenoh lease), then restart the round without it by
+/// themselves, and the clock records it as lost. The mission ends well among the others.
+#[test]
+fn agents_restart_a_round_without_a_member_whose_token_went() {
+    let d = deploy("scenarios/small-12.toml", "deploy-frozen", &[]);
+    let log = d.dir.join("logs").join("agent-7.log");
+    let t0 = Instant::now();
+    while !std::fs::read_to_string(&log)
+        .unwrap_or_default()
+        .contains("token declared")
+    {
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "agent 7 never declared its token"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let (pid, _) = agent_pids(d.port)
+        .into_iter()
+        .find(|(_, c)| c.contains("--id 7 "))
+        .expect("agent 7 runs");
+    let _stopped = KillOnDrop(pid);
+    let st = Command::new("kill")
+        .args(["-STOP", &pid.to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let dir = d.dir.clone();
+    let f = d.finish();
+    let events = f.results["events"].as_array().unwrap();
+    let lost: Vec<&serde_json::Value> = events.iter().filter(|e| e["kind"] == "lost").collect();
+    assert_eq!(lost.len(), 1, "{events:?}");
+    assert_eq!(lost[0]["agent"], 7);
+    assert_eq!(lost[0]["t"], 0.0);
+    // The agents saw the token go before the clock's restart reached them.
+    let restarted_by_themselves = (0..12)
+        .filter(|&i| i != 7)
+        .filter(|i| {
+            std::fs::read_to_string(dir.join("logs").join(format!("agent-{i}.log")))
+                .unwrap_or_default()
+                .contains("a member's token went mid-round")
+        })
+        .count();
+    assert!(
+        restarted_by_themselves >= 1,
+        "no agent restarted the round by itself"
+    );
+    let first = &f.results["rounds"].as_array().unwrap()[0];
+    assert_eq!(first["epoch"], 1);
+    assert!(first["members"].as_array().unwrap().iter().all(|m| m != 7));
+}
+
+/// The realtime clock paces the mission (t_f = 170 s at ×20 takes at least 8.5 s), records late
+/// rounds as missed deadlines, and, when no plan came late, flies the simulator's
+/// trajectories.
 #[test]
 fn the_realtime_clock_paces_the_mission_and_reports_deadlines() {
     let f = deploy(
@@ -387,7 +465,8 @@ fn the_realtime_clock_paces_the_mission_and_reports_deadlines() {
     )
     .finish();
     assert_eq!(f.run["clock"]["realtime"]["time_scale"], 20.0);
-    assert!(f.run["mission_wall_s"].as_f64().unwrap() >= 180.0 / 20.0 - 0.05);
+    let t_f = f.results["t_f"].as_f64().unwrap();
+    assert!(f.run["mission_wall_s"].as_f64().unwrap() >= t_f / 20.0 - 0.05);
     let late = f.results["events"]
         .as_array()
         .unwrap()
@@ -395,7 +474,38 @@ fn the_realtime_clock_paces_the_mission_and_reports_deadlines() {
         .filter(|e| e["kind"] == "deadline_missed")
         .count();
     assert_eq!(f.run["deadlines_missed"].as_u64().unwrap() as usize, late);
-    assert_eq!(f.run["in_process"]["same"], true, "{}", f.run["in_process"]);
+    let late_plans = f.results["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["kind"] == "late_plan")
+        .count();
+    if late_plans == 0 {
+        assert_eq!(f.run["in_process"]["same"], true, "{}", f.run["in_process"]);
+    }
+}
+
+/// At ×400 (a 20 s window in 50 ms) plans come late: the late agents fly the plans they
+/// had, which the clock checks bit for bit against the states they report next, and the
+/// events name them.
+#[test]
+fn late_plans_are_not_flown() {
+    let d = deploy(
+        "scenarios/small-8.toml",
+        "deploy-late",
+        &["--clock", "realtime", "--time-scale", "400"],
+    );
+    let dir = d.dir.clone();
+    let f = d.finish_with(Check::Nothing);
+    let events = f.results["events"].as_array().unwrap();
+    let late: Vec<&serde_json::Value> =
+        events.iter().filter(|e| e["kind"] == "late_plan").collect();
+    assert!(!late.is_empty(), "no plan came late at ×400: {events:?}");
+    assert!(f.run["deadlines_missed"].as_u64().unwrap() >= 1);
+    // The agent knew: it says so in its log.
+    let agent = late[0]["agent"].as_u64().unwrap();
+    let log = std::fs::read_to_string(dir.join("logs").join(format!("agent-{agent}.log"))).unwrap();
+    assert!(log.contains("my plan came after its window began"), "{log}");
 }
 
 /// Network namespaces and a veth pair of the test's own, removed on drop (the processes in

@@ -14,13 +14,19 @@ pub enum Control {
     /// (s), among `members` (the live agents, as the mission clock knows them). In lockstep
     /// the clock sends round r + 1 once every member reported round r and the window's
     /// failures were injected; a higher epoch of the same round restarts it with fewer
-    /// members (an agent was lost while the round ran).
+    /// members (an agent was lost while the round ran): one epoch per lost agent, the rule
+    /// every agent also applies by itself when it sees a member's token go mid-round.
     Round {
         mission: MissionId,
         round: u32,
         epoch: u32,
         t: f64,
         members: Vec<AgentId>,
+        /// Real-time clock: the agents whose plan of the previous round came in after its
+        /// window began (Assumption 9 violated). They did not take it up and flew their
+        /// plan before it through that window; the decision itself (task, position) holds.
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        late: Vec<AgentId>,
     },
     /// The listed agents must exit at once (a failure injected without `--spawn`).
     Fail {

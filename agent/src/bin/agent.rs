@@ -8,8 +8,13 @@
 //! coalition formation, keep-or-adopt and position allocation, Algorithm 3), publishes its
 //! report (state, decision, plan, counters, CPU time per stage) as telemetry, and keeps
 //! answering its neighbours' frames until the next round. A higher epoch of the same round
-//! restarts it with the members the clock names (an agent was lost). It exits on a stop or
-//! failure command, or when the orchestrator's token is gone.
+//! restarts it with the members the clock names (an agent was lost). It watches every
+//! agent's liveliness token too: a member whose token goes while this agent still decides
+//! the round has failed, and the agent restarts the round without it at once (epoch + 1
+//! per lost member, the rule the clock applies too), so a round never waits for a dead
+//! neighbour. When the real-time clock says its last plan came after its window began, it
+//! flies the plan it had through that window. It exits on a stop or failure command, or
+//! when the orchestrator's token is gone.
 //!
 //! Logs go to stderr through `tracing` (`RUST_LOG`).
 
@@ -34,6 +39,8 @@ use zenoh::sample::SampleKind;
 const FRAME_QUEUE: usize = 65_536;
 /// Re-broadcast period of the latest coalition state and nominal, µs.
 const RETRANSMIT_US: u64 = 2_000_000;
+/// Why an agent whose own token went exits: the others count it as failed.
+const LOST_MYSELF: &str = "my own liveliness token went: the swarm counts me as failed";
 
 /// One swarm-decide agent process.
 #[derive(Parser)]
@@ -108,6 +115,25 @@ struct Order {
     tag: RoundTag,
     t: f64,
     members: Vec<AgentId>,
+    /// Agents whose plan of the previous round came late (real-time clock).
+    late: Vec<AgentId>,
+}
+
+impl Order {
+    /// The same round without the members in `gone`: one epoch later per member removed.
+    fn without(mut self, gone: &std::collections::BTreeSet<AgentId>) -> Order {
+        let before = self.members.len();
+        self.members.retain(|i| !gone.contains(i));
+        self.tag.epoch += (before - self.members.len()) as u32;
+        self
+    }
+}
+
+/// What the control and liveliness subscriptions deliver.
+enum Incoming {
+    Control(zenoh::sample::Sample),
+    Orchestrator(zenoh::sample::Sample),
+    Agent(zenoh::sample::Sample),
 }
 
 /// What interrupts waiting or a round.
@@ -115,6 +141,8 @@ struct Order {
 enum Event {
     Exit(String),
     Round(Order),
+    /// This agent's token went: it failed.
+    Lost(AgentId),
 }
 
 /// The agent's own flight: its state at `t`, the plan in force (on the grid from `t`), and
@@ -131,14 +159,27 @@ struct Flight {
 }
 
 impl Flight {
-    /// Makes the finished round in force once a later round is announced, and flies the
-    /// plan in force from `self.t` to `t` (the mission loop's exact arithmetic).
-    fn advance(&mut self, s: &Scenario, order: &Order) -> Result<(), String> {
+    /// Makes the finished round in force once a later round is announced (its plan too,
+    /// unless the clock says it came late: then the plan before it, on the grid from
+    /// `self.t`, if there is one), and flies the plan in force from `self.t` to `t` (the
+    /// mission loop's exact arithmetic).
+    fn advance(&mut self, s: &Scenario, me: AgentId, order: &Order) -> Result<(), String> {
         if let Some((tag, _, _)) = &self.pending {
             if tag.round < order.tag.round {
-                let (_, m, p) = self.pending.take().expect("pending");
+                let (tag, m, p) = self.pending.take().expect("pending");
                 self.memory = Some(m);
-                self.plan = Some(p);
+                let kept = order
+                    .late
+                    .contains(&me)
+                    .then(|| self.previous(&Grid::from_horizon(&s.horizon, self.t)))
+                    .flatten();
+                if kept.is_some() {
+                    tracing::warn!(
+                        round = tag.round,
+                        "my plan came after its window began: flying the one I had"
+                    );
+                }
+                self.plan = Some(kept.unwrap_or(p));
             }
         }
         let dt = s.horizon.dt_inner;
@@ -199,14 +240,34 @@ async fn run(args: Args) -> Result<(), String> {
         .with(zenoh::handlers::FifoChannel::new(FRAME_QUEUE))
         .await
         .map_err(|e| e.to_string())?;
-    let control = session
+    // The control key and every liveliness token feed one queue, in arrival order (a
+    // member's token that went before the clock's reaction is seen first), and wake the
+    // driver at once.
+    let (tx, incoming) = std::sync::mpsc::channel::<Incoming>();
+    let wake = Arc::new(tokio::sync::Notify::new());
+    let feed = |kind: fn(zenoh::sample::Sample) -> Incoming| {
+        let (tx, wake) = (tx.clone(), wake.clone());
+        move |sample: zenoh::sample::Sample| {
+            let _ = tx.send(kind(sample));
+            wake.notify_one();
+        }
+    };
+    let _control = session
         .declare_subscriber(keys::control(mission))
+        .callback(feed(Incoming::Control))
         .await
         .map_err(|e| e.to_string())?;
-    let orchestrator = session
+    let _orchestrator = session
         .liveliness()
         .declare_subscriber(keys::orchestrator_alive(mission))
         .history(true)
+        .callback(feed(Incoming::Orchestrator))
+        .await
+        .map_err(|e| e.to_string())?;
+    let _agents_alive = session
+        .liveliness()
+        .declare_subscriber(keys::all_alive(mission))
+        .callback(feed(Incoming::Agent))
         .await
         .map_err(|e| e.to_string())?;
     let _token = session
@@ -214,43 +275,61 @@ async fn run(args: Args) -> Result<(), String> {
         .declare_token(keys::alive(mission, args.id))
         .await
         .map_err(|e| e.to_string())?;
+    tracing::info!("token declared; waiting for the first round");
 
-    // The latest round announced; every older or equal one is ignored.
+    // The latest round announced (or restarted here); every older or equal one is ignored.
     let latest = std::cell::RefCell::new(None::<RoundTag>);
+    // Agents whose tokens went.
+    let gone = std::cell::RefCell::new(std::collections::BTreeSet::<AgentId>::new());
+    // The next event in arrival order, if any.
     let poll = || -> Option<Event> {
-        let mut event = None;
-        while let Ok(Some(sample)) = control.try_recv() {
-            match Control::from_json(&sample.payload().to_bytes()) {
-                Ok(c) if c.mission() != mission => {}
-                Ok(Control::Round {
-                    round,
-                    epoch,
-                    t,
-                    members,
-                    ..
-                }) => {
-                    let tag = RoundTag { round, epoch };
-                    if latest.borrow().is_none_or(|l| tag > l) && members.contains(&args.id) {
-                        *latest.borrow_mut() = Some(tag);
-                        event = Some(Event::Round(Order { tag, t, members }));
+        while let Ok(msg) = incoming.try_recv() {
+            match msg {
+                Incoming::Control(sample) => match Control::from_json(&sample.payload().to_bytes())
+                {
+                    Ok(c) if c.mission() != mission => {}
+                    Ok(Control::Round {
+                        round,
+                        epoch,
+                        t,
+                        members,
+                        late,
+                        ..
+                    }) => {
+                        let tag = RoundTag { round, epoch };
+                        if latest.borrow().is_none_or(|l| tag > l) && members.contains(&args.id) {
+                            *latest.borrow_mut() = Some(tag);
+                            return Some(Event::Round(Order {
+                                tag,
+                                t,
+                                members,
+                                late,
+                            }));
+                        }
+                    }
+                    Ok(Control::Stop { .. }) => {
+                        return Some(Event::Exit("stopped by the orchestrator".into()))
+                    }
+                    Ok(Control::Fail { agents, .. }) if agents.contains(&args.id) => {
+                        return Some(Event::Exit("failed by the orchestrator".into()))
+                    }
+                    Ok(_) => {}
+                    Err(e) => tracing::warn!("ignored a control message: {e}"),
+                },
+                Incoming::Orchestrator(sample) if sample.kind() == SampleKind::Delete => {
+                    return Some(Event::Exit("the orchestrator is gone".into()));
+                }
+                Incoming::Agent(sample) if sample.kind() == SampleKind::Delete => {
+                    if let Some(id) = keys::agent_of_frames_key(sample.key_expr().as_str()) {
+                        if gone.borrow_mut().insert(id) {
+                            return Some(Event::Lost(id));
+                        }
                     }
                 }
-                Ok(Control::Stop { .. }) => {
-                    return Some(Event::Exit("stopped by the orchestrator".into()))
-                }
-                Ok(Control::Fail { agents, .. }) if agents.contains(&args.id) => {
-                    return Some(Event::Exit("failed by the orchestrator".into()))
-                }
-                Ok(_) => {}
-                Err(e) => tracing::warn!("ignored a control message: {e}"),
+                Incoming::Orchestrator(_) | Incoming::Agent(_) => {}
             }
         }
-        while let Ok(Some(sample)) = orchestrator.try_recv() {
-            if sample.kind() == SampleKind::Delete {
-                return Some(Event::Exit("the orchestrator is gone".into()));
-            }
-        }
-        event
+        None
     };
 
     let mut settings = Settings::for_scenario(&s);
@@ -281,16 +360,30 @@ async fn run(args: Args) -> Result<(), String> {
                 match poll() {
                     Some(Event::Round(o)) => break o,
                     Some(Event::Exit(why)) => return exit(&session, &why).await,
-                    None => {}
+                    Some(Event::Lost(_)) | None => {}
                 }
                 if flight.memory.is_none() && flight.pending.is_none() && Instant::now() > deadline
                 {
                     return Err("no round from the orchestrator in time".into());
                 }
-                tokio::time::sleep(Duration::from_millis(5)).await;
+                let _ = tokio::time::timeout(Duration::from_millis(100), wake.notified()).await;
             },
         };
-        flight.advance(&s, &order)?;
+        // A member already known to have failed: the round restarts without it here (the
+        // clock will say the same).
+        let order = {
+            let o = order.clone().without(&gone.borrow());
+            if o.tag != order.tag {
+                tracing::warn!(
+                    round = o.tag.round,
+                    epoch = o.tag.epoch,
+                    "members of the round already lost their tokens: restarting it without them"
+                );
+                *latest.borrow_mut() = Some(o.tag);
+            }
+            o
+        };
+        flight.advance(&s, args.id, &order)?;
         let grid = Arc::new(Grid::from_horizon(&s.horizon, order.t));
         let ctx = Arc::new(Context {
             scenario: scenario.clone(),
@@ -334,22 +427,51 @@ async fn run(args: Args) -> Result<(), String> {
             t = order.t,
             "round"
         );
-        let (counters, why) = runtime::drive(
-            &session,
-            mission,
-            args.id,
-            &mut Stashing {
-                node: &mut node,
-                stash: &mut stash,
-            },
-            clock,
-            &frames,
-            &poll,
-            true,
-        )
-        .await?;
+        let mut counters = runtime::Counters::default();
+        let why = loop {
+            let (c, why) = runtime::drive(
+                &session,
+                mission,
+                args.id,
+                &mut Stashing {
+                    node: &mut node,
+                    stash: &mut stash,
+                },
+                clock,
+                &frames,
+                &poll,
+                &wake,
+                true,
+            )
+            .await?;
+            counters.add(&c);
+            match why {
+                // A token of an agent outside the round: nothing to do.
+                Stop::Interrupted(Event::Lost(id))
+                    if id != args.id && !order.members.contains(&id) => {}
+                other => break other,
+            }
+        };
         match why {
             Stop::Interrupted(Event::Exit(why)) => return exit(&session, &why).await,
+            Stop::Interrupted(Event::Lost(id)) if id == args.id => {
+                return exit(&session, LOST_MYSELF).await
+            }
+            Stop::Interrupted(Event::Lost(id)) => {
+                // A member failed while this agent decides the round: restart it without
+                // the member now (the clock announces the same round when it sees the
+                // token go; that announcement is then ignored here).
+                let o = order.clone().without(&gone.borrow());
+                tracing::warn!(
+                    lost = id,
+                    round = o.tag.round,
+                    epoch = o.tag.epoch,
+                    "a member's token went mid-round: restarting the round without it"
+                );
+                *latest.borrow_mut() = Some(o.tag);
+                next = Some(o);
+                continue;
+            }
             Stop::Interrupted(Event::Round(o)) => {
                 tracing::info!(round = o.tag.round, epoch = o.tag.epoch, "round superseded");
                 next = Some(o);
@@ -392,26 +514,35 @@ async fn run(args: Args) -> Result<(), String> {
             }
         }
         // Keep serving frames (slower members may still need ours) until the next round
-        // or the end.
-        let (_, why) = runtime::drive(
-            &session,
-            mission,
-            args.id,
-            &mut Stashing {
-                node: &mut node,
-                stash: &mut stash,
-            },
-            clock,
-            &frames,
-            &poll,
-            false,
-        )
-        .await?;
-        match why {
-            Stop::Interrupted(Event::Round(o)) => next = Some(o),
-            Stop::Interrupted(Event::Exit(why)) => return exit(&session, &why).await,
-            Stop::Closed => return Err("the frame subscription closed".into()),
-            Stop::Done => {}
+        // or the end. A member lost now is the clock's to handle: this round is decided
+        // here, and the clock restarts it only if it had not every report yet.
+        loop {
+            let (_, why) = runtime::drive(
+                &session,
+                mission,
+                args.id,
+                &mut Stashing {
+                    node: &mut node,
+                    stash: &mut stash,
+                },
+                clock,
+                &frames,
+                &poll,
+                &wake,
+                false,
+            )
+            .await?;
+            match why {
+                Stop::Interrupted(Event::Round(o)) => next = Some(o),
+                Stop::Interrupted(Event::Exit(why)) => return exit(&session, &why).await,
+                Stop::Interrupted(Event::Lost(id)) if id == args.id => {
+                    return exit(&session, LOST_MYSELF).await
+                }
+                Stop::Interrupted(Event::Lost(_)) => continue,
+                Stop::Closed => return Err("the frame subscription closed".into()),
+                Stop::Done => {}
+            }
+            break;
         }
     }
 }
