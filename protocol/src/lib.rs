@@ -12,7 +12,7 @@ pub mod control;
 pub mod keys;
 
 /// Version of the wire format. Bump on any change of [`Body`] or of the header.
-pub const PROTOCOL_VERSION: u16 = 2;
+pub const PROTOCOL_VERSION: u16 = 3;
 
 /// Size of the fixed header: version (u16 LE), mission (u64 LE), sender (u32 LE).
 pub const HEADER_LEN: usize = 2 + 8 + 4;
@@ -59,8 +59,14 @@ pub enum Stage {
     /// Algorithm 2 running inside iteration `iter` of Algorithm 1.
     Game { iter: u32 },
     /// The max-min improvement phase after Algorithm 1 ended after `iterations`
-    /// iterations; `guard` tells whether its termination guard fired.
-    Improve { iterations: u32, guard: bool },
+    /// iterations; `guard` tells whether its termination guard fired. It searches the
+    /// basic neighbourhood first, then the wide one from the basic optimum: `wide` is the
+    /// evolution counter r at which that began.
+    Improve {
+        iterations: u32,
+        guard: bool,
+        wide: Option<u32>,
+    },
 }
 
 /// State of Algorithm 1 (binary search on the nominal minimum RSI), carried in every

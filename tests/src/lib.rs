@@ -146,12 +146,8 @@ pub fn run_instance(
 
 pub fn config(improve: bool) -> Config {
     Config {
-        eps_cf: 0.05,
-        lambda: 0.5,
-        remark2: true,
         improve,
-        retransmit_us: None,
-        slot_us: 0,
+        ..Config::paper(0.05, 0.5)
     }
 }
 

@@ -4,7 +4,10 @@
 //! - a single move of itself to another coalition;
 //! - a swap of itself with an agent of another coalition;
 //! - a chain into the poorest task: it joins the task of minimum RSI and an agent of a third
-//!   coalition takes its place.
+//!   coalition takes its place;
+//! - with the wide neighbourhood ([`Neighbourhood::Wide`], the default), exchanges of two
+//!   for one and one for two with another coalition and three-cycles, where they touch the
+//!   poorest task.
 //!
 //! Proposals are arbitrated by the same distributed mutex as Algorithm 2 (one accepted
 //! change per evolution), and the phase ends when every agent is satisfied: no candidate
@@ -38,11 +41,14 @@ fn sorted_cmp(x: &[f64], y: &[f64]) -> Ordering {
     Ordering::Equal
 }
 
+/// Most coalitions one candidate touches.
+const TOUCH: usize = 4;
+
 /// Whether replacing the values `x` of some coordinates by `y` raises the leximin order
 /// (leximin is separable: the unchanged coordinates do not matter), beyond the tolerance.
 fn improves(x: &[f64], y: &[f64]) -> bool {
-    let mut xs = [f64::INFINITY; 3];
-    let mut ys = [f64::INFINITY; 3];
+    let mut xs = [f64::INFINITY; TOUCH];
+    let mut ys = [f64::INFINITY; TOUCH];
     xs[..x.len()].copy_from_slice(x);
     ys[..y.len()].copy_from_slice(y);
     xs.sort_by(f64::total_cmp);
@@ -55,13 +61,42 @@ fn improves(x: &[f64], y: &[f64]) -> bool {
     false
 }
 
+/// Which candidates the improvement phase considers (each involves the proposing agent
+/// `me`, of coalition a).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Neighbourhood {
+    /// A move of `me` to another task, a swap of `me` with an agent of another coalition,
+    /// and a chain into the poorest task (`me` joins it, an agent of a third coalition
+    /// takes `me`'s place).
+    Basic,
+    /// Basic, plus exchanges of two for one and one for two between `me`'s coalition and
+    /// another (`me` and a partner of its coalition move together, with or without one
+    /// agent coming back; or `me` moves and two agents of the other coalition come back)
+    /// and three-cycles (`me` to b, an agent of b to c, an agent of c to a), the wide
+    /// ones only where they touch the poorest task.
+    Wide,
+}
+
 /// The best improving candidate involving agent `me`, as the new partition. A candidate
-/// changes at most three RSIs, so each is judged in O(1) (separability of leximin); among
+/// changes at most four RSIs, so each is judged in O(1) (separability of leximin); among
 /// improving candidates the one whose resulting RSI vector is leximin-best wins (the first
 /// found on ties).
 pub fn best_move(inst: &Instance, p: &Partition, me: usize) -> Option<Partition> {
-    best_move_among(inst, p, me, None)
+    best_move_among(inst, p, me, Neighbourhood::Wide, None)
 }
+
+/// [`best_move`] in a given neighbourhood.
+pub fn best_move_in(
+    inst: &Instance,
+    p: &Partition,
+    me: usize,
+    hood: Neighbourhood,
+) -> Option<Partition> {
+    best_move_among(inst, p, me, hood, None)
+}
+
+/// At most three agents and their destinations.
+type Moves = [(usize, u16); 3];
 
 /// [`best_move`] restricted to candidates that touch a coalition flagged in `only` (indexed
 /// by slot) besides `me`'s own, or all when `None`.
@@ -69,6 +104,7 @@ fn best_move_among(
     inst: &Instance,
     p: &Partition,
     me: usize,
+    hood: Neighbourhood,
     only: Option<&[bool]>,
 ) -> Option<Partition> {
     let t = inst.n_tasks;
@@ -85,7 +121,7 @@ fn best_move_among(
     let jmin = (0..t).min_by(|&x, &y| base[x].total_cmp(&base[y]).then(x.cmp(&y)));
     let min_slot = jmin.map_or(VOID, task_slot);
     // The current RSIs sorted once; a candidate's sorted vector is this with its (at most
-    // three) changed entries replaced, merged in O(n_t) without sorting.
+    // four) changed entries replaced, merged in O(n_t) without sorting.
     let mut sorted_base: Vec<(f64, usize)> = base
         .iter()
         .copied()
@@ -95,12 +131,11 @@ fn best_move_among(
     sorted_base.sort_by(|x, y| x.0.total_cmp(&y.0));
     let mut cand_buf: Vec<f64> = Vec::with_capacity(t);
     let mut best_buf: Vec<f64> = Vec::with_capacity(t);
-    // (destination of `me`, partner that takes `me`'s place) of the best candidate, whose
-    // sorted vector is in `best_buf`.
-    let mut best: Option<(u16, Option<usize>)> = None;
-    let mut consider = |b: u16, partner: Option<usize>| {
-        // Coordinate changes: (task, delta), at most three.
-        let mut ch: [(usize, f64); 3] = [(0, 0.0); 3];
+    // The moves of the best candidate, whose sorted vector is in `best_buf`.
+    let mut best: Option<(Moves, usize)> = None;
+    let mut consider = |mv: &[(usize, u16)]| {
+        // Coordinate changes: (task, delta), at most four.
+        let mut ch: [(usize, f64); TOUCH] = [(0, 0.0); TOUCH];
         let mut m = 0;
         let mut add = |slot: u16, d: f64| {
             if slot == VOID {
@@ -114,15 +149,12 @@ fn best_move_among(
                 m += 1;
             }
         };
-        add(a, -gain(me, a));
-        add(b, gain(me, b));
-        if let Some(k) = partner {
-            let c = p[k];
-            add(c, -gain(k, c));
-            add(a, gain(k, a));
+        for &(k, dest) in mv {
+            add(p[k], -gain(k, p[k]));
+            add(dest, gain(k, dest));
         }
-        let mut x = [0.0; 3];
-        let mut y = [0.0; 3];
+        let mut x = [0.0; TOUCH];
+        let mut y = [0.0; TOUCH];
         for (q, &(j, d)) in ch[..m].iter().enumerate() {
             x[q] = base[j];
             y[q] = base[j] + d;
@@ -148,7 +180,9 @@ fn best_move_among(
         cand_buf.extend_from_slice(&ins[q..m]);
         if best.is_none() || sorted_cmp(&cand_buf, &best_buf) == Ordering::Greater {
             std::mem::swap(&mut cand_buf, &mut best_buf);
-            best = Some((b, partner));
+            let mut moves: Moves = [(0, VOID); 3];
+            moves[..mv.len()].copy_from_slice(mv);
+            best = Some((moves, mv.len()));
         }
     };
     let wanted = |s: u16| only.is_none_or(|o| o[s as usize]);
@@ -156,7 +190,7 @@ fn best_move_among(
     for j in 0..t {
         let b = task_slot(j);
         if b != a && wanted(b) {
-            consider(b, None);
+            consider(&[(me, b)]);
         }
     }
     for (k, &c) in p.iter().enumerate() {
@@ -165,7 +199,7 @@ fn best_move_among(
         }
         // Swap: `me` takes k's coalition, k takes `me`'s.
         if wanted(c) {
-            consider(c, Some(k));
+            consider(&[(me, c), (k, a)]);
         }
         // Chain: `me` joins the poorest task, k (from a third coalition) takes its place.
         if a != VOID
@@ -174,14 +208,100 @@ fn best_move_among(
             && c != min_slot
             && (wanted(min_slot) || wanted(c))
         {
-            consider(min_slot, Some(k));
+            consider(&[(me, min_slot), (k, a)]);
         }
     }
-    best.map(|(b, partner)| {
+    if hood == Neighbourhood::Wide && a != VOID && min_slot != VOID {
+        // No touched RSI may fall below the poorest task's (every wide candidate touches
+        // it), so partial sums prune the nested loops (gains are w̄ ≥ 0 in the mission
+        // model; with negative ones the pruning only skips candidates).
+        let floor = base[jmin.unwrap_or(0)];
+        let floor = floor - TOL * floor.abs().max(1.0);
+        let rsi = |s: u16| base[s as usize - 1];
+        // Every task's members, by their gain there, ascending.
+        let mut by_task: Vec<Vec<usize>> = vec![Vec::new(); t];
+        for (k, &c) in p.iter().enumerate() {
+            if c != VOID {
+                by_task[c as usize - 1].push(k);
+            }
+        }
+        for (j, v) in by_task.iter_mut().enumerate() {
+            let s = task_slot(j);
+            v.sort_by(|&x, &y| gain(x, s).total_cmp(&gain(y, s)).then(x.cmp(&y)));
+        }
+        let members = |s: u16| &by_task[s as usize - 1];
+        let mates: Vec<usize> = members(a).iter().copied().filter(|&k| k != me).collect();
+        let left_a = rsi(a) - gain(me, a);
+        for j in 0..t {
+            let b = task_slot(j);
+            if b == a {
+                continue;
+            }
+            let others = members(b);
+            let into_b = rsi(b) + gain(me, b);
+            // Exchanges between a and b touch the poorest task only if one of them is it.
+            if wanted(b) && (a == min_slot || b == min_slot) {
+                let best_back = others.iter().map(|&l| gain(l, a)).fold(0.0, f64::max);
+                let least_out = others.first().map_or(0.0, |&l| gain(l, b));
+                for &k in &mates {
+                    let (new_a, new_b) = (left_a - gain(k, a), into_b + gain(k, b));
+                    // Two for none, then two for one.
+                    consider(&[(me, b), (k, b)]);
+                    if new_a + best_back < floor || new_b - least_out < floor {
+                        continue;
+                    }
+                    for &l in others {
+                        if new_b - gain(l, b) < floor {
+                            break;
+                        }
+                        if new_a + gain(l, a) >= floor {
+                            consider(&[(me, b), (k, b), (l, a)]);
+                        }
+                    }
+                }
+                // One for two: b keeps at least the floor, and the gains at b only grow
+                // along `others`.
+                for (x, &k) in others.iter().enumerate() {
+                    if into_b - 2.0 * gain(k, b) < floor {
+                        break;
+                    }
+                    for &l in &others[x + 1..] {
+                        if into_b - gain(k, b) - gain(l, b) < floor {
+                            break;
+                        }
+                        consider(&[(me, b), (k, a), (l, a)]);
+                    }
+                }
+            }
+            // Three-cycles a -> b -> c -> a through the poorest task.
+            for jc in 0..t {
+                let c = task_slot(jc);
+                if c == a
+                    || c == b
+                    || !(wanted(b) || wanted(c))
+                    || !(a == min_slot || b == min_slot || c == min_slot)
+                {
+                    continue;
+                }
+                let third = members(c);
+                for &k in others {
+                    if into_b - gain(k, b) < floor {
+                        break;
+                    }
+                    let into_c = rsi(c) + gain(k, c);
+                    for &l in third {
+                        if into_c - gain(l, c) >= floor && left_a + gain(l, a) >= floor {
+                            consider(&[(me, b), (k, c), (l, a)]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    best.map(|(moves, n)| {
         let mut cand = p.clone();
-        cand[me] = b;
-        if let Some(k) = partner {
-            cand[k] = a;
+        for &(k, dest) in &moves[..n] {
+            cand[k] = dest;
         }
         cand
     })
@@ -194,14 +314,25 @@ fn best_move_among(
 /// that changed: only those are searched. The answer is the same as [`best_move`]'s.
 #[derive(Debug, Clone, Default)]
 pub struct Improver {
-    /// The last partition searched, when the search found no improving candidate.
-    settled: Option<Partition>,
+    /// The last partition searched and its neighbourhood, when the search found no
+    /// improving candidate.
+    settled: Option<(Partition, Neighbourhood)>,
 }
 
 impl Improver {
-    pub fn best_move(&mut self, inst: &Instance, p: &Partition, me: usize) -> Option<Partition> {
+    pub fn best_move(
+        &mut self,
+        inst: &Instance,
+        p: &Partition,
+        me: usize,
+        hood: Neighbourhood,
+    ) -> Option<Partition> {
         let mut only: Option<Vec<bool>> = None;
-        if let Some(old) = self.settled.as_ref().filter(|o| o.len() == p.len()) {
+        if let Some((old, _)) = self
+            .settled
+            .as_ref()
+            .filter(|(o, h)| o.len() == p.len() && *h == hood)
+        {
             let mut changed = vec![false; inst.n_tasks + 1];
             for (&x, &y) in old.iter().zip(p) {
                 if x != y {
@@ -218,8 +349,64 @@ impl Improver {
                 only = Some(changed);
             }
         }
-        let found = best_move_among(inst, p, me, only.as_deref());
-        self.settled = found.is_none().then(|| p.clone());
+        let found = best_move_among(inst, p, me, hood, only.as_deref());
+        self.settled = found.is_none().then(|| (p.clone(), hood));
         found
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two tasks of requirement 1; agent 0 (worth 2 anywhere) works task A alone, agents 1
+    /// and 2 (worth 1 at B, 1.1 at A) work B: RSIs (2, 2). No move or swap of one agent
+    /// helps, but one for two (0 to B, 1 and 2 to A) gives (2.2, 2): leximin-better.
+    fn one_for_two() -> (Instance, Partition) {
+        let rows = vec![
+            (vec![2.0, 2.0], vec![0.0, 0.0]),
+            (vec![1.1, 1.0], vec![0.0, 0.0]),
+            (vec![1.1, 1.0], vec![0.0, 0.0]),
+        ];
+        (Instance::from_rows(&rows, vec![1.0, 1.0]), vec![1, 2, 2])
+    }
+
+    #[test]
+    fn the_wide_neighbourhood_finds_what_the_basic_one_cannot() {
+        let (inst, p) = one_for_two();
+        for me in 0..3 {
+            assert_eq!(best_move_in(&inst, &p, me, Neighbourhood::Basic), None);
+        }
+        // Agent 0 proposes one for two; agents 1 and 2 propose the same exchange as two
+        // for one.
+        for me in 0..3 {
+            assert_eq!(
+                best_move_in(&inst, &p, me, Neighbourhood::Wide),
+                Some(vec![2, 1, 1]),
+                "agent {me}"
+            );
+        }
+        let mut imp = Improver::default();
+        assert_eq!(
+            imp.best_move(&inst, &p, 0, Neighbourhood::Wide),
+            Some(vec![2, 1, 1])
+        );
+    }
+
+    /// A three-cycle: each agent is worth more at the next task than at its own.
+    #[test]
+    fn three_cycles_are_found() {
+        let rows = vec![
+            (vec![1.0, 1.5, 0.0], vec![0.0; 3]),
+            (vec![0.0, 1.0, 1.5], vec![0.0; 3]),
+            (vec![1.5, 0.0, 1.0], vec![0.0; 3]),
+        ];
+        let inst = Instance::from_rows(&rows, vec![1.0; 3]);
+        let p = vec![1, 2, 3];
+        assert_eq!(best_move_in(&inst, &p, 0, Neighbourhood::Basic), None);
+        assert_eq!(
+            best_move_in(&inst, &p, 0, Neighbourhood::Wide),
+            Some(vec![2, 3, 1])
+        );
     }
 }

@@ -87,6 +87,11 @@ fn cache_or(cache: &Option<TableCache>, t: Arc<Tables>) -> Arc<Tables> {
     }
 }
 
+/// Default budget of the wide improvement stage, evolutions. On the quality suite (30–60
+/// agents) the stage needs fewer; on 1 000 agents and 10 tasks an unbounded stage made
+/// 2 860 more evolutions and doubled the round's time (min RSI / J_LHR 0.669 -> 0.768).
+pub const WIDE_BUDGET: u32 = 64;
+
 /// Tunables of coalition formation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Config {
@@ -98,6 +103,10 @@ pub struct Config {
     pub remark2: bool,
     /// Run the max-min improvement phase after Algorithm 1.
     pub improve: bool,
+    /// The candidates of the improvement phase.
+    pub neighbourhood: improve::Neighbourhood,
+    /// Evolutions the wide improvement stage may make (then every agent stays).
+    pub wide_budget: u32,
     /// Re-broadcast the current state this often (µs of mission time) when nothing else
     /// was sent; needed only on lossy links. `None`: never.
     pub retransmit_us: Option<u64>,
@@ -118,6 +127,8 @@ impl Config {
             lambda,
             remark2: true,
             improve: true,
+            neighbourhood: improve::Neighbourhood::Wide,
+            wide_budget: WIDE_BUDGET,
             retransmit_us: None,
             slot_us: 0,
         }
@@ -701,10 +712,17 @@ impl CoalitionAgent {
                     None
                 }
             }
-            Stage::Improve { .. } => {
-                if self.cfg.improve {
+            Stage::Improve { wide, .. } => {
+                // The wide stage's budget of evolutions is spent: everyone stays.
+                let spent = wide.is_some_and(|r0| st.r.saturating_sub(r0) >= self.cfg.wide_budget);
+                if self.cfg.improve && !spent {
+                    let hood = if wide.is_some() {
+                        improve::Neighbourhood::Wide
+                    } else {
+                        improve::Neighbourhood::Basic
+                    };
                     self.improver
-                        .best_move(inst, &st.partition, self.me)
+                        .best_move(inst, &st.partition, self.me, hood)
                         .map(|p| (p, false))
                 } else {
                     None
@@ -788,7 +806,21 @@ impl CoalitionAgent {
                         urgent = true;
                         continue;
                     }
-                    Stage::Improve { iterations, guard } => {
+                    Stage::Improve {
+                        iterations,
+                        guard,
+                        wide: None,
+                    } if self.cfg.improve
+                        && self.cfg.neighbourhood == improve::Neighbourhood::Wide =>
+                    {
+                        // The basic neighbourhood is settled: search the wide one from here.
+                        self.state = Some(Arc::new(self.widen(&st, iterations, guard)));
+                        urgent = true;
+                        continue;
+                    }
+                    Stage::Improve {
+                        iterations, guard, ..
+                    } => {
                         self.decision = Some(Decision {
                             partition: st.partition.to_vec(),
                             iterations,
@@ -862,6 +894,24 @@ impl CoalitionAgent {
         }
     }
 
+    /// The wide improvement stage from the settled basic one (a pure function of `from`).
+    fn widen(&self, from: &Coalition, iterations: u32, guard: bool) -> Coalition {
+        Coalition {
+            tag: self.tag,
+            r: from.r + 1,
+            s: mutex::mix(from.s ^ u64::from(from.r).rotate_left(32) ^ u64::from(from.proposer)),
+            proposer: AgentId::MAX,
+            stage: Stage::Improve {
+                iterations,
+                guard,
+                wide: Some(from.r + 1),
+            },
+            search: from.search.clone(),
+            partition: from.partition.clone(),
+            satisfied: vec![0; bits::words(self.members.len())],
+        }
+    }
+
     /// The state after Algorithm 1 concluded on `from` (a pure function of `from`).
     fn transition(&self, from: &Coalition, iter: u32, next: binary_search::Next) -> Coalition {
         let n = self.members.len();
@@ -873,6 +923,7 @@ impl CoalitionAgent {
                 Stage::Improve {
                     iterations: iter + 1,
                     guard,
+                    wide: None,
                 },
                 SearchState {
                     best: None,
