@@ -23,8 +23,10 @@
 //!    with a derived time stamp, so every agent derives the identical next state.
 //!    Remark 2: an agent whose best response is the void coalition ends the iteration at
 //!    once with "Condition 1 failed".
-//! 5. After Algorithm 1 ends (or its guard fires), the improvement phase runs the same way;
-//!    every bit set there is the decision.
+//! 5. After Algorithm 1 ends (or its guard fires), the improvement phase runs the same way
+//!    in two stages: the basic neighbourhood, and once every bit is set there, the wide one
+//!    from that partition (a new state derived like Alg. 1's transitions, at most
+//!    [`Config::wide_budget`] evolutions); every bit set in the wide stage is the decision.
 
 pub mod binary_search;
 pub mod game;
