@@ -27,7 +27,7 @@ impl JammingModel {
     }
 
     /// The cost function f_c(d): the resource spent by flying `d` metres. k^A falls by
-    /// `k_a_loss_per_km` per km, so f_c(d) = loss · d[km] · G_side / d_min².
+    /// `k_a_loss_per_km` per km, so f_c(d) = loss · d_km · G_side / d_min².
     pub fn cost(&self, d: f64) -> f64 {
         self.k_a_loss_per_km * (d / 1000.0) * self.g_side / (self.d_min * self.d_min)
     }
