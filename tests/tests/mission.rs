@@ -319,10 +319,10 @@ fn assert_acceptance(s: &Scenario, r: &mission_loop::Results, collision_free: bo
 }
 
 /// The paper's mission (Sec. 8): limits, obstacles, every task satisfied, every survivor
-/// parked, the failures, and a Prop. 6 bound above 0.96 (measured 0.9649), so that a change
+/// parked, the failures, and a Prop. 6 bound above 0.96 (measured 0.9658), so that a change
 /// that lowers it is noticed. Collision-freedom and the 0.97 bound are asserted by
-/// `jamming_50_reaches_the_acceptance_goals` (ignored: a known gap; two agents hugging the
-/// same obstacle at t = 100 s come 1.65 m close).
+/// `jamming_50_reaches_the_acceptance_goals` (ignored: a known gap; two agents flying side
+/// by side at V_max past an obstacle come 1.89 m close).
 #[test]
 fn jamming_50_acceptance() {
     let s = scenario("jamming-50.toml");
@@ -343,7 +343,7 @@ fn jamming_50_acceptance() {
 /// The paper's mission with seed 1 instead of 2019 (the same agents, tasks and failure
 /// rule; other random draws): every acceptance goal holds there (measured: min separation
 /// 15.82 m, bound 0.9764). It guards the planner and the allocation against regressions;
-/// seeds 2019, 3 and 4 do not reach every goal (README, "Known gaps").
+/// seeds 2019, 3–7 do not reach every goal (README, "Known gaps").
 #[test]
 fn jamming_50_seed_1_meets_every_acceptance_goal() {
     let mut s = scenario("jamming-50.toml");
@@ -352,11 +352,11 @@ fn jamming_50_seed_1_meets_every_acceptance_goal() {
     assert_acceptance(&s, &r, true, 0.97);
 }
 
-/// Known gap (issue 3): on jamming-50 two agents come 1.65 m close and the Prop. 6 bound
-/// is 0.9649 < 0.97 (paper 0.9742). Run with `cargo test -- --ignored` to see whether a
+/// Known gap (issue 3): on jamming-50 two agents come 1.89 m close and the Prop. 6 bound
+/// is 0.9658 < 0.97 (paper 0.9742). Run with `cargo test -- --ignored` to see whether a
 /// change reaches them.
 #[test]
-#[ignore = "known gap: a collision and the Prop. 6 bound 0.9649 on jamming-50 (issue 3 note)"]
+#[ignore = "known gap: a collision and the Prop. 6 bound 0.9658 on jamming-50 (issue 3 note)"]
 fn jamming_50_reaches_the_acceptance_goals() {
     let s = scenario("jamming-50.toml");
     let r = fly(&s);

@@ -216,24 +216,39 @@ pub fn iterate(
     higher: &[&[Vec2]],
     s: &Settings,
 ) -> Result<Plan, SolveError> {
-    let mut planes = obstacle_planes(grid, own, map.circles(), s.v_max);
-    let soft_from = planes.len();
-    for other in higher {
-        planes.extend(pair_planes(own, other, grid.inner, |k| radius(grid, s, k)));
+    let solve_about = |reference: &[Vec2]| {
+        let mut planes = obstacle_planes(grid, reference, map.circles(), s.v_max);
+        let soft_from = planes.len();
+        for other in higher {
+            planes.extend(pair_planes(own, other, grid.inner, |k| radius(grid, s, k)));
+        }
+        convex::solve(&Problem {
+            grid,
+            p0: a.p0,
+            v0: a.v0,
+            goal: a.goal,
+            v_max: s.v_max,
+            u_max: s.u_max,
+            half_planes: &planes,
+            rho: s.scp.rho,
+            slack_weight: Some(s.slack_weight),
+            soft_from,
+            proximal: Some((own, s.proximal)),
+        })
+    };
+    match solve_about(own) {
+        // The obstacles' half-planes (Eq. 38) hold the plan on the side of each obstacle
+        // its nominal is on at each step; a nominal that is behind in time (a slower
+        // restart, a neighbour's detour) can put that side out of reach by t_f. Then the
+        // obstacles are linearised about the previous plan, which flew outside them.
+        Err(SolveError::Infeasible(_))
+            if a.previous.as_ref().is_some_and(|p| p.p.len() == own.len()) =>
+        {
+            let prev = a.previous.as_ref().expect("checked");
+            solve_about(&prev.p)
+        }
+        r => r,
     }
-    convex::solve(&Problem {
-        grid,
-        p0: a.p0,
-        v0: a.v0,
-        goal: a.goal,
-        v_max: s.v_max,
-        u_max: s.u_max,
-        half_planes: &planes,
-        rho: s.scp.rho,
-        slack_weight: Some(s.slack_weight),
-        soft_from,
-        proximal: Some((own, s.proximal)),
-    })
 }
 
 /// The stopping test after an iteration (see the module docs).
@@ -556,6 +571,60 @@ mod tests {
             let p = o.plan.as_ref().expect("a plan");
             assert!(dist(*p.p.last().unwrap(), a.goal) < 1e-4);
         }
+    }
+}
+
+#[cfg(test)]
+mod behind {
+    use super::*;
+    use crate::geometry::Circle;
+
+    /// An agent that must pass an obstacle at nearly full speed, with a nominal that lags
+    /// behind its previous plan (a slower restart): the obstacle's half-planes about the
+    /// lagging nominal put the obstacle's far side out of reach in time, so that problem is
+    /// infeasible; linearised about the previous plan instead, the iteration succeeds.
+    #[test]
+    fn a_lagging_nominal_falls_back_to_the_previous_plan_for_obstacles() {
+        let g = Grid::new(0.0, 40.0, 40.0, 1.0, 10.0);
+        let map = ObstacleMap::new(&[Circle {
+            center: [150.0, 0.0],
+            radius: 40.0,
+        }]);
+        let s = super::tests_settings();
+        let (p0, goal) = ([0.0, 0.0], [330.0, 0.0]);
+        let prev = scp::plan_alone(&g, &map, p0, [0.0, 0.0], goal, 10.0, 3.0, None, s.scp)
+            .expect("a plan around the obstacle")
+            .plan;
+        let a = AgentInput {
+            importance: 0,
+            p0,
+            v0: [0.0, 0.0],
+            goal,
+            previous: Some(prev.clone()),
+        };
+        let lagging = slower(&g, &prev.p);
+        let planes = obstacle_planes(&g, &lagging, map.circles(), s.v_max);
+        let direct = convex::solve(&Problem {
+            grid: &g,
+            p0,
+            v0: [0.0, 0.0],
+            goal,
+            v_max: s.v_max,
+            u_max: s.u_max,
+            half_planes: &planes,
+            rho: s.scp.rho,
+            slack_weight: Some(s.slack_weight),
+            soft_from: planes.len(),
+            proximal: Some((&lagging, s.proximal)),
+        });
+        assert!(
+            matches!(direct, Err(SolveError::Infeasible(_))),
+            "{:?}",
+            direct.map(|p| p.length)
+        );
+        let plan = iterate(&g, &map, &a, &lagging, &[], &s).expect("the fallback solves");
+        assert!(scp::clearance(&plan.p, map.circles()) >= -1e-6);
+        assert!(dist(*plan.p.last().unwrap(), goal) < 1e-4);
     }
 }
 
