@@ -146,6 +146,10 @@ impl Drop for Fleet {
 
 type Sub = Subscriber<FifoChannelHandler<Sample>>;
 
+/// How long the clock takes in further lost tokens before it announces the restart of a
+/// round (the agents still deciding it restart at once by themselves).
+const LOSS_GRACE: Duration = Duration::from_millis(250);
+
 /// Measured per round of the deployment.
 #[derive(Debug, Clone, serde::Serialize)]
 struct RoundNet {
@@ -309,8 +313,21 @@ impl Decider for Deployment<'_> {
                         };
                         if let Some(id) = self.note_gone(&sample) {
                             if members.contains(&id) {
-                                tracing::warn!(agent = id, round = call.index, "lost an agent's token during the round: restarting it without the agent");
-                                return Ok(vec![id]);
+                                // The members still deciding the round restart it by
+                                // themselves; the announcement (for those already done)
+                                // waits a moment to take in other tokens going at the
+                                // same time, so that one restart covers them all.
+                                let mut lost = vec![id];
+                                let until = tokio::time::Instant::now() + LOSS_GRACE;
+                                while let Ok(Ok(s)) = tokio::time::timeout_at(until, self.alive.recv_async()).await {
+                                    if let Some(more) = self.note_gone(&s) {
+                                        if members.contains(&more) {
+                                            lost.push(more);
+                                        }
+                                    }
+                                }
+                                tracing::warn!(agents = ?lost, round = call.index, "lost agents' tokens during the round: restarting it without them");
+                                return Ok(lost);
                             }
                         }
                     }

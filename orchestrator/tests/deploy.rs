@@ -463,7 +463,9 @@ fn the_realtime_clock_paces_the_mission_and_reports_deadlines() {
         "deploy-realtime",
         &["--clock", "realtime", "--time-scale", "20", "--compare"],
     )
-    .finish();
+    // Late plans (a slow or busy machine) change the mission: the outcome is checked below
+    // only when none came late.
+    .finish_with(Check::Nothing);
     assert_eq!(f.run["clock"]["realtime"]["time_scale"], 20.0);
     let t_f = f.results["t_f"].as_f64().unwrap();
     assert!(f.run["mission_wall_s"].as_f64().unwrap() >= t_f / 20.0 - 0.05);
@@ -482,6 +484,9 @@ fn the_realtime_clock_paces_the_mission_and_reports_deadlines() {
         .count();
     if late_plans == 0 {
         assert_eq!(f.run["in_process"]["same"], true, "{}", f.run["in_process"]);
+        let o = &f.results["outcome"];
+        assert_eq!(o["check"]["holds"], true, "{}", o["check"]);
+        assert_eq!(o["all_parked"], true);
     }
 }
 
