@@ -140,15 +140,6 @@ pub struct Counters {
 }
 
 impl Counters {
-    /// Adds what another [`drive`] of the same round measured.
-    pub fn add(&mut self, other: &Counters) {
-        for (a, b) in self.stage_ns.iter_mut().zip(other.stage_ns) {
-            *a += b;
-        }
-        self.frames += other.frames;
-        self.bytes += other.bytes;
-    }
-
     fn charge(&mut self, stage: usize, since: Instant) {
         let ns = since.elapsed().as_nanos() as u64;
         self.stage_ns[stage.min(crate::sim::STAGES - 1)] += ns;

@@ -14,7 +14,7 @@
 //! per lost member, the rule the clock applies too), so a round never waits for a dead
 //! neighbour. When the real-time clock says its last plan came after its window began, it
 //! flies the plan it had through that window. It exits on a stop or failure command, or
-//! when the orchestrator's token is gone.
+//! when the orchestrator's token or its own is gone.
 //!
 //! Logs go to stderr through `tracing` (`RUST_LOG`).
 
@@ -141,7 +141,7 @@ enum Incoming {
 enum Event {
     Exit(String),
     Round(Order),
-    /// This agent's token went: it failed.
+    /// A member of the round being decided lost its token: it failed.
     Lost(AgentId),
 }
 
@@ -281,6 +281,9 @@ async fn run(args: Args) -> Result<(), String> {
     let latest = std::cell::RefCell::new(None::<RoundTag>);
     // Agents whose tokens went.
     let gone = std::cell::RefCell::new(std::collections::BTreeSet::<AgentId>::new());
+    // The members of the round this agent is deciding, while it decides it: only their
+    // lost tokens interrupt it (a round already decided is the clock's to restart).
+    let deciding = std::cell::RefCell::new(None::<Vec<AgentId>>);
     // The next event in arrival order, if any.
     let poll = || -> Option<Event> {
         while let Ok(msg) = incoming.try_recv() {
@@ -321,7 +324,12 @@ async fn run(args: Args) -> Result<(), String> {
                 }
                 Incoming::Agent(sample) if sample.kind() == SampleKind::Delete => {
                     if let Some(id) = keys::agent_of_frames_key(sample.key_expr().as_str()) {
-                        if gone.borrow_mut().insert(id) {
+                        if id == args.id {
+                            return Some(Event::Exit(LOST_MYSELF.into()));
+                        }
+                        let member =
+                            |m: &Option<Vec<AgentId>>| m.as_ref().is_some_and(|m| m.contains(&id));
+                        if gone.borrow_mut().insert(id) && member(&deciding.borrow()) {
                             return Some(Event::Lost(id));
                         }
                     }
@@ -427,36 +435,26 @@ async fn run(args: Args) -> Result<(), String> {
             t = order.t,
             "round"
         );
-        let mut counters = runtime::Counters::default();
-        let why = loop {
-            let (c, why) = runtime::drive(
-                &session,
-                mission,
-                args.id,
-                &mut Stashing {
-                    node: &mut node,
-                    stash: &mut stash,
-                },
-                clock,
-                &frames,
-                &poll,
-                &wake,
-                true,
-            )
-            .await?;
-            counters.add(&c);
-            match why {
-                // A token of an agent outside the round: nothing to do.
-                Stop::Interrupted(Event::Lost(id))
-                    if id != args.id && !order.members.contains(&id) => {}
-                other => break other,
-            }
-        };
+        *deciding.borrow_mut() = Some(order.members.clone());
+        let driven = runtime::drive(
+            &session,
+            mission,
+            args.id,
+            &mut Stashing {
+                node: &mut node,
+                stash: &mut stash,
+            },
+            clock,
+            &frames,
+            &poll,
+            &wake,
+            true,
+        )
+        .await;
+        *deciding.borrow_mut() = None;
+        let (counters, why) = driven?;
         match why {
             Stop::Interrupted(Event::Exit(why)) => return exit(&session, &why).await,
-            Stop::Interrupted(Event::Lost(id)) if id == args.id => {
-                return exit(&session, LOST_MYSELF).await
-            }
             Stop::Interrupted(Event::Lost(id)) => {
                 // A member failed while this agent decides the round: restart it without
                 // the member now (the clock announces the same round when it sees the
@@ -516,33 +514,27 @@ async fn run(args: Args) -> Result<(), String> {
         // Keep serving frames (slower members may still need ours) until the next round
         // or the end. A member lost now is the clock's to handle: this round is decided
         // here, and the clock restarts it only if it had not every report yet.
-        loop {
-            let (_, why) = runtime::drive(
-                &session,
-                mission,
-                args.id,
-                &mut Stashing {
-                    node: &mut node,
-                    stash: &mut stash,
-                },
-                clock,
-                &frames,
-                &poll,
-                &wake,
-                false,
-            )
-            .await?;
-            match why {
-                Stop::Interrupted(Event::Round(o)) => next = Some(o),
-                Stop::Interrupted(Event::Exit(why)) => return exit(&session, &why).await,
-                Stop::Interrupted(Event::Lost(id)) if id == args.id => {
-                    return exit(&session, LOST_MYSELF).await
-                }
-                Stop::Interrupted(Event::Lost(_)) => continue,
-                Stop::Closed => return Err("the frame subscription closed".into()),
-                Stop::Done => {}
-            }
-            break;
+        let (_, why) = runtime::drive(
+            &session,
+            mission,
+            args.id,
+            &mut Stashing {
+                node: &mut node,
+                stash: &mut stash,
+            },
+            clock,
+            &frames,
+            &poll,
+            &wake,
+            false,
+        )
+        .await?;
+        match why {
+            Stop::Interrupted(Event::Round(o)) => next = Some(o),
+            Stop::Interrupted(Event::Exit(why)) => return exit(&session, &why).await,
+            Stop::Closed => return Err("the frame subscription closed".into()),
+            // No lost-token event outside a round being decided.
+            Stop::Interrupted(Event::Lost(_)) | Stop::Done => {}
         }
     }
 }
