@@ -924,25 +924,37 @@ impl CoalitionAgent {
 
     /// The wide improvement stage from the settled basic one (a pure function of `from`).
     fn widen(&self, from: &Coalition, iterations: u32, guard: bool) -> Coalition {
+        let stage = Stage::Improve {
+            iterations,
+            guard,
+            wide: Some(from.r + 1),
+        };
+        self.derived(from, stage, from.search.clone(), from.partition.clone())
+    }
+
+    /// The state every agent derives alike at a commit point on `from`: one evolution
+    /// later, a time stamp derived from `from`, no proposer, no bit set.
+    fn derived(
+        &self,
+        from: &Coalition,
+        stage: Stage,
+        search: SearchState,
+        partition: Arc<Vec<Slot>>,
+    ) -> Coalition {
         Coalition {
             tag: self.tag,
             r: from.r + 1,
             s: mutex::mix(from.s ^ u64::from(from.r).rotate_left(32) ^ u64::from(from.proposer)),
             proposer: AgentId::MAX,
-            stage: Stage::Improve {
-                iterations,
-                guard,
-                wide: Some(from.r + 1),
-            },
-            search: from.search.clone(),
-            partition: from.partition.clone(),
+            stage,
+            search,
+            partition,
             satisfied: vec![0; bits::words(self.members.len())],
         }
     }
 
     /// The state after Algorithm 1 concluded on `from` (a pure function of `from`).
     fn transition(&self, from: &Coalition, iter: u32, next: binary_search::Next) -> Coalition {
-        let n = self.members.len();
         let (stage, search, partition) = match next {
             binary_search::Next::Iterate(s) => {
                 (Stage::Game { iter: iter + 1 }, s, from.partition.clone())
@@ -960,15 +972,6 @@ impl CoalitionAgent {
                 Arc::new(partition),
             ),
         };
-        Coalition {
-            tag: self.tag,
-            r: from.r + 1,
-            s: mutex::mix(from.s ^ u64::from(from.r).rotate_left(32) ^ u64::from(from.proposer)),
-            proposer: AgentId::MAX,
-            stage,
-            search,
-            partition,
-            satisfied: vec![0; bits::words(n)],
-        }
+        self.derived(from, stage, search, partition)
     }
 }
