@@ -187,8 +187,9 @@ struct Deployment<'r> {
     realtime: Option<(f64, Option<Instant>)>,
     /// The agents late in the last round decided (told with the next round).
     late: Vec<AgentId>,
-    /// Reports of a later epoch of the round being decided, kept for it.
-    early: Vec<RoundReport>,
+    /// Reports of a later epoch of the round being decided, kept for it with the mission
+    /// time they came in at.
+    early: Vec<(RoundReport, Option<f64>)>,
 }
 
 fn driver(m: impl Into<String>) -> MissionError {
@@ -247,11 +248,11 @@ impl Decider for Deployment<'_> {
             Default::default();
         // Agents that restarted this round by themselves (they saw a member's token go
         // first) may have reported it before it was announced here.
-        for r in std::mem::take(&mut self.early) {
+        for (r, at) in std::mem::take(&mut self.early) {
             if r.round == call.index && r.epoch == call.epoch && members.contains(&r.agent) {
-                got.insert(r.agent, (r, self.mission_now()));
+                got.insert(r.agent, (r, at));
             } else if r.round == call.index && r.epoch > call.epoch {
-                self.early.push(r);
+                self.early.push((r, at));
             }
         }
         // Members whose tokens were already gone (lost between rounds).
@@ -296,7 +297,7 @@ impl Decider for Deployment<'_> {
                                     && r.round == call.index
                                     && r.epoch > call.epoch =>
                             {
-                                self.early.push(*r);
+                                self.early.push((*r, self.mission_now()));
                             }
                             Ok(Telemetry::Error { agent, mission: m, round, reason, .. })
                                 if m == mission && members.contains(&agent) =>
@@ -369,6 +370,13 @@ impl Decider for Deployment<'_> {
             .filter(|(_, (_, at))| at.is_some_and(|at| at > call.t))
             .map(|(&id, _)| id)
             .collect();
+        // How long after the window began the last report came.
+        let late_s = got
+            .values()
+            .filter_map(|(_, at)| *at)
+            .reduce(f64::max)
+            .map(|at| at - call.t)
+            .filter(|&l| l > 0.0);
         let reports: Vec<RoundReport> = got.into_values().map(|(r, _)| r).collect();
         let n = reports.len().max(1) as f64;
         let mean = |f: &dyn Fn(&RoundReport) -> f64| reports.iter().map(f).sum::<f64>() / n;
@@ -395,19 +403,10 @@ impl Decider for Deployment<'_> {
             wall_s,
             "round decided by the agent processes"
         );
-        let late_s = match self.realtime {
-            Some((_, None)) => {
-                // Round 0 is decided before the start: the clock starts now.
-                self.realtime = self
-                    .realtime
-                    .map(|(scale, _)| (scale, Some(Instant::now())));
-                None
-            }
-            _ => self
-                .mission_now()
-                .map(|now| now - call.t)
-                .filter(|&l| l > 0.0),
-        };
+        if let Some((scale, None)) = self.realtime {
+            // Round 0 is decided before the start: the clock starts now.
+            self.realtime = Some((scale, Some(Instant::now())));
+        }
         if let Some(l) = late_s {
             tracing::warn!(
                 round = call.index,
