@@ -140,6 +140,39 @@ impl Drop for KillOnDrop {
     }
 }
 
+/// Agent `id`'s log in a deployment's directory so far (empty before it exists).
+fn agent_log(dir: &std::path::Path, id: u64) -> String {
+    std::fs::read_to_string(dir.join("logs").join(format!("agent-{id}.log"))).unwrap_or_default()
+}
+
+/// Waits (at most `limit`) until agent `id`'s log in `dir` contains `text`.
+fn wait_for_log(dir: &std::path::Path, id: u64, text: &str, limit: Duration) {
+    let t0 = Instant::now();
+    while !agent_log(dir, id).contains(text) {
+        assert!(t0.elapsed() < limit, "agent {id} never logged `{text}`");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// The process id of agent `id` connected to `port`.
+fn agent_pid(port: u16, id: u64) -> u32 {
+    let flag = format!("--id {id} ");
+    agent_pids(port)
+        .into_iter()
+        .find(|(_, c)| c.contains(&flag))
+        .map(|(pid, _)| pid)
+        .unwrap_or_else(|| panic!("agent {id} runs"))
+}
+
+/// Sends `signal` (e.g. "-9", "-STOP") to process `pid`.
+fn signal(pid: u32, signal: &str) {
+    let st = Command::new("kill")
+        .args([signal, &pid.to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+}
+
 /// What a finished deployment wrote.
 struct Finished {
     run: serde_json::Value,
@@ -362,29 +395,9 @@ fn an_agent_killed_mid_mission_is_replaced_by_the_survivors() {
 #[test]
 fn an_agent_killed_from_outside_is_dropped_and_the_round_restarted() {
     let d = deploy("scenarios/small-12.toml", "deploy-outside", &[]);
-    // Wait until every agent reported round 1, then SIGKILL agent 7's process.
-    let t0 = Instant::now();
-    let log = d.dir.join("logs").join("agent-7.log");
-    while !std::fs::read_to_string(&log)
-        .unwrap_or_default()
-        .contains("round=1")
-    {
-        assert!(
-            t0.elapsed() < Duration::from_secs(90),
-            "agent 7 never reached round 1"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let pids = agent_pids(d.port);
-    let (pid, _) = pids
-        .iter()
-        .find(|(_, c)| c.contains("--id 7 "))
-        .expect("agent 7 runs");
-    let st = Command::new("kill")
-        .args(["-9", &pid.to_string()])
-        .status()
-        .unwrap();
-    assert!(st.success());
+    // Wait until agent 7 reached round 1, then SIGKILL its process.
+    wait_for_log(&d.dir, 7, "round=1", Duration::from_secs(90));
+    signal(agent_pid(d.port, 7), "-9");
     // Which round the kill lands in depends on timing, and so does the rest of the mission:
     // collision-freedom is not guaranteed for every such mission (issue 3's known gap), so
     // it is not asserted here (the scheduled kills of the other tests are deterministic).
@@ -406,28 +419,10 @@ fn an_agent_killed_from_outside_is_dropped_and_the_round_restarted() {
 #[test]
 fn agents_restart_a_round_without_a_member_whose_token_went() {
     let d = deploy("scenarios/small-12.toml", "deploy-frozen", &[]);
-    let log = d.dir.join("logs").join("agent-7.log");
-    let t0 = Instant::now();
-    while !std::fs::read_to_string(&log)
-        .unwrap_or_default()
-        .contains("token declared")
-    {
-        assert!(
-            t0.elapsed() < Duration::from_secs(60),
-            "agent 7 never declared its token"
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    let (pid, _) = agent_pids(d.port)
-        .into_iter()
-        .find(|(_, c)| c.contains("--id 7 "))
-        .expect("agent 7 runs");
+    wait_for_log(&d.dir, 7, "token declared", Duration::from_secs(60));
+    let pid = agent_pid(d.port, 7);
     let _stopped = KillOnDrop(pid);
-    let st = Command::new("kill")
-        .args(["-STOP", &pid.to_string()])
-        .status()
-        .unwrap();
-    assert!(st.success());
+    signal(pid, "-STOP");
     let dir = d.dir.clone();
     let f = d.finish();
     let events = f.results["events"].as_array().unwrap();
@@ -438,11 +433,7 @@ fn agents_restart_a_round_without_a_member_whose_token_went() {
     // The agents saw the token go before the clock's restart reached them.
     let restarted_by_themselves = (0..12)
         .filter(|&i| i != 7)
-        .filter(|i| {
-            std::fs::read_to_string(dir.join("logs").join(format!("agent-{i}.log")))
-                .unwrap_or_default()
-                .contains("a member's token went mid-round")
-        })
+        .filter(|&i| agent_log(&dir, i).contains("a member's token went mid-round"))
         .count();
     assert!(
         restarted_by_themselves >= 1,
@@ -509,7 +500,7 @@ fn late_plans_are_not_flown() {
     assert!(f.run["deadlines_missed"].as_u64().unwrap() >= 1);
     // The agent knew: it says so in its log.
     let agent = late[0]["agent"].as_u64().unwrap();
-    let log = std::fs::read_to_string(dir.join("logs").join(format!("agent-{agent}.log"))).unwrap();
+    let log = agent_log(&dir, agent);
     assert!(log.contains("my plan came after its window began"), "{log}");
 }
 
