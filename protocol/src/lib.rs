@@ -12,7 +12,7 @@ pub mod control;
 pub mod keys;
 
 /// Version of the wire format. Bump on any change of [`Body`] or of the header.
-pub const PROTOCOL_VERSION: u16 = 3;
+pub const PROTOCOL_VERSION: u16 = 4;
 
 /// Size of the fixed header: version (u16 LE), mission (u64 LE), sender (u32 LE).
 pub const HEADER_LEN: usize = 2 + 8 + 4;
@@ -127,6 +127,9 @@ pub struct Nominal {
     pub iter: u32,
     /// The sender will not change this trajectory again in this round.
     pub last: bool,
+    /// The sender's precedence class in this round (lower avoids fewer; see the agent's
+    /// planner): the same in every message of the round, so any one of them tells it.
+    pub rank: i64,
     /// Positions at the states inside the horizon (state 0 is the round's start), m.
     pub positions: Vec<[f64; 2]>,
 }

@@ -300,14 +300,12 @@ fn crossing_flows_end_separated() {
 /// Every acceptance goal of issue 3 on a flown mission: no collision (samples and segments,
 /// recomputed from the samples), limits, every task satisfied, every survivor parked, the
 /// Prop. 6 bound at least `bound`.
-fn assert_acceptance(s: &Scenario, r: &mission_loop::Results, collision_free: bool, bound: f64) {
+fn assert_acceptance(s: &Scenario, r: &mission_loop::Results, bound: f64) {
     let o = &r.outcome;
     let tol = o.check.tolerance;
     let (sep, obs, v, u) = recheck(r);
-    if collision_free {
-        assert!(sep >= s.dynamics.r_col - tol, "separation {sep}");
-        assert!(o.check.holds, "{:?}", o.check);
-    }
+    assert!(sep >= s.dynamics.r_col - tol, "separation {sep}");
+    assert!(o.check.holds, "{:?}", o.check);
     assert!(obs >= -tol, "obstacle clearance {obs}");
     assert!(
         v <= s.dynamics.v_max + tol && u <= s.dynamics.u_max + tol,
@@ -318,16 +316,15 @@ fn assert_acceptance(s: &Scenario, r: &mission_loop::Results, collision_free: bo
     assert!(o.bound >= bound, "Prop. 6 bound {}", o.bound);
 }
 
-/// The paper's mission (Sec. 8): limits, obstacles, every task satisfied, every survivor
-/// parked, the failures, and a Prop. 6 bound above 0.96 (measured 0.9658), so that a change
-/// that lowers it is noticed. Collision-freedom and the 0.97 bound are asserted by
-/// `jamming_50_reaches_the_acceptance_goals` (ignored: a known gap; two agents flying side
-/// by side at V_max past an obstacle come 1.89 m close).
+/// The paper's mission (Sec. 8): no collision, limits, obstacles, every task satisfied,
+/// every survivor parked, the failures, and a Prop. 6 bound above 0.96 (measured 0.9635),
+/// so that a change that lowers it is noticed. The 0.97 bound is asserted by
+/// `jamming_50_reaches_the_acceptance_goals` (ignored: a known gap).
 #[test]
 fn jamming_50_acceptance() {
     let s = scenario("jamming-50.toml");
     let r = fly(&s);
-    assert_acceptance(&s, &r, false, 0.96);
+    assert_acceptance(&s, &r, 0.96);
     // Half of task 1's agents (rounded) failed at 35 s.
     let first = &r.rounds[1];
     let on_task_1 = first
@@ -342,23 +339,22 @@ fn jamming_50_acceptance() {
 
 /// The paper's mission with seed 1 instead of 2019 (the same agents, tasks and failure
 /// rule; other random draws): every acceptance goal holds there (measured: min separation
-/// 15.82 m, bound 0.9764). It guards the planner and the allocation against regressions;
-/// seeds 2019, 3–7 do not reach every goal (README, "Known gaps").
+/// 15.82 m, bound 0.9765). It guards the planner and the allocation against regressions;
+/// seeds 2019, 3–7 and 9 do not reach every goal (README, "Known gaps").
 #[test]
 fn jamming_50_seed_1_meets_every_acceptance_goal() {
     let mut s = scenario("jamming-50.toml");
     s.seed = 1;
     let r = fly(&s);
-    assert_acceptance(&s, &r, true, 0.97);
+    assert_acceptance(&s, &r, 0.97);
 }
 
-/// Known gap (issue 3): on jamming-50 two agents come 1.89 m close and the Prop. 6 bound
-/// is 0.9658 < 0.97 (paper 0.9742). Run with `cargo test -- --ignored` to see whether a
-/// change reaches them.
+/// Known gap (issue 3): on jamming-50 the Prop. 6 bound is 0.9635 < 0.97 (paper 0.9742).
+/// Run with `cargo test -- --ignored` to see whether a change reaches it.
 #[test]
-#[ignore = "known gap: a collision and the Prop. 6 bound 0.9658 on jamming-50 (issue 3 note)"]
+#[ignore = "known gap: the Prop. 6 bound 0.9635 on jamming-50 (issue 3 note)"]
 fn jamming_50_reaches_the_acceptance_goals() {
     let s = scenario("jamming-50.toml");
     let r = fly(&s);
-    assert_acceptance(&s, &r, true, 0.97);
+    assert_acceptance(&s, &r, 0.97);
 }

@@ -73,6 +73,11 @@ pub struct AlgorithmParams {
     /// Communication radius R_comm, m. Absent: every agent hears every other one.
     #[serde(default)]
     pub r_comm: Option<f64>,
+    /// Path planning's precedence for time-critical agents, s: an agent with less slack
+    /// than this (time left to t_f minus its path's time at V_max) avoids only agents with
+    /// still less slack. 0: the importances alone. Absent: 20 s.
+    #[serde(default)]
+    pub urgent_slack: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -345,6 +350,9 @@ impl Scenario {
         e.positive("algorithm.lambda", a.lambda);
         if let Some(r) = a.r_comm {
             e.positive("algorithm.r_comm", r);
+        }
+        if let Some(u) = a.urgent_slack {
+            e.non_negative("algorithm.urgent_slack", u);
         }
         e.positive("ally.rcs", self.ally.rcs);
         e.positive("ally.distance", self.ally.distance);

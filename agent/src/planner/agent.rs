@@ -2,9 +2,12 @@
 //! trajectories out.
 //!
 //! The agent is built with the round's inputs (its start state and goal, the round's grid
-//! and the start positions of the live members, from which it derives K_i: the more
-//! important neighbours within R_comm, Assumption 8). It computes its iteration 0 at once
-//! and broadcasts it; after that, iteration k runs as soon as every member of K_i has
+//! and the start positions of the live members, which tell its neighbours within R_comm).
+//! It computes its iteration 0 at once and broadcasts it with its rank
+//! ([`super::swarm::rank`]); once every neighbour's rank came (in any of its messages) it
+//! keeps K_i: the neighbours with a lower precedence key (Assumption 8 with the
+//! time-critical agents first, [`super::swarm::Key`]). After that, iteration k runs as soon
+//! as every member of K_i has
 //! published its iteration k, or stopped at an iteration ≤ k ([`super::swarm`] explains the
 //! order and the stopping test). Each iteration's nominal (the horizon's positions) is
 //! broadcast as a [`Nominal`] message tagged with the round, so the outcome does not depend
@@ -31,9 +34,11 @@ pub struct Member {
     pub p0: Vec2,
 }
 
-/// What one more important neighbour has published in this round.
+/// What one neighbour has published in this round.
 #[derive(Debug, Default)]
 struct Peer {
+    /// Its rank ([`swarm::rank`]), once one of its messages came.
+    rank: Option<i64>,
     /// Nominals by iteration, not yet consumed.
     iters: BTreeMap<u32, Arc<Nominal>>,
     /// The iteration it stopped at, once known, with that nominal.
@@ -68,7 +73,15 @@ pub struct PlannerAgent {
     settings: Settings,
     mission: protocol::MissionId,
     members: Vec<AgentId>,
+    /// Its own precedence in the round.
+    key: swarm::Key,
+    /// Importance of every member within R_comm.
+    importances: BTreeMap<AgentId, u32>,
+    /// The neighbours within R_comm until every rank is known, then K_i (the more
+    /// important ones).
     higher: BTreeMap<AgentId, Peer>,
+    /// Whether `higher` is K_i yet.
+    resolved: bool,
     out: AgentOutcome,
     track: swarm::Track,
     done: bool,
@@ -96,15 +109,20 @@ impl PlannerAgent {
         settings: Settings,
         retransmit_us: Option<u64>,
     ) -> PlannerAgent {
-        let me = (input.importance, id, input.p0);
-        let higher = members
+        // K_i needs every neighbour's rank: until their first messages came, every member
+        // within R_comm is a candidate.
+        let near: Vec<&Member> = members
             .iter()
-            .filter(|m| {
-                m.id != id && swarm::is_higher(me, (m.importance, m.id, m.p0), settings.r_comm)
-            })
-            .map(|m| (m.id, Peer::default()))
+            .filter(|m| m.id != id && crate::geometry::dist(m.p0, input.p0) <= settings.r_comm)
             .collect();
+        let higher = near.iter().map(|m| (m.id, Peer::default())).collect();
+        let importances = near.iter().map(|m| (m.id, m.importance)).collect();
         let out = swarm::iteration_zero(&grid, &map, &input, &settings);
+        let key = (
+            swarm::rank(&grid, &out.nominal, &settings),
+            input.importance,
+            id,
+        );
         let done = out.error.is_some();
         let mut a = PlannerAgent {
             id,
@@ -115,7 +133,10 @@ impl PlannerAgent {
             settings,
             mission,
             members: members.iter().map(|m| m.id).collect(),
+            key,
+            importances,
             higher,
+            resolved: false,
             out,
             track: swarm::Track::default(),
             done,
@@ -125,12 +146,9 @@ impl PlannerAgent {
             next_retransmit: None,
             stats: Stats::default(),
         };
-        if a.done {
-            // No plan of its own: it publishes the nominal it keeps, once, as its last.
-            a.publish();
-        }
-        // Otherwise iteration 0 is nobody's input (iteration k uses the neighbours'
-        // iteration k).
+        // Iteration 0 tells the neighbours its rank (iteration k uses the neighbours'
+        // iteration k); without a plan of its own it is the nominal it keeps, as its last.
+        a.publish();
         a.advance();
         a
     }
@@ -149,8 +167,9 @@ impl PlannerAgent {
     }
 
     /// The more important neighbours it avoids (K_i).
+    /// Empty until every neighbour's rank is known.
     pub fn neighbours(&self) -> impl Iterator<Item = AgentId> + '_ {
-        self.higher.keys().copied()
+        self.higher.keys().copied().filter(|_| self.resolved)
     }
 
     fn publish(&mut self) {
@@ -159,15 +178,29 @@ impl PlannerAgent {
             tag: self.tag,
             iter: self.out.iters,
             last: self.done,
+            rank: self.key.0,
             positions: self.out.nominal[..=inner].to_vec(),
         });
         self.latest = Some(msg.clone());
         self.outbox.push_back(Body::Nominal(msg));
     }
 
+    /// Once every neighbour's rank is known, keeps only the more important ones (K_i).
+    fn resolve(&mut self) -> bool {
+        if !self.resolved && self.higher.values().all(|p| p.rank.is_some()) {
+            let (key, importances) = (self.key, &self.importances);
+            self.higher.retain(|id, p| {
+                let theirs = (p.rank.expect("known"), importances[id], *id);
+                theirs < key
+            });
+            self.resolved = true;
+        }
+        self.resolved
+    }
+
     /// Runs every iteration whose inputs are there.
     fn advance(&mut self) {
-        while !self.done {
+        while !self.done && self.resolve() {
             let k = self.out.iters + 1;
             let ready = self.higher.values().all(|p| p.for_iter(k).is_some());
             if !ready {
@@ -211,21 +244,22 @@ impl PlannerAgent {
         }
         self.stats.received += 1;
         let Some(peer) = self.higher.get_mut(&from) else {
-            // A less important agent: not needed (Assumption 8).
+            // Out of reach or less important: not needed (Assumption 8).
             return;
         };
         if n.positions.len() != self.grid.inner + 1 {
             self.stats.dropped += 1;
             return;
         }
+        peer.rank.get_or_insert(n.rank);
         if n.last {
             if peer.last.is_none() {
                 peer.last = Some(n.clone());
             }
         } else if n.iter > self.out.iters {
             peer.iters.insert(n.iter, n.clone());
-        } else {
-            // Already consumed (a retransmission).
+        } else if self.resolved {
+            // Already consumed (a retransmission), or iteration 0 once the ranks are known.
             return;
         }
         self.advance();

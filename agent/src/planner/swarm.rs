@@ -12,6 +12,15 @@
 //! the previous iteration's nominals (Jacobi); measured on the jamming start, that order
 //! never settled, this one does.
 //!
+//! **Precedence of time-critical agents.** The order is Assumption 8's importances, except
+//! that an agent whose slack — time left to t_f minus its iteration-0 path's time at V_max
+//! ([`rank`]) — is below [`Settings::urgent_slack`] (20 s by default) comes before every
+//! agent with more slack, the least slack first ([`Key`]). Assumption 8 only needs distinct
+//! importances fixed for the round, which these keys are. Measured on jamming-50's seed
+//! 2019: an agent that had to fly near V_max to reach its goal could not give way to a more
+//! important one beside it, ended every round from t = 80 s at the iteration bound and came
+//! 1.89 m close; with the precedence the mission is collision-free (15.47 m).
+//!
 //! **Iteration 0** is the nominal the round starts from: the previous round's plan resampled
 //! onto this round's grid when it still ends on the agent's goal (NOTES.md: nominals carried
 //! over from the previous, collision-free horizon), else Algorithm 3's line 1 (the agent's
@@ -74,6 +83,9 @@ pub struct Settings {
     pub max_iters: u32,
     /// Bound on an agent's iterations in one round.
     pub max_total: u32,
+    /// An agent whose slack (see [`rank`]) is below this many seconds takes precedence over
+    /// the agents with more slack; 0 orders by importance alone.
+    pub urgent_slack: f64,
 }
 
 impl Settings {
@@ -89,18 +101,45 @@ impl Settings {
             proximal: PROXIMAL,
             max_iters: 30,
             max_total: 120,
+            urgent_slack: s.algorithm.urgent_slack.unwrap_or(URGENT_SLACK),
         }
     }
 }
 
-/// Whether agent `l` is a more important neighbour of agent `i` (Assumption 8): lower
-/// (importance, id), and within R_comm at the round's start.
-pub fn is_higher(
-    i: (u32, protocol::AgentId, Vec2),
-    l: (u32, protocol::AgentId, Vec2),
-    r_comm: f64,
-) -> bool {
-    (l.0, l.1) < (i.0, i.1) && dist(i.2, l.2) <= r_comm
+/// Default of [`Settings::urgent_slack`], s.
+pub const URGENT_SLACK: f64 = 20.0;
+
+/// An agent's precedence in a round: (rank, importance ρ_i, id), lower first.
+pub type Key = (i64, u32, protocol::AgentId);
+
+/// The rank of agents that are not time-critical.
+pub const RELAXED: i64 = i64::MAX;
+
+/// An agent's rank in a round from its iteration-0 nominal: its slack — the time left to
+/// t_f minus the time that nominal's path takes at V_max — in whole seconds when below
+/// [`Settings::urgent_slack`], else [`RELAXED`].
+/// A time-critical agent cannot wait for another to pass (both near V_max, one has to give
+/// way and only the one with slack can), so the urgent ones take precedence, the least slack
+/// first, over everyone else, who keep the order of Assumption 8's importances.
+pub fn rank(grid: &Grid, nominal: &[Vec2], s: &Settings) -> i64 {
+    if s.urgent_slack <= 0.0 {
+        return RELAXED;
+    }
+    let times = grid.times();
+    let left = times.last().copied().unwrap_or(0.0) - times.first().copied().unwrap_or(0.0);
+    let length: f64 = nominal.windows(2).map(|w| dist(w[0], w[1])).sum();
+    let slack = left - length / s.v_max;
+    if slack < s.urgent_slack {
+        slack.floor().clamp(i64::MIN as f64, (RELAXED - 1) as f64) as i64
+    } else {
+        RELAXED
+    }
+}
+
+/// Whether agent `l` is a more important neighbour of agent `i` (Assumption 8 with the
+/// round's precedence, [`Key`]): a lower key, and within R_comm at the round's start.
+pub fn is_higher(i: (Key, Vec2), l: (Key, Vec2), r_comm: f64) -> bool {
+    l.0 < i.0 && dist(i.1, l.1) <= r_comm
 }
 
 /// Iteration 0 of one agent (see the module docs): the previous plan when it ends on the
@@ -162,6 +201,10 @@ pub fn iteration_zero(
 /// What an agent ends a round with when the iteration bound stopped it with a plan that
 /// does not keep r_col from its more important neighbours: its previous plan when that one
 /// does (the safe fallback), else the unsafe plan. Returns true when it fell back.
+///
+/// When the horizon reaches t_f the previous plan must also end on this round's goal: a
+/// goal changed by this round's position allocation may now be another agent's, and the
+/// horizon's check would not see the two meet there at t_f from the other's side.
 pub fn fall_back(
     grid: &Grid,
     s: &Settings,
@@ -177,8 +220,10 @@ pub fn fall_back(
     if safe(&out.nominal) {
         return false;
     }
+    let on_goal =
+        |p: &Plan| grid.inner < grid.steps() || p.p.last().is_some_and(|q| dist(*q, a.goal) < 1e-6);
     match &a.previous {
-        Some(prev) if prev.p.len() == grid.steps() + 1 && safe(&prev.p) => {
+        Some(prev) if prev.p.len() == grid.steps() + 1 && on_goal(prev) && safe(&prev.p) => {
             out.nominal = prev.p.clone();
             out.plan = Some(prev.clone());
             out.fell_back = true;
@@ -476,8 +521,6 @@ pub const PRUNE: f64 = 60.0;
 /// docs).
 pub fn plan_swarm(grid: &Grid, map: &ObstacleMap, agents: &[AgentInput], s: Settings) -> Outcome {
     let n = agents.len();
-    let mut order: Vec<usize> = (0..n).collect();
-    order.sort_by_key(|&i| agents[i].importance);
     let mut out: Vec<AgentOutcome> = Vec::with_capacity(n);
     let mut done = vec![false; n];
     for (i, a) in agents.iter().enumerate() {
@@ -485,16 +528,21 @@ pub fn plan_swarm(grid: &Grid, map: &ObstacleMap, agents: &[AgentInput], s: Sett
         done[i] = z.error.is_some();
         out.push(z);
     }
+    let keys: Vec<Key> = (0..n)
+        .map(|i| {
+            (
+                rank(grid, &out[i].nominal, &s),
+                agents[i].importance,
+                i as u32,
+            )
+        })
+        .collect();
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by_key(|&i| keys[i]);
     let higher: Vec<Vec<usize>> = (0..n)
         .map(|i| {
             (0..n)
-                .filter(|&l| {
-                    is_higher(
-                        (agents[i].importance, i as u32, agents[i].p0),
-                        (agents[l].importance, l as u32, agents[l].p0),
-                        s.r_comm,
-                    )
-                })
+                .filter(|&l| is_higher((keys[i], agents[i].p0), (keys[l], agents[l].p0), s.r_comm))
                 .collect()
         })
         .collect();
@@ -700,5 +748,160 @@ fn tests_settings() -> Settings {
         proximal: PROXIMAL,
         max_iters: 30,
         max_total: 120,
+        urgent_slack: 0.0,
+    }
+}
+
+#[cfg(test)]
+mod precedence {
+    use super::*;
+
+    /// Agent 1 must cover 360 m in 40 s (slack 4 s); agent 0, more important, crosses its
+    /// path at leisure (150 m, slack 25 s), at the same place and time.
+    fn pair() -> [AgentInput; 2] {
+        [
+            AgentInput {
+                importance: 0,
+                p0: [180.0, -75.0],
+                v0: [0.0, 0.0],
+                goal: [180.0, 75.0],
+                previous: None,
+            },
+            AgentInput {
+                importance: 1,
+                p0: [0.0, 0.0],
+                v0: [0.0, 0.0],
+                goal: [360.0, 0.0],
+                previous: None,
+            },
+        ]
+    }
+
+    #[test]
+    fn the_rank_is_the_slack_in_seconds_below_the_threshold() {
+        let g = Grid::new(0.0, 40.0, 40.0, 1.0, 10.0);
+        let mut s = super::tests_settings();
+        s.urgent_slack = 20.0;
+        let line = |a: Vec2, b: Vec2| -> Vec<Vec2> {
+            (0..=g.steps())
+                .map(|k| {
+                    let f = k as f64 / g.steps() as f64;
+                    [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]
+                })
+                .collect()
+        };
+        let short = line([0.0, 0.0], [150.0, 0.0]);
+        assert_eq!(rank(&g, &line([0.0, 0.0], [360.0, 0.0]), &s), 4);
+        assert_eq!(rank(&g, &line([0.0, 0.0], [410.0, 0.0]), &s), -1);
+        assert_eq!(rank(&g, &short, &s), RELAXED);
+        s.urgent_slack = 0.0;
+        assert_eq!(rank(&g, &line([0.0, 0.0], [410.0, 0.0]), &s), RELAXED);
+    }
+
+    /// With the precedence the time-critical agent flies its plan among obstacles alone and
+    /// the relaxed one gives way; ordered by importance alone, the time-critical one has to.
+    #[test]
+    fn a_time_critical_agent_takes_precedence() {
+        let g = Grid::new(0.0, 40.0, 40.0, 1.0, 10.0);
+        let map = ObstacleMap::new(&[]);
+        let agents = pair();
+        let mut s = super::tests_settings();
+        let alone: Vec<Vec<Vec2>> = agents
+            .iter()
+            .map(|a| iteration_zero(&g, &map, a, &s).nominal)
+            .collect();
+        // The straight plans meet: someone has to give way.
+        assert!(min_separation(&[&alone[0], &alone[1]], g.inner) < s.r_col);
+        for (urgent, yields) in [(20.0, 0), (0.0, 1)] {
+            s.urgent_slack = urgent;
+            let out = plan_swarm(&g, &map, &agents, s);
+            assert!(out.converged, "urgent_slack {urgent}");
+            assert!(out.min_separation >= s.r_col, "urgent_slack {urgent}");
+            let keeps = 1 - yields;
+            assert!(
+                change(&g, &out.agents[keeps].nominal, &alone[keeps]) < 0.5,
+                "urgent_slack {urgent}: agent {keeps} should fly its plan alone"
+            );
+            assert!(
+                change(&g, &out.agents[yields].nominal, &alone[yields]) > 10.0,
+                "urgent_slack {urgent}: agent {yields} should give way"
+            );
+        }
+    }
+}
+
+#[cfg(test)]
+mod fallback {
+    use super::*;
+
+    /// States along the polyline through `via`, evenly spaced by index.
+    fn polyline(g: &Grid, via: &[Vec2]) -> Vec<Vec2> {
+        let n = g.steps();
+        let legs = (via.len() - 1) as f64;
+        (0..=n)
+            .map(|k| {
+                let x = k as f64 / n as f64 * legs;
+                let m = (x.floor() as usize).min(via.len() - 2);
+                let f = x - m as f64;
+                let (a, b) = (via[m], via[m + 1]);
+                [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]
+            })
+            .collect()
+    }
+
+    fn plan(p: Vec<Vec2>) -> Plan {
+        let n = p.len();
+        Plan {
+            t: Vec::new(),
+            p,
+            v: vec![[0.0, 0.0]; n],
+            u: vec![[0.0, 0.0]; n - 1],
+            length: 0.0,
+            max_violation: 0.0,
+            iterations: 0,
+            reduced_accuracy: false,
+        }
+    }
+
+    /// The last plan runs into a more important neighbour hovering at (20, 5); the previous
+    /// plan keeps clear of it. It is taken when the horizon ends before t_f, or when it ends
+    /// on the round's goal; not when the horizon reaches t_f and it ends elsewhere (maybe
+    /// another agent's goal now).
+    #[test]
+    fn the_previous_plan_is_a_fallback_only_if_it_ends_on_the_goal_at_t_f() {
+        let s = super::tests_settings();
+        let goal = [100.0, 0.0];
+        for (t_h, prev_end, falls_back) in [
+            (20.0, goal, true),
+            (20.0, [100.0, -40.0], true),
+            (40.0, goal, true),
+            (40.0, [100.0, -40.0], false),
+        ] {
+            let g = Grid::new(0.0, 40.0, t_h, 1.0, 10.0);
+            let higher = vec![[20.0, 5.0]; g.steps() + 1];
+            let last = polyline(&g, &[[0.0, 0.0], goal]);
+            let prev = polyline(&g, &[[0.0, 0.0], [40.0, -40.0], prev_end]);
+            assert!(min_separation(&[&last, &higher], g.inner) < s.r_col);
+            assert!(min_separation(&[&prev, &higher], g.inner) >= s.r_col);
+            let a = AgentInput {
+                importance: 1,
+                p0: [0.0, 0.0],
+                v0: [0.0, 0.0],
+                goal,
+                previous: Some(plan(prev)),
+            };
+            let mut out = AgentOutcome {
+                plan: Some(plan(last.clone())),
+                nominal: last,
+                iters: 30,
+                solves: 30,
+                settled: false,
+                error: None,
+                fell_back: false,
+            };
+            let got = fall_back(&g, &s, &a, &mut out, &[&higher]);
+            assert_eq!(got, falls_back, "t_h {t_h}, previous ends at {prev_end:?}");
+            assert_eq!(out.fell_back, falls_back);
+        }
     }
 }
