@@ -41,13 +41,15 @@
 //! A task whose members did not change keeps its positions, except once its members are
 //! near (Assumption 6 fails): then the exact assignment from where they are replaces the
 //! kept one when it is better by Eq. 1's true weights (it shortens the remaining paths and
-//! untangles approaches into the ring). Every agent evaluates the same
+//! untangles approaches into the ring) — but not in the last round, whose horizon reaches
+//! t_f: there is no later round to mend a swap of neighbouring positions, and such swaps
+//! made pairs cross within metres of their goals. Every agent evaluates the same
 //! rule on the same instance, so the choice stays decentralised (the paper allows the
 //! allocation modules a longer cycle than path planning, Sec. 7).
 //!
 //! An adopted partition is untangled first ([`crate::round_agent::untangle_coalitions`]):
 //! members of two tasks swap when that shortens their flows and keeps every task's RSI
-//! within 1 % of the partition's minimum.
+//! within 0.5 % of the partition's minimum.
 //!
 //! **Void agents** (the void coalition S_0) hold their position: their goal is where they are
 //! at the window's start, at rest. They still plan, and are avoided, like everyone.

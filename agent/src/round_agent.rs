@@ -210,9 +210,14 @@ pub fn settle(
         position::reach(s.dynamics.v_max, s.dynamics.u_max, s.horizon.t_f - t),
     )?;
     let fresh = alloc.positions;
+    // The last round (its horizon reaches t_f) keeps the positions in force: a changed
+    // assignment would be flown by agents converging on their positions with no later
+    // round to mend what it tangles (measured: swaps of neighbouring positions there made
+    // pairs cross within metres of their goals).
+    let final_horizon = t + s.horizon.t_h >= s.horizon.t_f - 1e-9;
     let chosen: Vec<usize> = match kept {
         None => fresh,
-        Some(k) if alloc.method != position::Method::Exact => k,
+        Some(k) if alloc.method != position::Method::Exact || final_horizon => k,
         Some(k) => {
             // True weights (Eq. 1) of the kept and of the fresh assignment.
             let weight = |q: usize, m: usize| -> Result<f64, AllocError> {
@@ -261,7 +266,7 @@ pub fn settle(
 /// crossing flows that path planning pays for. Greedy by largest gain, at most one pass per
 /// member; a pure function, so every agent derives the same partition.
 /// How far (relative) a swap may lower a task's RSI below the partition's minimum.
-pub const UNTANGLE_SLACK: f64 = 0.01;
+pub const UNTANGLE_SLACK: f64 = 0.005;
 
 pub fn untangle_coalitions(
     inst: &Instance,

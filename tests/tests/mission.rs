@@ -316,15 +316,14 @@ fn assert_acceptance(s: &Scenario, r: &mission_loop::Results, bound: f64) {
     assert!(o.bound >= bound, "Prop. 6 bound {}", o.bound);
 }
 
-/// The paper's mission (Sec. 8): no collision, limits, obstacles, every task satisfied,
-/// every survivor parked, the failures, and a Prop. 6 bound above 0.96 (measured 0.9635),
-/// so that a change that lowers it is noticed. The 0.97 bound is asserted by
-/// `jamming_50_reaches_the_acceptance_goals` (ignored: a known gap).
+/// The paper's mission (Sec. 8), every acceptance goal of issue 3: no collision, limits,
+/// obstacles, every task satisfied, every survivor parked, the Prop. 6 bound ≥ 0.97
+/// (measured 0.9716, min separation 17.40 m), and the failures.
 #[test]
 fn jamming_50_acceptance() {
     let s = scenario("jamming-50.toml");
     let r = fly(&s);
-    assert_acceptance(&s, &r, 0.96);
+    assert_acceptance(&s, &r, 0.97);
     // Half of task 1's agents (rounded) failed at 35 s.
     let first = &r.rounds[1];
     let on_task_1 = first
@@ -337,24 +336,14 @@ fn jamming_50_acceptance() {
     assert!(failed.iter().all(|a| a.failed_at == Some(35.0)));
 }
 
-/// The paper's mission with seed 1 instead of 2019 (the same agents, tasks and failure
-/// rule; other random draws): every acceptance goal holds there (measured: min separation
-/// 15.82 m, bound 0.9765). It guards the planner and the allocation against regressions;
-/// seeds 2019, 3–7 and 9 do not reach every goal (README, "Known gaps").
+/// The paper's mission with seed 2 instead of 2019 (the same agents, tasks and failure
+/// rule; other random draws), where every acceptance goal holds too (measured: min
+/// separation 16.25 m, bound 0.9753): a second guard of the planner and the allocation
+/// against regressions. Not every seed meets every goal (README, "Known gaps": 11 of 20).
 #[test]
-fn jamming_50_seed_1_meets_every_acceptance_goal() {
+fn jamming_50_seed_2_meets_every_acceptance_goal() {
     let mut s = scenario("jamming-50.toml");
-    s.seed = 1;
-    let r = fly(&s);
-    assert_acceptance(&s, &r, 0.97);
-}
-
-/// Known gap (issue 3): on jamming-50 the Prop. 6 bound is 0.9635 < 0.97 (paper 0.9742).
-/// Run with `cargo test -- --ignored` to see whether a change reaches it.
-#[test]
-#[ignore = "known gap: the Prop. 6 bound 0.9635 on jamming-50 (issue 3 note)"]
-fn jamming_50_reaches_the_acceptance_goals() {
-    let s = scenario("jamming-50.toml");
+    s.seed = 2;
     let r = fly(&s);
     assert_acceptance(&s, &r, 0.97);
 }

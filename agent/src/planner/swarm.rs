@@ -108,6 +108,9 @@ impl Settings {
 
 /// Default of [`Settings::urgent_slack`], s.
 pub const URGENT_SLACK: f64 = 20.0;
+/// An agent is time-critical only when its slack is also below this fraction of the time
+/// left to t_f (late in the mission every moving agent has less than 20 s of slack).
+pub const URGENT_FRACTION: f64 = 0.5;
 
 /// An agent's precedence in a round: (rank, importance ρ_i, id), lower first.
 pub type Key = (i64, u32, protocol::AgentId);
@@ -117,7 +120,8 @@ pub const RELAXED: i64 = i64::MAX;
 
 /// An agent's rank in a round from its iteration-0 nominal: its slack — the time left to
 /// t_f minus the time that nominal's path takes at V_max — in whole seconds when below
-/// [`Settings::urgent_slack`], else [`RELAXED`].
+/// [`Settings::urgent_slack`] and below [`URGENT_FRACTION`] of the time left, else
+/// [`RELAXED`].
 /// A time-critical agent cannot wait for another to pass (both near V_max, one has to give
 /// way and only the one with slack can), so the urgent ones take precedence, the least slack
 /// first, over everyone else, who keep the order of Assumption 8's importances.
@@ -129,7 +133,7 @@ pub fn rank(grid: &Grid, nominal: &[Vec2], s: &Settings) -> i64 {
     let left = times.last().copied().unwrap_or(0.0) - times.first().copied().unwrap_or(0.0);
     let length: f64 = nominal.windows(2).map(|w| dist(w[0], w[1])).sum();
     let slack = left - length / s.v_max;
-    if slack < s.urgent_slack {
+    if slack < s.urgent_slack.min(URGENT_FRACTION * left) {
         slack.floor().clamp(i64::MIN as f64, (RELAXED - 1) as f64) as i64
     } else {
         RELAXED
@@ -794,6 +798,10 @@ mod precedence {
         assert_eq!(rank(&g, &line([0.0, 0.0], [360.0, 0.0]), &s), 4);
         assert_eq!(rank(&g, &line([0.0, 0.0], [410.0, 0.0]), &s), -1);
         assert_eq!(rank(&g, &short, &s), RELAXED);
+        // With 20 s left the bar is half of that: 10 s.
+        let g = Grid::new(0.0, 20.0, 20.0, 1.0, 10.0);
+        assert_eq!(rank(&g, &line([0.0, 0.0], [150.0, 0.0]), &s), 5);
+        assert_eq!(rank(&g, &line([0.0, 0.0], [100.0, 0.0]), &s), RELAXED);
         s.urgent_slack = 0.0;
         assert_eq!(rank(&g, &line([0.0, 0.0], [410.0, 0.0]), &s), RELAXED);
     }
