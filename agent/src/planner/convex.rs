@@ -137,6 +137,164 @@ impl Rows {
     }
 }
 
+/// The rows of Problem 6's constraint matrix that depend on the grid alone — initial
+/// state, dynamics and terminal state (the zero cone), then ‖u_k‖ ≤ U_max, the path-length
+/// epigraph ‖p_{k+1} − p_k‖ ≤ τ_k and ‖v_k‖ ≤ V_max (second-order cones) — in compressed
+/// columns over the variables without slacks. Built once per grid ([`Grid::frame`]) and
+/// shared by every solve on it; [`solve`] merges each problem's half-plane rows in between
+/// the two blocks column by column, which gives the same matrix as assembling everything
+/// from triplets, without sorting them for every solve. The numbers that change (start,
+/// goal, limits) are in b, which is built per solve.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    /// Zero-cone rows (rows 0..n_zero).
+    pub n_zero: usize,
+    /// Second-order-cone rows, numbered from n_zero here (shifted past the half-plane rows
+    /// when merged).
+    pub n_soc_rows: usize,
+    /// Number of second-order cones (three rows each).
+    pub socs: usize,
+    colptr: Vec<usize>,
+    rowval: Vec<usize>,
+    nzval: Vec<f64>,
+}
+
+impl Frame {
+    /// The frame of a grid with steps `dt`.
+    pub fn new(dt: &[f64]) -> Frame {
+        let k_steps = dt.len();
+        let pos = |k: usize, d: usize| 4 * k + d;
+        let vel = |k: usize, d: usize| 4 * k + 2 + d;
+        let base_u = 4 * (k_steps + 1);
+        let ctl = |k: usize, d: usize| base_u + 2 * k + d;
+        let base_t = base_u + 2 * k_steps;
+        let tau = |k: usize| base_t + k;
+        let n = base_t + k_steps;
+        let mut rows = Rows::default();
+        for d in 0..2 {
+            rows.push(&[(pos(0, d), 1.0)], 0.0);
+            rows.push(&[(vel(0, d), 1.0)], 0.0);
+        }
+        for (k, &h) in dt.iter().enumerate() {
+            for d in 0..2 {
+                rows.push(
+                    &[
+                        (pos(k + 1, d), 1.0),
+                        (pos(k, d), -1.0),
+                        (vel(k, d), -h),
+                        (ctl(k, d), -0.5 * h * h),
+                    ],
+                    0.0,
+                );
+                rows.push(
+                    &[(vel(k + 1, d), 1.0), (vel(k, d), -1.0), (ctl(k, d), -h)],
+                    0.0,
+                );
+            }
+        }
+        for d in 0..2 {
+            rows.push(&[(pos(k_steps, d), 1.0)], 0.0);
+            rows.push(&[(vel(k_steps, d), 1.0)], 0.0);
+        }
+        let n_zero = rows.b.len();
+        let mut socs = 0;
+        for k in 0..k_steps {
+            rows.push(&[], 0.0);
+            rows.push(&[(ctl(k, 0), -1.0)], 0.0);
+            rows.push(&[(ctl(k, 1), -1.0)], 0.0);
+            rows.push(&[(tau(k), -1.0)], 0.0);
+            rows.push(&[(pos(k + 1, 0), -1.0), (pos(k, 0), 1.0)], 0.0);
+            rows.push(&[(pos(k + 1, 1), -1.0), (pos(k, 1), 1.0)], 0.0);
+            socs += 2;
+        }
+        for k in 1..=k_steps {
+            rows.push(&[], 0.0);
+            rows.push(&[(vel(k, 0), -1.0)], 0.0);
+            rows.push(&[(vel(k, 1), -1.0)], 0.0);
+            socs += 1;
+        }
+        let m = rows.b.len();
+        let a = CscMatrix::new_from_triplets(m, n, rows.i, rows.j, rows.v);
+        Frame {
+            n_zero,
+            n_soc_rows: m - n_zero,
+            socs,
+            colptr: a.colptr,
+            rowval: a.rowval,
+            nzval: a.nzval,
+        }
+    }
+}
+
+impl Frame {
+    /// Number of variables without slacks (positions, velocities, controls, τ).
+    fn columns(&self) -> usize {
+        self.colptr.len() - 1
+    }
+
+    /// The whole constraint matrix A of a problem: the frame's zero-cone rows, then one row
+    /// per half-plane (−n·p_step, and −σ for the soft ones from `soft_from` on when there
+    /// are `n_h` slacks), one row −σ_h per slack, then the frame's cone rows; slack columns
+    /// after the frame's columns.
+    fn merge(&self, half_planes: &[HalfPlane], soft_from: usize, n_h: usize) -> CscMatrix<f64> {
+        let base_s = self.columns();
+        let n_hp = half_planes.len();
+        let n_nonneg = n_hp + n_h;
+        let (m, n) = (self.n_zero + n_nonneg + self.n_soc_rows, base_s + n_h);
+        // The half-planes' entries by column (positions only), in row order.
+        let entry = |hp: &HalfPlane, d: usize| (4 * hp.step + d, -hp.normal[d]);
+        let mut count = vec![0usize; base_s + 1];
+        for hp in half_planes {
+            for d in 0..2 {
+                let (c, x) = entry(hp, d);
+                if x != 0.0 {
+                    count[c + 1] += 1;
+                }
+            }
+        }
+        for c in 0..base_s {
+            count[c + 1] += count[c];
+        }
+        let mut hp_rows = vec![0usize; count[base_s]];
+        let mut hp_vals = vec![0.0; count[base_s]];
+        let mut fill = count.clone();
+        for (h, hp) in half_planes.iter().enumerate() {
+            for d in 0..2 {
+                let (c, x) = entry(hp, d);
+                if x != 0.0 {
+                    hp_rows[fill[c]] = self.n_zero + h;
+                    hp_vals[fill[c]] = x;
+                    fill[c] += 1;
+                }
+            }
+        }
+        let nnz = self.rowval.len() + hp_rows.len() + 2 * n_h;
+        let (mut colptr, mut rowval, mut nzval) = (
+            Vec::with_capacity(n + 1),
+            Vec::with_capacity(nnz),
+            Vec::with_capacity(nnz),
+        );
+        colptr.push(0);
+        for c in 0..base_s {
+            let (start, end) = (self.colptr[c], self.colptr[c + 1]);
+            let split = start + self.rowval[start..end].partition_point(|&r| r < self.n_zero);
+            rowval.extend_from_slice(&self.rowval[start..split]);
+            nzval.extend_from_slice(&self.nzval[start..split]);
+            rowval.extend_from_slice(&hp_rows[count[c]..count[c + 1]]);
+            nzval.extend_from_slice(&hp_vals[count[c]..count[c + 1]]);
+            rowval.extend(self.rowval[split..end].iter().map(|r| r + n_nonneg));
+            nzval.extend_from_slice(&self.nzval[split..end]);
+            colptr.push(rowval.len());
+        }
+        for h in 0..n_h {
+            rowval.extend_from_slice(&[self.n_zero + soft_from + h, self.n_zero + n_hp + h]);
+            nzval.extend_from_slice(&[-1.0, -1.0]);
+            colptr.push(rowval.len());
+        }
+        CscMatrix::new(m, n, colptr, rowval, nzval)
+    }
+}
+
 /// Solves one convexified Problem 6.
 pub fn solve(pb: &Problem) -> Result<Plan, SolveError> {
     let k_steps = pb.grid.steps();
@@ -163,68 +321,37 @@ pub fn solve(pb: &Problem) -> Result<Plan, SolveError> {
     let slack = |h: usize| base_s + h;
     let n = base_s + n_h;
 
-    let mut rows = Rows::default();
-    // Zero cone: initial state, dynamics, terminal state.
+    // A: the grid's rows built once ([`Frame`]) with this problem's half-plane rows merged
+    // in between its zero-cone and second-order-cone rows; b alongside, row for row.
+    let frame = pb.grid.frame();
+    let n_hp = pb.half_planes.len();
+    let n_zero = frame.n_zero;
+    let n_nonneg = n_hp + n_h;
+    let m = n_zero + n_nonneg + frame.n_soc_rows;
+    let mut b = Vec::with_capacity(m);
+    // Zero cone: initial state, dynamics, terminal state (Frame::new's row order).
     for d in 0..2 {
-        rows.push(&[(pos(0, d), 1.0)], pb.p0[d]);
-        rows.push(&[(vel(0, d), 1.0)], pb.v0[d]);
+        b.push(pb.p0[d]);
+        b.push(pb.v0[d]);
     }
-    for (k, &h) in pb.grid.dt.iter().enumerate() {
-        for d in 0..2 {
-            rows.push(
-                &[
-                    (pos(k + 1, d), 1.0),
-                    (pos(k, d), -1.0),
-                    (vel(k, d), -h),
-                    (ctl(k, d), -0.5 * h * h),
-                ],
-                0.0,
-            );
-            rows.push(
-                &[(vel(k + 1, d), 1.0), (vel(k, d), -1.0), (ctl(k, d), -h)],
-                0.0,
-            );
-        }
-    }
+    b.resize(b.len() + 4 * k_steps, 0.0);
     for d in 0..2 {
-        rows.push(&[(pos(k_steps, d), 1.0)], pb.goal[d]);
-        rows.push(&[(vel(k_steps, d), 1.0)], 0.0);
+        b.push(pb.goal[d]);
+        b.push(0.0);
     }
-    let n_zero = rows.b.len();
+    debug_assert_eq!(b.len(), n_zero);
     // Nonnegative cone: half-planes (s = n·p + σ − c ≥ 0) and σ ≥ 0.
-    for (h, hp) in pb.half_planes.iter().enumerate() {
-        let mut e = vec![
-            (pos(hp.step, 0), -hp.normal[0]),
-            (pos(hp.step, 1), -hp.normal[1]),
-        ];
-        if n_h > 0 && h >= soft_from {
-            e.push((slack(h - soft_from), -1.0));
-        }
-        rows.push(&e, -hp.offset);
-    }
-    for h in 0..n_h {
-        rows.push(&[(slack(h), -1.0)], 0.0);
-    }
-    let n_nonneg = rows.b.len() - n_zero;
+    b.extend(pb.half_planes.iter().map(|hp| -hp.offset));
+    b.resize(b.len() + n_h, 0.0);
     // Second-order cones, three rows each: (t, y) = b − A x.
-    let mut socs = 0;
-    for k in 0..k_steps {
-        rows.push(&[], pb.u_max);
-        rows.push(&[(ctl(k, 0), -1.0)], 0.0);
-        rows.push(&[(ctl(k, 1), -1.0)], 0.0);
-        rows.push(&[(tau(k), -1.0)], 0.0);
-        rows.push(&[(pos(k + 1, 0), -1.0), (pos(k, 0), 1.0)], 0.0);
-        rows.push(&[(pos(k + 1, 1), -1.0), (pos(k, 1), 1.0)], 0.0);
-        socs += 2;
+    for _ in 0..k_steps {
+        b.extend_from_slice(&[pb.u_max, 0.0, 0.0, 0.0, 0.0, 0.0]);
     }
-    for k in 1..=k_steps {
-        rows.push(&[], pb.v_max);
-        rows.push(&[(vel(k, 0), -1.0)], 0.0);
-        rows.push(&[(vel(k, 1), -1.0)], 0.0);
-        socs += 1;
+    for _ in 1..=k_steps {
+        b.extend_from_slice(&[pb.v_max, 0.0, 0.0]);
     }
-    let m = rows.b.len();
-    let a = CscMatrix::new_from_triplets(m, n, rows.i, rows.j, rows.v);
+    let socs = frame.socs;
+    let a = frame.merge(pb.half_planes, soft_from, n_h);
     let mut q = vec![0.0; n];
     for k in 0..k_steps {
         q[tau(k)] = 1.0;
@@ -259,7 +386,7 @@ pub fn solve(pb: &Problem) -> Result<Plan, SolveError> {
         .max_iter(200)
         .build()
         .map_err(|e| SolveError::Solver(e.to_string()))?;
-    let mut solver = DefaultSolver::new(&p_mat, &q, &a, &rows.b, &cones, settings)
+    let mut solver = DefaultSolver::new(&p_mat, &q, &a, &b, &cones, settings)
         .map_err(|e| SolveError::Solver(format!("{e:?}")))?;
     solver.solve();
     let status = solver.solution.status;
@@ -402,5 +529,83 @@ mod tests {
             "{}",
             plan.max_violation
         );
+    }
+}
+
+#[cfg(test)]
+mod frame {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// y = A x for a compressed-column A.
+    fn product(a: &CscMatrix<f64>, x: &[f64]) -> Vec<f64> {
+        let mut y = vec![0.0; a.m];
+        for c in 0..a.n {
+            for k in a.colptr[c]..a.colptr[c + 1] {
+                y[a.rowval[k]] += a.nzval[k] * x[c];
+            }
+        }
+        y
+    }
+
+    /// The merged matrix is the frame's rows with the half-plane and slack rows between
+    /// its two blocks, entry for entry (checked through products with random vectors), and
+    /// its columns are sorted by row with no explicit zeros.
+    #[test]
+    fn merged_rows_are_the_frame_and_the_half_planes() {
+        let g = Grid::new(0.0, 60.0, 30.0, 1.0, 10.0);
+        let frame = g.frame();
+        let base_s = frame.columns();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut hps: Vec<HalfPlane> = (0..25)
+            .map(|_| {
+                let a: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+                HalfPlane {
+                    step: rng.random_range(1..=g.steps()),
+                    normal: [a.cos(), a.sin()],
+                    offset: rng.random_range(-50.0..50.0),
+                }
+            })
+            .collect();
+        // Axis-aligned normals: one component is exactly zero and gets no entry.
+        hps.push(HalfPlane {
+            step: 3,
+            normal: [1.0, 0.0],
+            offset: 1.0,
+        });
+        hps.push(HalfPlane {
+            step: 3,
+            normal: [0.0, -1.0],
+            offset: 1.0,
+        });
+        for (soft_from, n_h) in [(0, 0), (10, hps.len() - 10), (0, hps.len())] {
+            let a = frame.merge(&hps, soft_from, n_h);
+            let alone = frame.merge(&[], 0, 0);
+            assert_eq!((a.m, a.n), (alone.m + hps.len() + n_h, base_s + n_h));
+            for c in 0..a.n {
+                let rows = &a.rowval[a.colptr[c]..a.colptr[c + 1]];
+                assert!(rows.windows(2).all(|w| w[0] < w[1]), "column {c}");
+            }
+            assert!(a.nzval.iter().all(|&v| v != 0.0));
+            let x: Vec<f64> = (0..a.n).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let y = product(&a, &x);
+            let y0 = product(&alone, &x[..base_s]);
+            let (nz, nhp) = (frame.n_zero, hps.len());
+            assert_eq!(&y[..nz], &y0[..nz]);
+            for (h, hp) in hps.iter().enumerate() {
+                let p = [x[4 * hp.step], x[4 * hp.step + 1]];
+                let sigma = if n_h > 0 && h >= soft_from {
+                    x[base_s + h - soft_from]
+                } else {
+                    0.0
+                };
+                let want = -hp.normal[0] * p[0] - hp.normal[1] * p[1] - sigma;
+                assert!((y[nz + h] - want).abs() < 1e-12, "half-plane {h}");
+            }
+            for s in 0..n_h {
+                assert_eq!(y[nz + nhp + s], -x[base_s + s]);
+            }
+            assert_eq!(&y[nz + nhp + n_h..], &y0[nz..]);
+        }
     }
 }

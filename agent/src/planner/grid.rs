@@ -12,13 +12,22 @@
 use crate::geometry::Vec2;
 
 /// Step durations of a plan from `t0`.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct Grid {
     pub t0: f64,
-    /// Duration of each step, s.
+    /// Duration of each step, s. Fixed once built (the grid's [`Grid::frame`] is built
+    /// from it on first use).
     pub dt: Vec<f64>,
     /// Number of steps inside the horizon (the steps where inter-agent avoidance applies).
     pub inner: usize,
+    /// The SOCP rows that depend on the grid alone, built on first use.
+    frame: std::sync::OnceLock<super::convex::Frame>,
+}
+
+impl PartialEq for Grid {
+    fn eq(&self, other: &Grid) -> bool {
+        self.t0 == other.t0 && self.dt == other.dt && self.inner == other.inner
+    }
 }
 
 /// Relative tolerance for "lands on t_f".
@@ -42,7 +51,19 @@ impl Grid {
             dt.push(h);
             t += h;
         }
-        Grid { t0, dt, inner }
+        Grid {
+            t0,
+            dt,
+            inner,
+            frame: std::sync::OnceLock::new(),
+        }
+    }
+
+    /// The rows of every Problem 6 on this grid that do not depend on the problem
+    /// ([`super::convex::Frame`]), built once.
+    pub fn frame(&self) -> &super::convex::Frame {
+        self.frame
+            .get_or_init(|| super::convex::Frame::new(&self.dt))
     }
 
     /// The grid of a plan starting at `t0` under a scenario's horizon settings.
