@@ -540,9 +540,9 @@ mod frame {
     /// y = A x for a compressed-column A.
     fn product(a: &CscMatrix<f64>, x: &[f64]) -> Vec<f64> {
         let mut y = vec![0.0; a.m];
-        for c in 0..a.n {
+        for (c, xc) in x.iter().enumerate().take(a.n) {
             for k in a.colptr[c]..a.colptr[c + 1] {
-                y[a.rowval[k]] += a.nzval[k] * x[c];
+                y[a.rowval[k]] += a.nzval[k] * xc;
             }
         }
         y
