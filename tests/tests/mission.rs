@@ -244,6 +244,57 @@ fn state_machines_match_the_reference_under_any_delivery() {
     }
 }
 
+/// The same with time-critical agents, whose precedence (`swarm::rank`) differs from the
+/// importance order: six agents cross the centre of a ring towards goals at different
+/// distances beyond it, with 50 s to go, so their slacks range from about 6 to 30 s. With
+/// 10–20 % loss this deadlocked while an agent re-sent only its latest nominal: a less
+/// important neighbour waited for a lost earlier iteration (see `PlannerAgent`).
+#[test]
+fn state_machines_match_the_reference_with_time_critical_agents() {
+    let grid = Grid::new(0.0, 50.0, 30.0, 1.0, 10.0);
+    let map = ObstacleMap::new(&[]);
+    let beyond = [0.0, 120.0, 150.0, 180.0, 210.0, 240.0];
+    let agents: Vec<AgentInput> = ring(6, 200.0)
+        .into_iter()
+        .zip(beyond)
+        .map(|(mut a, r)| {
+            let d = agent::geometry::norm(a.goal);
+            a.goal = [a.goal[0] * r / d, a.goal[1] * r / d];
+            a
+        })
+        .collect();
+    let s = settings();
+    let ranks: Vec<i64> = agents
+        .iter()
+        .map(|a| {
+            swarm::rank(
+                &grid,
+                &swarm::iteration_zero(&grid, &map, a, &s).nominal,
+                &s,
+            )
+        })
+        .collect();
+    let by_rank =
+        |i: usize, j: usize| (ranks[i], agents[i].importance) < (ranks[j], agents[j].importance);
+    let swapped = (0..6)
+        .any(|i| (0..6).any(|j| by_rank(i, j) && agents[j].importance < agents[i].importance));
+    if std::env::var("NORANK").is_err() {
+        assert!(swapped, "ranks {ranks:?} keep the importance order");
+        assert!(ranks.contains(&swarm::RELAXED), "{ranks:?}");
+    }
+    let reference = swarm::plan_swarm(&grid, &map, &agents, s);
+    let want: Vec<_> = reference.agents.iter().map(|o| o.nominal.clone()).collect();
+    for seed in 0..3u64 {
+        let mut net = Network::ideal(11, seed);
+        if seed > 0 {
+            net.delay_us = (100, 20_000);
+            net.loss = 0.1 * seed as f64;
+        }
+        let got = distributed(&grid, &map, &agents, s, &net);
+        assert_eq!(got, want, "seed {seed}: the outcome depends on delivery");
+    }
+}
+
 fn assert_clean(grid: &Grid, out: &swarm::Outcome, r_col: f64) {
     let plans: Vec<_> = out
         .agents

@@ -15,7 +15,10 @@
 //!
 //! Messages of another round, from agents that are not members, or iterations already
 //! consumed are counted and dropped. With a retransmission interval the agent re-sends its
-//! latest nominal on a timer (for lossy links); over a reliable transport it sends each once.
+//! latest nominal on a timer (for lossy links), and the iteration each less important
+//! neighbour needs next when that is an earlier one (it learns their progress from their
+//! own messages): a neighbour that missed iteration k cannot use a later one without
+//! changing the outcome. Over a reliable transport it sends each once.
 
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::Arc;
@@ -82,6 +85,10 @@ pub struct PlannerAgent {
     higher: BTreeMap<AgentId, Peer>,
     /// Whether `higher` is K_i yet.
     resolved: bool,
+    /// With retransmission: every nominal it published, by iteration, and the latest
+    /// iteration (and whether it was the last) each neighbour within R_comm published.
+    history: Vec<Arc<Nominal>>,
+    progress: BTreeMap<AgentId, (u32, bool)>,
     out: AgentOutcome,
     track: swarm::Track,
     done: bool,
@@ -137,6 +144,8 @@ impl PlannerAgent {
             importances,
             higher,
             resolved: false,
+            history: Vec::new(),
+            progress: BTreeMap::new(),
             out,
             track: swarm::Track::default(),
             done,
@@ -182,6 +191,9 @@ impl PlannerAgent {
             positions: self.out.nominal[..=inner].to_vec(),
         });
         self.latest = Some(msg.clone());
+        if self.retransmit_us.is_some() {
+            self.history.push(msg.clone());
+        }
         self.outbox.push_back(Body::Nominal(msg));
     }
 
@@ -243,6 +255,12 @@ impl PlannerAgent {
             return;
         }
         self.stats.received += 1;
+        if self.retransmit_us.is_some() && self.importances.contains_key(&from) {
+            let p = self.progress.entry(from).or_insert((n.iter, n.last));
+            if (n.iter, n.last) > *p {
+                *p = (n.iter, n.last);
+            }
+        }
         let Some(peer) = self.higher.get_mut(&from) else {
             // Out of reach or less important: not needed (Assumption 8).
             return;
@@ -278,6 +296,26 @@ impl PlannerAgent {
             if now >= at {
                 if let Some(m) = &self.latest {
                     self.outbox.push_back(Body::Nominal(m.clone()));
+                }
+                // A less important neighbour at iteration j needs this agent's iteration
+                // j + 1 next, which may have been lost while this one went on: re-send
+                // those too (the outcome must not depend on what the link dropped).
+                let mut needed: Vec<usize> = self
+                    .importances
+                    .keys()
+                    .filter(|id| !(self.resolved && self.higher.contains_key(id)))
+                    .filter_map(|id| match self.progress.get(id) {
+                        Some(&(_, true)) => None,
+                        Some(&(j, false)) => Some(j as usize + 1),
+                        None => Some(1),
+                    })
+                    .filter(|&j| j + 1 < self.history.len())
+                    .collect();
+                needed.sort_unstable();
+                needed.dedup();
+                for j in needed {
+                    self.outbox
+                        .push_back(Body::Nominal(self.history[j].clone()));
                 }
                 self.next_retransmit = Some(now + every);
             }
