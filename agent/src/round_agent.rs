@@ -258,16 +258,20 @@ pub fn settle(
     })
 }
 
-/// Swaps pairs of members between two tasks when that shortens their straight-line
-/// distances to the task centres by more than a metre and neither task's RSI falls below the
-/// partition's minimum (so the minimum RSI, Problem 2's objective, never falls). The game
-/// is indifferent among its many near-equal partitions, and a partition drawn without
-/// regard to where agents are sends agents across each other to far sides of the swarm:
-/// crossing flows that path planning pays for. Greedy by largest gain, at most one pass per
-/// member; a pure function, so every agent derives the same partition.
-/// How far (relative) a swap may lower a task's RSI below the partition's minimum.
+/// How far (relative) a swap of [`untangle_coalitions`] may lower a task's RSI below the
+/// partition's minimum. Measured on jamming-50 (README, "Known gaps"): 1 % cost 1 % of the
+/// minimum RSI after the failures and kept the Prop. 6 bound under 0.97; 0.5 % trades a
+/// little collision-freedom across seeds for the bound.
 pub const UNTANGLE_SLACK: f64 = 0.005;
 
+/// Swaps pairs of members between two tasks when that shortens their straight-line
+/// distances to the task centres by more than a metre and neither task's RSI falls more
+/// than [`UNTANGLE_SLACK`] below the partition's minimum (so the minimum RSI, Problem 2's
+/// objective, falls by at most that). The game is indifferent among its many near-equal
+/// partitions, and a partition drawn without regard to where agents are sends agents
+/// across each other to far sides of the swarm: crossing flows that path planning pays
+/// for. Greedy by largest gain, at most one pass per member; a pure function, so every
+/// agent derives the same partition.
 pub fn untangle_coalitions(
     inst: &Instance,
     positions: &[Vec2],

@@ -73,9 +73,10 @@ pub struct AlgorithmParams {
     /// Communication radius R_comm, m. Absent: every agent hears every other one.
     #[serde(default)]
     pub r_comm: Option<f64>,
-    /// Path planning's precedence for time-critical agents, s: an agent with less slack
-    /// than this (time left to t_f minus its path's time at V_max) avoids only agents with
-    /// still less slack. 0: the importances alone. Absent: 20 s.
+    /// Path planning's precedence for time-critical agents, s: an agent whose slack (time
+    /// left to t_f minus its path's time at V_max) is below this and below half the time
+    /// left precedes every agent with more slack (ranked by whole seconds of slack, then
+    /// importance). 0: the importances alone. Absent: 20 s.
     #[serde(default)]
     pub urgent_slack: Option<f64>,
 }

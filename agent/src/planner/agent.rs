@@ -13,8 +13,8 @@
 //! broadcast as a [`Nominal`] message tagged with the round, so the outcome does not depend
 //! on the delivery order and equals the sequential reference [`super::swarm::plan_swarm`].
 //!
-//! Messages of another round, from agents that are not members, or iterations already
-//! consumed are counted and dropped. With a retransmission interval the agent re-sends its
+//! Messages of another round, from agents that are not members, or of the wrong length are
+//! counted and dropped; iterations already consumed are ignored. With a retransmission interval the agent re-sends its
 //! latest nominal on a timer (for lossy links), and the iteration each less important
 //! neighbour needs next when that is an earlier one (it learns their progress from their
 //! own messages): a neighbour that missed iteration k cannot use a later one without
@@ -254,6 +254,10 @@ impl PlannerAgent {
             self.stats.dropped += 1;
             return;
         }
+        if n.positions.len() != self.grid.inner + 1 {
+            self.stats.dropped += 1;
+            return;
+        }
         self.stats.received += 1;
         if self.retransmit_us.is_some() && self.importances.contains_key(&from) {
             let p = self.progress.entry(from).or_insert((n.iter, n.last));
@@ -265,10 +269,6 @@ impl PlannerAgent {
             // Out of reach or less important: not needed (Assumption 8).
             return;
         };
-        if n.positions.len() != self.grid.inner + 1 {
-            self.stats.dropped += 1;
-            return;
-        }
         peer.rank.get_or_insert(n.rank);
         if n.last {
             if peer.last.is_none() {

@@ -14,8 +14,9 @@
 //!
 //! **Precedence of time-critical agents.** The order is Assumption 8's importances, except
 //! that an agent whose slack — time left to t_f minus its iteration-0 path's time at V_max
-//! ([`rank`]) — is below [`Settings::urgent_slack`] (20 s by default) comes before every
-//! agent with more slack, the least slack first ([`Key`]). Assumption 8 only needs distinct
+//! ([`rank`]) — is below [`Settings::urgent_slack`] (20 s by default) and below
+//! [`URGENT_FRACTION`] of the time left comes before every agent that is not, the least
+//! whole seconds of slack first, then by importance ([`Key`]). Assumption 8 only needs distinct
 //! importances fixed for the round, which these keys are. Measured on jamming-50's seed
 //! 2019: an agent that had to fly near V_max to reach its goal could not give way to a more
 //! important one beside it, ended every round from t = 80 s at the iteration bound and came
@@ -83,8 +84,9 @@ pub struct Settings {
     pub max_iters: u32,
     /// Bound on an agent's iterations in one round.
     pub max_total: u32,
-    /// An agent whose slack (see [`rank`]) is below this many seconds takes precedence over
-    /// the agents with more slack; 0 orders by importance alone.
+    /// An agent whose slack (see [`rank`]) is below this many seconds (and below
+    /// [`URGENT_FRACTION`] of the time left) takes precedence over the agents with more
+    /// slack; 0 orders by importance alone.
     pub urgent_slack: f64,
 }
 
