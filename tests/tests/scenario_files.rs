@@ -109,10 +109,15 @@ fn unknown_fields_and_wrong_types_name_the_key() {
 fn negative_and_zero_values() {
     let text = jamming50_text()
         .replace("radius = 60.0", "radius = -5.0")
-        .replace("r_col = 15.0", "r_col = 0.0");
+        .replace("r_col = 15.0", "r_col = 0.0")
+        .replace("r_comm = 615.0", "r_comm = 615.0\nurgent_slack = -1.0");
     let errs = errors(&text);
     assert_error(&errs, "obstacles[0].radius", "positive");
     assert_error(&errs, "dynamics.r_col", "positive");
+    assert_error(&errs, "algorithm.urgent_slack", "-1");
+    // 0 is allowed: it turns the precedence of time-critical agents off.
+    let off = jamming50_text().replace("r_comm = 615.0", "r_comm = 615.0\nurgent_slack = 0.0");
+    assert!(errors(&off).is_empty());
 }
 
 #[test]
