@@ -983,7 +983,7 @@ fn assemble(
                 agent: Some(id),
                 kind: "unsettled".into(),
                 detail: format!(
-                    "stopped by the iteration bound ({}) and no safe previous plan: flies the last plan",
+                    "stopped by the iteration bound ({}) before settling and did not take its previous plan: flies its last plan (a `conflict` event follows when accepted plans come closer than r_col)",
                     out.iters
                 ),
             });
