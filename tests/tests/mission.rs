@@ -278,10 +278,8 @@ fn state_machines_match_the_reference_with_time_critical_agents() {
         |i: usize, j: usize| (ranks[i], agents[i].importance) < (ranks[j], agents[j].importance);
     let swapped = (0..6)
         .any(|i| (0..6).any(|j| by_rank(i, j) && agents[j].importance < agents[i].importance));
-    if std::env::var("NORANK").is_err() {
-        assert!(swapped, "ranks {ranks:?} keep the importance order");
-        assert!(ranks.contains(&swarm::RELAXED), "{ranks:?}");
-    }
+    assert!(swapped, "ranks {ranks:?} keep the importance order");
+    assert!(ranks.contains(&swarm::RELAXED), "{ranks:?}");
     let reference = swarm::plan_swarm(&grid, &map, &agents, s);
     let want: Vec<_> = reference.agents.iter().map(|o| o.nominal.clone()).collect();
     for seed in 0..3u64 {
