@@ -227,10 +227,7 @@ fn state_machines_match_the_reference_under_any_delivery() {
         radius: 30.0,
     }]);
     let agents = ring(6, 200.0);
-    let s = settings();
-    let reference = swarm::plan_swarm(&grid, &map, &agents, s);
-    let want: Vec<_> = reference.agents.iter().map(|o| o.nominal.clone()).collect();
-    for seed in 0..4u64 {
+    let nets = (0..4u64).map(|seed| {
         let mut net = Network::ideal(7, seed);
         if seed > 0 {
             // Random delays reorder deliveries; some are lost and retransmitted.
@@ -239,8 +236,24 @@ fn state_machines_match_the_reference_under_any_delivery() {
             net.codec = seed >= 2;
             net.garbage = if seed == 3 { 0.3 } else { 0.0 };
         }
-        let got = distributed(&grid, &map, &agents, s, &net);
-        assert_eq!(got, want, "seed {seed}: the outcome depends on delivery");
+        net
+    });
+    assert_matches_reference(&grid, &map, &agents, settings(), nets);
+}
+
+/// The state machines over each network give the sequential reference's nominals.
+fn assert_matches_reference(
+    grid: &Grid,
+    map: &ObstacleMap,
+    agents: &[AgentInput],
+    s: swarm::Settings,
+    nets: impl Iterator<Item = Network>,
+) {
+    let reference = swarm::plan_swarm(grid, map, agents, s);
+    let want: Vec<_> = reference.agents.iter().map(|o| o.nominal.clone()).collect();
+    for (k, net) in nets.enumerate() {
+        let got = distributed(grid, map, agents, s, &net);
+        assert_eq!(got, want, "network {k}: the outcome depends on delivery");
     }
 }
 
@@ -280,17 +293,15 @@ fn state_machines_match_the_reference_with_time_critical_agents() {
         .any(|i| (0..6).any(|j| by_rank(i, j) && agents[j].importance < agents[i].importance));
     assert!(swapped, "ranks {ranks:?} keep the importance order");
     assert!(ranks.contains(&swarm::RELAXED), "{ranks:?}");
-    let reference = swarm::plan_swarm(&grid, &map, &agents, s);
-    let want: Vec<_> = reference.agents.iter().map(|o| o.nominal.clone()).collect();
-    for seed in 0..3u64 {
+    let nets = (0..3u64).map(|seed| {
         let mut net = Network::ideal(11, seed);
         if seed > 0 {
             net.delay_us = (100, 20_000);
             net.loss = 0.1 * seed as f64;
         }
-        let got = distributed(&grid, &map, &agents, s, &net);
-        assert_eq!(got, want, "seed {seed}: the outcome depends on delivery");
-    }
+        net
+    });
+    assert_matches_reference(&grid, &map, &agents, s, nets);
 }
 
 fn assert_clean(grid: &Grid, out: &swarm::Outcome, r_col: f64) {
