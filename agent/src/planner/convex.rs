@@ -137,6 +137,42 @@ impl Rows {
     }
 }
 
+/// Where each variable of a problem on a grid of `k` steps sits in x: positions and
+/// velocities of the k + 1 states interleaved, then the controls and the τ of the steps,
+/// then the slacks.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Layout {
+    k: usize,
+}
+
+impl Layout {
+    fn pos(self, k: usize, d: usize) -> usize {
+        4 * k + d
+    }
+    fn vel(self, k: usize, d: usize) -> usize {
+        4 * k + 2 + d
+    }
+    fn base_u(self) -> usize {
+        4 * (self.k + 1)
+    }
+    fn ctl(self, k: usize, d: usize) -> usize {
+        self.base_u() + 2 * k + d
+    }
+    fn base_t(self) -> usize {
+        self.base_u() + 2 * self.k
+    }
+    fn tau(self, k: usize) -> usize {
+        self.base_t() + k
+    }
+    /// The first slack: the number of variables without slacks.
+    fn base_s(self) -> usize {
+        self.base_t() + self.k
+    }
+    fn slack(self, h: usize) -> usize {
+        self.base_s() + h
+    }
+}
+
 /// The rows of Problem 6's constraint matrix that depend on the grid alone — initial
 /// state, dynamics and terminal state (the zero cone), then ‖u_k‖ ≤ U_max, the path-length
 /// epigraph ‖p_{k+1} − p_k‖ ≤ τ_k and ‖v_k‖ ≤ V_max (second-order cones) — in compressed
@@ -154,6 +190,7 @@ pub struct Frame {
     pub n_soc_rows: usize,
     /// Number of second-order cones (three rows each).
     pub socs: usize,
+    layout: Layout,
     colptr: Vec<usize>,
     rowval: Vec<usize>,
     nzval: Vec<f64>,
@@ -163,13 +200,13 @@ impl Frame {
     /// The frame of a grid with steps `dt`.
     pub fn new(dt: &[f64]) -> Frame {
         let k_steps = dt.len();
-        let pos = |k: usize, d: usize| 4 * k + d;
-        let vel = |k: usize, d: usize| 4 * k + 2 + d;
-        let base_u = 4 * (k_steps + 1);
-        let ctl = |k: usize, d: usize| base_u + 2 * k + d;
-        let base_t = base_u + 2 * k_steps;
-        let tau = |k: usize| base_t + k;
-        let n = base_t + k_steps;
+        let var = Layout { k: k_steps };
+        let (pos, vel, ctl, tau) = (
+            |k, d| var.pos(k, d),
+            |k, d| var.vel(k, d),
+            |k, d| var.ctl(k, d),
+            |k| var.tau(k),
+        );
         let mut rows = Rows::default();
         for d in 0..2 {
             rows.push(&[(pos(0, d), 1.0)], 0.0);
@@ -214,11 +251,12 @@ impl Frame {
             socs += 1;
         }
         let m = rows.b.len();
-        let a = CscMatrix::new_from_triplets(m, n, rows.i, rows.j, rows.v);
+        let a = CscMatrix::new_from_triplets(m, var.base_s(), rows.i, rows.j, rows.v);
         Frame {
             n_zero,
             n_soc_rows: m - n_zero,
             socs,
+            layout: var,
             colptr: a.colptr,
             rowval: a.rowval,
             nzval: a.nzval,
@@ -227,22 +265,18 @@ impl Frame {
 }
 
 impl Frame {
-    /// Number of variables without slacks (positions, velocities, controls, τ).
-    fn columns(&self) -> usize {
-        self.colptr.len() - 1
-    }
-
     /// The whole constraint matrix A of a problem: the frame's zero-cone rows, then one row
     /// per half-plane (−n·p_step, and −σ for the soft ones from `soft_from` on when there
     /// are `n_h` slacks), one row −σ_h per slack, then the frame's cone rows; slack columns
     /// after the frame's columns.
     fn merge(&self, half_planes: &[HalfPlane], soft_from: usize, n_h: usize) -> CscMatrix<f64> {
-        let base_s = self.columns();
+        let var = self.layout;
+        let base_s = var.base_s();
         let n_hp = half_planes.len();
         let n_nonneg = n_hp + n_h;
         let (m, n) = (self.n_zero + n_nonneg + self.n_soc_rows, base_s + n_h);
         // The half-planes' entries by column (positions only), in row order.
-        let entry = |hp: &HalfPlane, d: usize| (4 * hp.step + d, -hp.normal[d]);
+        let entry = |hp: &HalfPlane, d: usize| (var.pos(hp.step, d), -hp.normal[d]);
         let mut count = vec![0usize; base_s + 1];
         for hp in half_planes {
             for d in 0..2 {
@@ -310,16 +344,8 @@ pub fn solve(pb: &Problem) -> Result<Plan, SolveError> {
     } else {
         0
     };
-    // Variable layout.
-    let pos = |k: usize, d: usize| 4 * k + d;
-    let vel = |k: usize, d: usize| 4 * k + 2 + d;
-    let base_u = 4 * (k_steps + 1);
-    let ctl = |k: usize, d: usize| base_u + 2 * k + d;
-    let base_t = base_u + 2 * k_steps;
-    let tau = |k: usize| base_t + k;
-    let base_s = base_t + k_steps;
-    let slack = |h: usize| base_s + h;
-    let n = base_s + n_h;
+    let var = Layout { k: k_steps };
+    let n = var.base_s() + n_h;
 
     // A: the grid's rows built once ([`Frame`]) with this problem's half-plane rows merged
     // in between its zero-cone and second-order-cone rows; b alongside, row for row.
@@ -354,21 +380,21 @@ pub fn solve(pb: &Problem) -> Result<Plan, SolveError> {
     let a = frame.merge(pb.half_planes, soft_from, n_h);
     let mut q = vec![0.0; n];
     for k in 0..k_steps {
-        q[tau(k)] = 1.0;
+        q[var.tau(k)] = 1.0;
     }
     if let Some(w) = pb.slack_weight {
         for h in 0..n_h {
-            q[slack(h)] = w;
+            q[var.slack(h)] = w;
         }
     }
-    let mut diag: Vec<usize> = (base_u..base_t).collect();
-    let mut weights = vec![pb.rho; base_t - base_u];
+    let mut diag: Vec<usize> = (var.base_u()..var.base_t()).collect();
+    let mut weights = vec![pb.rho; var.base_t() - var.base_u()];
     if let Some((nominal, mu)) = pb.proximal {
         for (k, pk) in nominal.iter().enumerate().take(k_steps + 1).skip(1) {
             for d in 0..2 {
-                diag.push(pos(k, d));
+                diag.push(var.pos(k, d));
                 weights.push(mu);
-                q[pos(k, d)] -= mu * pk[d];
+                q[var.pos(k, d)] -= mu * pk[d];
             }
         }
     }
@@ -402,12 +428,14 @@ pub fn solve(pb: &Problem) -> Result<Plan, SolveError> {
     };
     let x = &solver.solution.x;
     let p: Vec<Vec2> = (0..=k_steps)
-        .map(|k| [x[pos(k, 0)], x[pos(k, 1)]])
+        .map(|k| [x[var.pos(k, 0)], x[var.pos(k, 1)]])
         .collect();
     let v: Vec<Vec2> = (0..=k_steps)
-        .map(|k| [x[vel(k, 0)], x[vel(k, 1)]])
+        .map(|k| [x[var.vel(k, 0)], x[var.vel(k, 1)]])
         .collect();
-    let u: Vec<Vec2> = (0..k_steps).map(|k| [x[ctl(k, 0)], x[ctl(k, 1)]]).collect();
+    let u: Vec<Vec2> = (0..k_steps)
+        .map(|k| [x[var.ctl(k, 0)], x[var.ctl(k, 1)]])
+        .collect();
     let length = p
         .windows(2)
         .map(|w| crate::geometry::dist(w[0], w[1]))
@@ -555,7 +583,7 @@ mod frame {
     fn merged_rows_are_the_frame_and_the_half_planes() {
         let g = Grid::new(0.0, 60.0, 30.0, 1.0, 10.0);
         let frame = g.frame();
-        let base_s = frame.columns();
+        let base_s = frame.layout.base_s();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         let mut hps: Vec<HalfPlane> = (0..25)
             .map(|_| {
@@ -593,7 +621,10 @@ mod frame {
             let (nz, nhp) = (frame.n_zero, hps.len());
             assert_eq!(&y[..nz], &y0[..nz]);
             for (h, hp) in hps.iter().enumerate() {
-                let p = [x[4 * hp.step], x[4 * hp.step + 1]];
+                let p = [
+                    x[frame.layout.pos(hp.step, 0)],
+                    x[frame.layout.pos(hp.step, 1)],
+                ];
                 let sigma = if n_h > 0 && h >= soft_from {
                     x[base_s + h - soft_from]
                 } else {
