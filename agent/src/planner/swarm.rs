@@ -142,6 +142,20 @@ pub fn rank(grid: &Grid, nominal: &[Vec2], s: &Settings) -> i64 {
     }
 }
 
+impl AgentInput {
+    /// Its previous plan, when it lies on `grid` (the round's grid).
+    pub fn previous_on(&self, grid: &Grid) -> Option<&Plan> {
+        self.previous
+            .as_ref()
+            .filter(|p| p.p.len() == grid.steps() + 1)
+    }
+
+    /// Whether `plan` ends on this round's goal.
+    pub fn ends_on_goal(&self, plan: &Plan) -> bool {
+        plan.p.last().is_some_and(|q| dist(*q, self.goal) < 1e-6)
+    }
+}
+
 /// Whether agent `l` is a more important neighbour of agent `i` (Assumption 8 with the
 /// round's precedence, [`Key`]): a lower key, and within R_comm at the round's start.
 pub fn is_higher(i: (Key, Vec2), l: (Key, Vec2), r_comm: f64) -> bool {
@@ -167,15 +181,9 @@ pub fn iteration_zero(
         error,
         fell_back: false,
     };
-    // The previous plan, when it lies on this round's grid.
-    let prev = a
-        .previous
-        .as_ref()
-        .filter(|p| p.p.len() == grid.steps() + 1);
-    if let Some(prev) = prev {
-        if prev.p.last().is_some_and(|q| dist(*q, a.goal) < 1e-6) {
-            return outcome(prev.p.clone(), Some(prev.clone()), 0, None);
-        }
+    let prev = a.previous_on(grid);
+    if let Some(prev) = prev.filter(|p| a.ends_on_goal(p)) {
+        return outcome(prev.p.clone(), Some(prev.clone()), 0, None);
     }
     // From the previous plan first (it starts with the agent's velocity and clears the
     // obstacles), then from the straight nominal (Remark 3's spirit: another initial
@@ -226,10 +234,9 @@ pub fn fall_back(
     if safe(&out.nominal) {
         return false;
     }
-    let on_goal =
-        |p: &Plan| grid.inner < grid.steps() || p.p.last().is_some_and(|q| dist(*q, a.goal) < 1e-6);
-    match &a.previous {
-        Some(prev) if prev.p.len() == grid.steps() + 1 && on_goal(prev) && safe(&prev.p) => {
+    let on_goal = |p: &Plan| grid.inner < grid.steps() || a.ends_on_goal(p);
+    match a.previous_on(grid) {
+        Some(prev) if on_goal(prev) && safe(&prev.p) => {
             out.nominal = prev.p.clone();
             out.plan = Some(prev.clone());
             out.fell_back = true;
@@ -292,10 +299,8 @@ pub fn iterate(
         // its nominal is on at each step; a nominal that is behind in time (a slower
         // restart, a neighbour's detour) can put that side out of reach by t_f. Then the
         // obstacles are linearised about the previous plan, which flew outside them.
-        Err(SolveError::Infeasible(_))
-            if a.previous.as_ref().is_some_and(|p| p.p.len() == own.len()) =>
-        {
-            let prev = a.previous.as_ref().expect("checked");
+        Err(SolveError::Infeasible(_)) if a.previous_on(grid).is_some() => {
+            let prev = a.previous_on(grid).expect("checked");
             solve_about(&prev.p)
         }
         r => r,
@@ -738,6 +743,22 @@ mod crossing {
     }
 }
 
+/// States along the polyline through `via`, evenly spaced by index.
+#[cfg(test)]
+fn polyline(g: &Grid, via: &[Vec2]) -> Vec<Vec2> {
+    let n = g.steps();
+    let legs = (via.len() - 1) as f64;
+    (0..=n)
+        .map(|k| {
+            let x = k as f64 / n as f64 * legs;
+            let m = (x.floor() as usize).min(via.len() - 2);
+            let f = x - m as f64;
+            let (a, b) = (via[m], via[m + 1]);
+            [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]
+        })
+        .collect()
+}
+
 #[cfg(test)]
 fn tests_settings() -> Settings {
     Settings {
@@ -788,24 +809,17 @@ mod precedence {
         let g = Grid::new(0.0, 40.0, 40.0, 1.0, 10.0);
         let mut s = super::tests_settings();
         s.urgent_slack = 20.0;
-        let line = |a: Vec2, b: Vec2| -> Vec<Vec2> {
-            (0..=g.steps())
-                .map(|k| {
-                    let f = k as f64 / g.steps() as f64;
-                    [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]
-                })
-                .collect()
-        };
-        let short = line([0.0, 0.0], [150.0, 0.0]);
-        assert_eq!(rank(&g, &line([0.0, 0.0], [360.0, 0.0]), &s), 4);
-        assert_eq!(rank(&g, &line([0.0, 0.0], [410.0, 0.0]), &s), -1);
+        let line = |g: &Grid, a: Vec2, b: Vec2| polyline(g, &[a, b]);
+        let short = line(&g, [0.0, 0.0], [150.0, 0.0]);
+        assert_eq!(rank(&g, &line(&g, [0.0, 0.0], [360.0, 0.0]), &s), 4);
+        assert_eq!(rank(&g, &line(&g, [0.0, 0.0], [410.0, 0.0]), &s), -1);
         assert_eq!(rank(&g, &short, &s), RELAXED);
         // With 20 s left the bar is half of that: 10 s.
         let g = Grid::new(0.0, 20.0, 20.0, 1.0, 10.0);
-        assert_eq!(rank(&g, &line([0.0, 0.0], [150.0, 0.0]), &s), 5);
-        assert_eq!(rank(&g, &line([0.0, 0.0], [100.0, 0.0]), &s), RELAXED);
+        assert_eq!(rank(&g, &line(&g, [0.0, 0.0], [150.0, 0.0]), &s), 5);
+        assert_eq!(rank(&g, &line(&g, [0.0, 0.0], [100.0, 0.0]), &s), RELAXED);
         s.urgent_slack = 0.0;
-        assert_eq!(rank(&g, &line([0.0, 0.0], [410.0, 0.0]), &s), RELAXED);
+        assert_eq!(rank(&g, &line(&g, [0.0, 0.0], [410.0, 0.0]), &s), RELAXED);
     }
 
     /// With the precedence the time-critical agent flies its plan among obstacles alone and
@@ -843,21 +857,6 @@ mod precedence {
 #[cfg(test)]
 mod fallback {
     use super::*;
-
-    /// States along the polyline through `via`, evenly spaced by index.
-    fn polyline(g: &Grid, via: &[Vec2]) -> Vec<Vec2> {
-        let n = g.steps();
-        let legs = (via.len() - 1) as f64;
-        (0..=n)
-            .map(|k| {
-                let x = k as f64 / n as f64 * legs;
-                let m = (x.floor() as usize).min(via.len() - 2);
-                let f = x - m as f64;
-                let (a, b) = (via[m], via[m + 1]);
-                [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]
-            })
-            .collect()
-    }
 
     fn plan(p: Vec<Vec2>) -> Plan {
         let n = p.len();
