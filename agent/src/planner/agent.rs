@@ -14,8 +14,9 @@
 //! on the delivery order and equals the sequential reference [`super::swarm::plan_swarm`].
 //!
 //! Messages of another round, from agents that are not members, or of the wrong length are
-//! counted and dropped; iterations already consumed are ignored. With a retransmission interval the agent re-sends its
-//! latest nominal on a timer (for lossy links), and the iteration each less important
+//! counted and dropped; iterations already consumed are ignored. With a retransmission
+//! interval the agent re-sends its latest nominal on a timer (for lossy links), and the
+//! iteration each less important
 //! neighbour needs next when that is an earlier one (it learns their progress from their
 //! own messages): a neighbour that missed iteration k cannot use a later one without
 //! changing the outcome. Over a reliable transport it sends each once.
@@ -78,21 +79,21 @@ pub struct PlannerAgent {
     members: Vec<AgentId>,
     /// Its own precedence in the round.
     key: swarm::Key,
-    /// Importance of every member within R_comm.
-    importances: BTreeMap<AgentId, u32>,
+    /// Importance and start position of every member within R_comm.
+    near: BTreeMap<AgentId, (u32, Vec2)>,
     /// The neighbours within R_comm until every rank is known, then K_i (the more
     /// important ones).
     higher: BTreeMap<AgentId, Peer>,
     /// Whether `higher` is K_i yet.
     resolved: bool,
-    /// With retransmission: every nominal it published, by iteration, and the latest
-    /// iteration (and whether it was the last) each neighbour within R_comm published.
+    /// Every nominal it published, by iteration (the last one is the latest); with
+    /// retransmission, the latest iteration (and whether it was the last) each neighbour
+    /// within R_comm published.
     history: Vec<Arc<Nominal>>,
     progress: BTreeMap<AgentId, (u32, bool)>,
     out: AgentOutcome,
     track: swarm::Track,
     done: bool,
-    latest: Option<Arc<Nominal>>,
     outbox: VecDeque<Body>,
     retransmit_us: Option<u64>,
     next_retransmit: Option<u64>,
@@ -123,7 +124,7 @@ impl PlannerAgent {
             .filter(|m| m.id != id && crate::geometry::dist(m.p0, input.p0) <= settings.r_comm)
             .collect();
         let higher = near.iter().map(|m| (m.id, Peer::default())).collect();
-        let importances = near.iter().map(|m| (m.id, m.importance)).collect();
+        let near = near.iter().map(|m| (m.id, (m.importance, m.p0))).collect();
         let out = swarm::iteration_zero(&grid, &map, &input, &settings);
         let key = (
             swarm::rank(&grid, &out.nominal, &settings),
@@ -141,7 +142,7 @@ impl PlannerAgent {
             mission,
             members: members.iter().map(|m| m.id).collect(),
             key,
-            importances,
+            near,
             higher,
             resolved: false,
             history: Vec::new(),
@@ -149,7 +150,6 @@ impl PlannerAgent {
             out,
             track: swarm::Track::default(),
             done,
-            latest: None,
             outbox: VecDeque::new(),
             retransmit_us,
             next_retransmit: None,
@@ -190,20 +190,18 @@ impl PlannerAgent {
             rank: self.key.0,
             positions: self.out.nominal[..=inner].to_vec(),
         });
-        self.latest = Some(msg.clone());
-        if self.retransmit_us.is_some() {
-            self.history.push(msg.clone());
-        }
+        self.history.push(msg.clone());
         self.outbox.push_back(Body::Nominal(msg));
     }
 
     /// Once every neighbour's rank is known, keeps only the more important ones (K_i).
     fn resolve(&mut self) -> bool {
         if !self.resolved && self.higher.values().all(|p| p.rank.is_some()) {
-            let (key, importances) = (self.key, &self.importances);
+            let (me, near, r_comm) = ((self.key, self.input.p0), &self.near, self.settings.r_comm);
             self.higher.retain(|id, p| {
-                let theirs = (p.rank.expect("known"), importances[id], *id);
-                theirs < key
+                let (importance, p0) = near[id];
+                let theirs = (p.rank.expect("known"), importance, *id);
+                swarm::is_higher(me, (theirs, p0), r_comm)
             });
             self.resolved = true;
         }
@@ -259,7 +257,7 @@ impl PlannerAgent {
             return;
         }
         self.stats.received += 1;
-        if self.retransmit_us.is_some() && self.importances.contains_key(&from) {
+        if self.retransmit_us.is_some() && self.near.contains_key(&from) {
             let p = self.progress.entry(from).or_insert((n.iter, n.last));
             if (n.iter, n.last) > *p {
                 *p = (n.iter, n.last);
@@ -294,14 +292,14 @@ impl PlannerAgent {
     pub fn handle_timeout(&mut self, now: u64) {
         if let (Some(at), Some(every)) = (self.next_retransmit, self.retransmit_us) {
             if now >= at {
-                if let Some(m) = &self.latest {
+                if let Some(m) = self.history.last() {
                     self.outbox.push_back(Body::Nominal(m.clone()));
                 }
                 // A less important neighbour at iteration j needs this agent's iteration
                 // j + 1 next, which may have been lost while this one went on: re-send
                 // those too (the outcome must not depend on what the link dropped).
                 let mut needed: Vec<usize> = self
-                    .importances
+                    .near
                     .keys()
                     .filter(|id| !(self.resolved && self.higher.contains_key(id)))
                     .filter_map(|id| match self.progress.get(id) {
