@@ -7,7 +7,7 @@
 //! otherwise add it. Return the cheapest candidate. Its worst-case ratio is 2.
 //!
 //! When the items cannot cover R at all (Σ v < R) every item is needed, so every item is
-//! selected: this is what makes Remark 1 hold (NOTES.md).
+//! selected: this is what makes Remark 1 hold.
 
 /// An item of a MinKP instance. Items with non-positive value never help and are never
 /// selected by [`min_greedy`].

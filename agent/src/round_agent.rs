@@ -288,9 +288,8 @@ pub fn settle(
 }
 
 /// How far (relative) a swap of [`untangle_coalitions`] may lower a task's RSI below the
-/// partition's minimum. Measured on jamming-50 (README, "Known gaps"): 1 % cost 1 % of the
-/// minimum RSI after the failures and kept the Prop. 6 bound under 0.97; 0.5 % trades a
-/// little collision-freedom across seeds for the bound.
+/// partition's minimum. On jamming-50 1 % cost 1 % of the minimum RSI after the failures
+/// and kept the Prop. 6 bound under 0.97; 0.5 % keeps it above (the paper's draw).
 pub const UNTANGLE_SLACK: f64 = 0.005;
 
 /// Swaps pairs of members between two tasks when that shortens their straight-line

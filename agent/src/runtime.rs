@@ -9,7 +9,8 @@
 //! version, is counted and dropped by the cores.
 //!
 //! Configuration ([`config`]): clients connect to the orchestrator's router; multicast
-//! scouting is always off (NOTES.md: it would send traffic beyond loopback).
+//! scouting is always off (it would send multicast traffic beyond loopback and find
+//! routers nobody named).
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -30,7 +31,7 @@ pub fn init_logging() {
         .init();
 }
 
-/// The async runtime of a process: multi-threaded (Zenoh needs it, NOTES.md), two workers.
+/// The async runtime of a process: multi-threaded (a Zenoh session needs it), two workers.
 pub fn async_runtime() -> Result<tokio::runtime::Runtime, String> {
     tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -10,7 +10,7 @@ use agent::position::Method;
 pub struct Args {
     /// Scenario file (TOML).
     scenario: PathBuf,
-    /// Print the documented JSON (see README, "allocation JSON") instead of tables.
+    /// Print the documented JSON (see docs/formats.md, "Allocation JSON") instead of tables.
     #[arg(long)]
     json: bool,
     /// Write the JSON to this file as well.

@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 
 mod allocate_cmd;
 mod bench;
+mod progress;
 mod report;
 mod report_json;
 mod run_cmd;
@@ -109,16 +110,35 @@ fn main() -> ExitCode {
 fn check(path: &std::path::Path) -> Result<(), String> {
     let s = agent::mission::Scenario::load(path).map_err(|e| e.to_string())?;
     let inst = agent::mission::costs::abstract_instance_at_start(&s).map_err(|e| e.to_string())?;
+    let need = s.memory_estimate();
     println!(
-        "{}: valid. {} agents, {} tasks, {} obstacles, {} failure(s); J_LHR = {:.4}",
+        "{}: valid. {} agents, {} tasks, {} obstacles, {} failure(s); J_LHR = {:.4}; about {:.2} GiB of memory to fly{}",
         path.display(),
         s.agents.len(),
         s.tasks.len(),
         s.obstacles.len(),
         s.failures.len(),
-        inst.lhr()
+        inst.lhr(),
+        need as f64 / (1u64 << 30) as f64,
+        if need > agent::mission::limits::DEFAULT_MEMORY_LIMIT {
+            " (more than sim's and run's default --memory-limit-gib)"
+        } else {
+            ""
+        }
     );
     Ok(())
+}
+
+/// GiB as bytes, for `--memory-limit-gib` (saturating; NaN and negatives are 0).
+pub fn gib_bytes(gib: f64) -> u64 {
+    let b = gib * (1u64 << 30) as f64;
+    if b.is_nan() || b <= 0.0 {
+        0
+    } else if b >= u64::MAX as f64 {
+        u64::MAX
+    } else {
+        b as u64
+    }
 }
 
 fn generate(

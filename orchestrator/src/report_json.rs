@@ -1,4 +1,4 @@
-//! The allocation JSON (schema `swarm-decide/allocation/v1`, documented in the README).
+//! The allocation JSON (schema `swarm-decide/allocation/v1`, documented in docs/formats.md).
 
 use agent::allocate::{Options, Round};
 use agent::mission::Scenario;

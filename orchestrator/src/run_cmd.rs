@@ -27,11 +27,12 @@
 //! instead: each round is announced when the window before it begins (or at the failure
 //! that restarts it), failures happen at their wall time, and a round whose reports come in
 //! after its window began is recorded as a missed deadline (Assumption 9; event
-//! `deadline_missed`, counted in run.json). An agent whose own report came late had no new
-//! plan when the window began: it flies the plan it had through the window (event
-//! `late_plan`; the next round's announcement tells it so, and its reported start state of
-//! that round is checked like any other), so late plans change the mission, as they would
-//! for real.
+//! `deadline_missed`, counted in run.json). When any agent's report came late, that agent had
+//! no new plan when the window began, and a new plan is proved safe only beside the plans
+//! of its own round: so every agent flies the plan it had through that window (event
+//! `late_plan`; the next round's announcement says so, and every reported start state of
+//! that round is checked like any other). Late plans change the mission, as they would for
+//! real, but never its safety.
 
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -82,8 +83,8 @@ pub struct Args {
     /// reported the round (results independent of CPU speed); `realtime` runs mission time
     /// at --time-scale × wall time, announces each round when its window's predecessor
     /// begins (or at the failure that restarts it), and records every round decided after
-    /// its window began as a missed deadline (Assumption 9); an agent whose plan came
-    /// late flies its previous plan through that window.
+    /// its window began as a missed deadline (Assumption 9); when any plan came late, every
+    /// agent flies its previous plan through that window.
     #[arg(long, value_enum, default_value_t = ClockMode::Lockstep)]
     pub clock: ClockMode,
     /// Mission seconds per wall second in `realtime` (e.g. 4: a 180 s mission in 45 s).
@@ -94,6 +95,10 @@ pub struct Args {
     /// error, unless a real-time plan came late and was not flown).
     #[arg(long)]
     pub compare: bool,
+    /// Refuse a mission whose estimated memory (flown samples, every agent's copy of its
+    /// neighbours' plans, round records) exceeds this many GiB.
+    #[arg(long, default_value_t = 4.0)]
+    pub memory_limit_gib: f64,
     /// Output directory: results.json, timings.json, figures, summary.md, run.json, logs/.
     #[arg(long, default_value = "out/run")]
     pub out: PathBuf,
@@ -412,10 +417,10 @@ impl Decider for Deployment<'_> {
                 round = call.index,
                 late_s = l,
                 late_agents = late.len(),
-                "the round missed its deadline: late agents fly their previous plans"
+                "the round missed its deadline: every agent flies its previous plan through the window"
             );
         }
-        // The next round's announcements tell the late agents.
+        // The next round's announcements say who was late (every agent then keeps its plan).
         self.late = late.clone();
         Ok(Decisions {
             reports,
@@ -506,6 +511,7 @@ fn random_failure(s: &Scenario, k: usize, t: f64) -> FailureSpec {
 pub fn run(a: Args) -> Result<(), String> {
     let rt = runtime::async_runtime()?;
     let mut s = Scenario::load(&a.scenario).map_err(|e| e.to_string())?;
+    s.check_memory(crate::gib_bytes(a.memory_limit_gib))?;
     if let Some((k, t)) = a.kill_random {
         if t > s.horizon.t_f {
             return Err(format!(
@@ -572,18 +578,11 @@ pub fn run(a: Args) -> Result<(), String> {
         early: Vec::new(),
     };
     let t_mission = Instant::now();
-    let mut show = |p: Progress| {
-        tracing::info!(
-            "round {:>2}/{}: window from t = {:>5.1} s, {} live agents, min RSI {:.3}",
-            p.round,
-            p.rounds,
-            p.t,
-            p.live,
-            p.min_rsi
-        );
-    };
+    let bar = crate::progress::Rounds::new();
+    let mut show = |p: Progress| bar.show(p);
     let tolerance = mission_loop::Options::for_scenario(&s).tolerance;
     let flown = mission_loop::run_with(&s, &mut dep, tolerance, &mut show);
+    drop(bar);
     // Real time: the mission ends at t_f, not when its last round is in.
     if flown.is_ok() {
         dep.wait_for(s.horizon.t_f);

@@ -1,7 +1,6 @@
 //! `orchestrator sim`: the whole mission (Algorithm 4) in the in-process driver, written to
 //! a directory: results.json, timings.json, figures and a summary (see `report`).
 
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 use agent::mission::Scenario;
@@ -17,33 +16,21 @@ pub struct Args {
     /// Encode every message through the wire codec in the simulator.
     #[arg(long)]
     pub codec: bool,
+    /// Refuse a mission whose estimated memory (flown samples, every agent's copy of its
+    /// neighbours' plans, round records) exceeds this many GiB.
+    #[arg(long, default_value_t = 4.0)]
+    pub memory_limit_gib: f64,
 }
 
 pub fn run(a: Args) -> Result<(), String> {
     let s = Scenario::load(&a.scenario).map_err(|e| e.to_string())?;
+    s.check_memory(crate::gib_bytes(a.memory_limit_gib))?;
     let mut opts = Options::for_scenario(&s);
     opts.net.codec = a.codec;
-    let tty = std::io::stderr().is_terminal();
-    let mut show = |p: Progress| {
-        let line = format!(
-            "round {:>2}/{}: window from t = {:>5.1} s, {} live agents, min RSI {:.3}",
-            p.round, p.rounds, p.t, p.live, p.min_rsi
-        );
-        if tty {
-            eprint!("\r{line}   ");
-        } else {
-            tracing::info!("{line}");
-        }
-    };
-    let (results, timings) = mission_loop::run(&s, &opts, &mut show).map_err(|e| {
-        if tty {
-            eprintln!();
-        }
-        e.to_string()
-    })?;
-    if tty {
-        eprintln!();
-    }
+    let bar = crate::progress::Rounds::new();
+    let (results, timings) =
+        mission_loop::run(&s, &opts, &mut |p: Progress| bar.show(p)).map_err(|e| e.to_string())?;
+    drop(bar);
     write_outputs(&a.out, &results, &timings)?;
     println!("{}", headline(&s, &results, &a.out));
     Ok(())

@@ -237,3 +237,59 @@ fn sim_and_report_fail_clearly_on_bad_input() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("results.json"));
 }
+
+/// Scenarios beyond the bounds, or beyond the memory budget, are refused by `check`, `sim`
+/// and `run` before anything is allocated for them, naming the field and the reason.
+#[test]
+fn oversized_scenarios_are_refused_before_allocating() {
+    let dir = scratch("oversized");
+    let paper = std::fs::read_to_string(repo("scenarios/jamming-50.toml")).unwrap();
+    let endless = dir.join("endless.toml");
+    std::fs::write(&endless, paper.replacen("t_f = 180.0", "t_f = 1e12", 1)).unwrap();
+    let nan = dir.join("nan.toml");
+    std::fs::write(
+        &nan,
+        paper.replacen("direction_deg = 180.0", "direction_deg = nan", 1),
+    )
+    .unwrap();
+    for (file, field) in [
+        (&endless, "horizon.t_f"),
+        (&nan, "tasks[0].main_lobe.direction_deg"),
+    ] {
+        for cmd in ["check", "sim", "run"] {
+            let mut c = bin();
+            c.arg(cmd).arg(file);
+            if cmd != "check" {
+                c.args(["--out", dir.join("out").to_str().unwrap()]);
+            }
+            if cmd == "run" {
+                // Refused before the router starts: no port is opened, no agent waited for.
+                c.args(["--timeout", "1", "--listen", "tcp/127.0.0.1:1"]);
+            }
+            let out = c.output().unwrap();
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert!(!out.status.success(), "{cmd} {}", file.display());
+            assert!(err.contains(field), "{cmd}: {err}");
+        }
+    }
+    // A valid mission over the memory limit: refused with the estimate and the flag.
+    let out = bin()
+        .args(["sim", repo("scenarios/jamming-50.toml").to_str().unwrap()])
+        .args([
+            "--memory-limit-gib",
+            "0.001",
+            "--out",
+            dir.join("out").to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--memory-limit-gib") && err.contains("GiB"),
+        "{err}"
+    );
+    assert!(!dir.join("out").join("results.json").exists());
+    let out = run_ok(&["check", repo("scenarios/jamming-50.toml").to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("GiB of memory"));
+}

@@ -135,7 +135,7 @@ fn agreement_with_message_loss_and_retransmission() {
 }
 
 /// Algorithm 1 ends on every seed of a large suite, and the suite does exercise the guard
-/// (NOTES.md: about 1 instance in 10 never ends without it).
+/// (as written, Alg. 1 need not end).
 #[test]
 fn algorithm1_ends_on_every_seed_and_the_guard_is_exercised() {
     let mut r = rng(12);

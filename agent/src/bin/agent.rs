@@ -234,7 +234,7 @@ async fn run(args: Args) -> Result<(), String> {
         .clone();
     tracing::info!(agent = args.id, mission = %format!("{mission:016x}"), "joined {}", s.name);
 
-    // Subscribers first, then the token (NOTES.md: no buffering before matching).
+    // Subscribers first, then the token (Zenoh keeps no publication for a subscriber declared after it).
     // A deep queue: a process busy in a solve must not stall the router's link to it.
     let frames = session
         .declare_subscriber(keys::all_agent_frames(mission))

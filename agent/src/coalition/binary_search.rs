@@ -1,5 +1,5 @@
 //! Algorithm 1: the binary search on the nominal minimum RSI ᾱ_maxmin around Algorithm 2,
-//! with Table 2's update rule, and the termination guard NOTES.md asks for.
+//! with Table 2's update rule, and a termination guard (as written, Alg. 1 need not end).
 //!
 //! Conditions (Sec. 4.1): C1 — every agent joins a task; C2 — every ᾱ_j ≥ the nominal value.
 //! We read C1 over *useful* agents only (those with w̄_ij > 0 for some task): an agent that

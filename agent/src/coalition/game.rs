@@ -309,7 +309,7 @@ fn prefer(e: &[f64], cur: Slot) -> Slot {
     best.map_or(VOID, |(_, s)| s)
 }
 
-/// Eq. 34 for the coalition the agent left (NOTES.md: the text, not line 12, is followed):
+/// Eq. 34 for the coalition the agent left (Sec. 4.2's text is followed, not line 12 of Alg. 2):
 /// c̄_ij+ ← c̄_ij+ + λ·c̄_ij. Leaving the void coalition costs nothing. An agent with a zero
 /// cost (standing on the task) is penalised by λ·10⁻³·w̄_ij instead, so that the learnt cost
 /// still grows and the tabu argument for termination holds.

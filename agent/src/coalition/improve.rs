@@ -1,4 +1,4 @@
-//! The max-min improvement phase after Algorithm 1 (beyond the paper; NOTES.md): an agent
+//! The max-min improvement phase after Algorithm 1 (beyond the paper): an agent
 //! proposes a change that involves itself when it raises the sorted RSI vector
 //! lexicographically (leximin):
 //! - a single move of itself to another coalition;

@@ -79,7 +79,7 @@ mod tests {
 
     #[test]
     fn magnitudes_of_the_paper() {
-        // NOTES.md: w_i0 about 1e-8, R_j about 5e-8.
+        // In the model's units w_i0 is about 1e-8 and R_j about 5e-8.
         let w0 = PAPER.initial_resource(0.0375);
         assert!((w0 - 1.0417e-8).abs() < 1e-11, "{w0}");
         let r1 = requirement(2e9, 5.0, 20_000.0, 1.0);

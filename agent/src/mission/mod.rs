@@ -5,6 +5,7 @@
 pub mod costs;
 pub mod generate;
 pub mod jamming;
+pub mod limits;
 pub mod scenario;
 
 pub use costs::{AgentState, Instance};

@@ -237,15 +237,35 @@ impl ScenarioError {
 impl Scenario {
     /// Reads, parses and validates a scenario file.
     pub fn load(path: &std::path::Path) -> Result<Scenario, ScenarioError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError::Io {
+        let io = |reason: String| ScenarioError::Io {
             path: path.display().to_string(),
-            reason: e.to_string(),
-        })?;
+            reason,
+        };
+        let len = std::fs::metadata(path)
+            .map_err(|e| io(e.to_string()))?
+            .len();
+        if len > super::limits::MAX_FILE_BYTES {
+            return Err(io(format!(
+                "{len} bytes, more than the {} a scenario file may have",
+                super::limits::MAX_FILE_BYTES
+            )));
+        }
+        let text = std::fs::read_to_string(path).map_err(|e| io(e.to_string()))?;
         Scenario::from_toml(&text, &path.display().to_string())
     }
 
     /// Parses and validates scenario text; `origin` names it in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
+        if text.len() as u64 > super::limits::MAX_FILE_BYTES {
+            return Err(ScenarioError::Parse {
+                path: origin.to_string(),
+                reason: format!(
+                    "{} bytes, more than the {} a scenario may have",
+                    text.len(),
+                    super::limits::MAX_FILE_BYTES
+                ),
+            });
+        }
         let s: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
             path: origin.to_string(),
             reason: e.to_string().trim_end().to_string(),
@@ -302,6 +322,11 @@ impl Scenario {
 
     /// Checks the meaning of every field; returns every problem found.
     pub fn validate(&self) -> Vec<FieldError> {
+        // Sizes first: beyond them nothing below may even expand the positions.
+        let limits = super::limits::check(self);
+        if !limits.is_empty() {
+            return limits;
+        }
         let mut e = Errors::default();
         let m = &self.model;
         e.positive("model.d_min", m.d_min);
@@ -495,6 +520,12 @@ impl Scenario {
             e.positive(&format!("{f}.k_r"), t.k_r);
             e.positive(&format!("{f}.burn_through"), t.burn_through);
             if let Some(l) = &t.main_lobe {
+                if !l.direction_deg.is_finite() {
+                    e.push(
+                        &format!("{f}.main_lobe.direction_deg"),
+                        format!("must be finite, got {}", l.direction_deg),
+                    );
+                }
                 if !(l.width_deg >= 0.0 && l.width_deg < 360.0) {
                     e.push(
                         &format!("{f}.main_lobe.width_deg"),
@@ -516,7 +547,7 @@ impl Scenario {
                     continue;
                 }
                 if let Some(fr) = r.first_radius {
-                    if fr < m.d_min {
+                    if fr.is_nan() || fr < m.d_min {
                         e.push(
                             &format!("{f}.positions.rings.first_radius"),
                             format!("{fr} m is inside d_min = {} m", m.d_min),
@@ -721,16 +752,20 @@ fn rings(center: Vec2, lobe: Option<&MainLobe>, rule: &RingsRule, d_min: f64) ->
     }
     let mut radius = first;
     let mut ring = 0usize;
-    while out.len() < rule.count && ring < 10_000 {
+    // Bounded work whatever the rule: at most 10 000 rings and 1 000 000 points tried (a
+    // lobe that covers every point would otherwise try rings for ever).
+    let mut tried = 0usize;
+    while out.len() < rule.count && ring < 10_000 && tried < 1_000_000 {
         // Points per ring so that neighbouring chords are at least `spacing`.
         let ratio = (rule.spacing / (2.0 * radius)).min(1.0);
         let n = (std::f64::consts::PI / ratio.asin()).floor().max(1.0) as usize;
         // Stagger alternate rings by half a step.
         let offset = if ring % 2 == 1 { 0.5 } else { 0.0 };
         for k in 0..n {
-            if out.len() >= rule.count {
+            if out.len() >= rule.count || tried >= 1_000_000 {
                 break;
             }
+            tried += 1;
             let a = std::f64::consts::TAU * (k as f64 + offset) / n as f64;
             let p = [center[0] + radius * a.cos(), center[1] + radius * a.sin()];
             if lobe.is_some_and(|l| l.contains(center, p)) {
