@@ -10,6 +10,7 @@
 //! | [`position`] | position allocation (Sec. 5, Proposition 4, and the exact assignment) |
 //! | [`planner`] | path planning: the time grid (Eq. 46, 51), one convexified Problem 6 as an SOCP (Clarabel), Algorithm 3 per agent as a state machine, the hard check (Eq. 54–57) |
 //! | [`round_agent`] | one agent's whole round (Alg. 4, lines 3–12) as one state machine: coalition formation, keep-or-adopt, position allocation, Algorithm 3 |
+//! | [`node`] | the sans-IO interface every core implements, with its call order |
 //! | [`sim`] | the in-process driver with seeded message delivery |
 //! | [`allocate`] | one decision round (Alg. 4, lines 3–11) over the whole swarm |
 //! | [`mission_loop`] | Algorithm 4 over the moving horizon: rounds, pipelining, failures, flight, results |
@@ -25,6 +26,7 @@ pub mod milp;
 pub mod minkp;
 pub mod mission;
 pub mod mission_loop;
+pub mod node;
 pub mod partition;
 pub mod planner;
 pub mod position;

@@ -9,7 +9,7 @@
 //! timers and what the agent carries from the round in force ([`Memory`]); its outputs are
 //! frames and, when done, its decision ([`RoundAgent::report`]).
 //!
-//! **Stages** (reported through [`crate::sim::Node::stage`] so that drivers can time each):
+//! **Stages** (reported through [`crate::node::Node::stage`] so that drivers can time each):
 //! 0 coalition formation; 1 position allocation, run from a timer that fires at once after
 //! the decision; 2 path planning, whose iteration 0 runs from the next such timer. Nominal
 //! trajectories that arrive before the planner exists are kept and handed to it.
@@ -345,8 +345,8 @@ pub const STAGE_POSITION: usize = 1;
 pub const STAGE_PLANNING: usize = 2;
 
 /// A round's CPU time per stage, ms, from what a driver measured: `costs_ns` around the
-/// machine's construction (its cost row), `stage_ns` by [`crate::sim::Node::stage`].
-pub fn stage_times(costs_ns: u64, stage_ns: &[u64; crate::sim::STAGES]) -> StageTimes {
+/// machine's construction (its cost row), `stage_ns` by [`crate::node::Node::stage`].
+pub fn stage_times(costs_ns: u64, stage_ns: &[u64; crate::node::STAGES]) -> StageTimes {
     let ms = |ns: u64| ns as f64 / 1e6;
     StageTimes {
         costs_ms: ms(costs_ns),
@@ -737,7 +737,7 @@ pub struct Stashing<'a> {
     pub stash: &'a mut Stash,
 }
 
-impl crate::sim::Node for Stashing<'_> {
+impl crate::node::Node for Stashing<'_> {
     fn id(&self) -> AgentId {
         self.node.id()
     }
@@ -767,7 +767,7 @@ impl crate::sim::Node for Stashing<'_> {
     }
 }
 
-impl crate::sim::Node for RoundAgent {
+impl crate::node::Node for RoundAgent {
     fn id(&self) -> AgentId {
         self.own.id
     }

@@ -101,7 +101,7 @@ impl Clock {
 
 /// Publishes everything `node` has to send as frames of agent `id`; the CPU time of the
 /// node's own work is charged to `c`.
-pub async fn flush<N: crate::sim::Node>(
+pub async fn flush<N: crate::node::Node>(
     session: &zenoh::Session,
     mission: MissionId,
     id: AgentId,
@@ -133,8 +133,8 @@ pub async fn flush<N: crate::sim::Node>(
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Counters {
     /// CPU time spent inside the node, ns, by the stage it was in
-    /// ([`crate::sim::Node::stage`]).
-    pub stage_ns: [u64; crate::sim::STAGES],
+    /// ([`crate::node::Node::stage`]).
+    pub stage_ns: [u64; crate::node::STAGES],
     /// Frames and encoded bytes published.
     pub frames: u64,
     pub bytes: u64,
@@ -143,7 +143,7 @@ pub struct Counters {
 impl Counters {
     fn charge(&mut self, stage: usize, since: Instant) {
         let ns = since.elapsed().as_nanos() as u64;
-        self.stage_ns[stage.min(crate::sim::STAGES - 1)] += ns;
+        self.stage_ns[stage.min(crate::node::STAGES - 1)] += ns;
     }
 }
 
@@ -164,7 +164,7 @@ pub enum Stop<T> {
 /// callbacks of the subscriptions it reads), at the latest every 100 ms.
 /// Returns what it measured and why it stopped.
 #[allow(clippy::too_many_arguments)]
-pub async fn drive<N: crate::sim::Node, T>(
+pub async fn drive<N: crate::node::Node, T>(
     session: &zenoh::Session,
     mission: MissionId,
     id: AgentId,

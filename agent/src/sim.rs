@@ -13,51 +13,8 @@ use std::time::Instant;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::node::{Node, STAGES};
 use protocol::{AgentId, Body, MissionId};
-
-/// What the driver needs of a sans-IO node.
-pub trait Node {
-    fn id(&self) -> AgentId;
-    fn handle_message(&mut self, now: u64, from: AgentId, msg: &Body);
-    fn handle_bytes(&mut self, now: u64, bytes: &[u8]);
-    fn handle_timeout(&mut self, now: u64);
-    /// Next message to broadcast to the node's out-neighbours.
-    fn poll_transmit(&mut self, now: u64) -> Option<Body>;
-    fn poll_timeout(&self) -> Option<u64>;
-    fn is_done(&self) -> bool;
-    /// The stage of its work the node is in (index below [`STAGES`]): the driver charges
-    /// the CPU time of each call to the stage the node was in when called.
-    fn stage(&self) -> usize {
-        0
-    }
-}
-
-/// Number of stages a node reports through [`Node::stage`].
-pub const STAGES: usize = 3;
-
-impl Node for crate::coalition::CoalitionAgent {
-    fn id(&self) -> AgentId {
-        crate::coalition::CoalitionAgent::id(self)
-    }
-    fn handle_message(&mut self, now: u64, from: AgentId, msg: &Body) {
-        crate::coalition::CoalitionAgent::handle_message(self, now, from, msg)
-    }
-    fn handle_bytes(&mut self, now: u64, bytes: &[u8]) {
-        crate::coalition::CoalitionAgent::handle_bytes(self, now, bytes)
-    }
-    fn handle_timeout(&mut self, now: u64) {
-        crate::coalition::CoalitionAgent::handle_timeout(self, now)
-    }
-    fn poll_transmit(&mut self, now: u64) -> Option<Body> {
-        crate::coalition::CoalitionAgent::poll_transmit(self, now)
-    }
-    fn poll_timeout(&self) -> Option<u64> {
-        crate::coalition::CoalitionAgent::poll_timeout(self)
-    }
-    fn is_done(&self) -> bool {
-        self.decision().is_some()
-    }
-}
 
 /// Who hears whom: `Complete`, or directed out-neighbour lists (by node index).
 #[derive(Debug, Clone, PartialEq)]

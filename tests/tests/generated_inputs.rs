@@ -250,9 +250,10 @@ fn real_round() -> &'static Corpus {
     static ROUND: OnceLock<Corpus> = OnceLock::new();
     ROUND.get_or_init(|| {
         use agent::geometry::ObstacleMap;
+        use agent::node::Node;
         use agent::planner::grid::Grid;
         use agent::round_agent::{Context, Own, RoundAgent};
-        use agent::sim::{self, Node, Topology};
+        use agent::sim::{self, Topology};
         use protocol::control::{Control, Telemetry};
         use protocol::{Body, RoundTag};
 

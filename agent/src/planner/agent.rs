@@ -306,7 +306,7 @@ impl PlannerAgent {
     }
 }
 
-impl crate::sim::Node for PlannerAgent {
+impl crate::node::Node for PlannerAgent {
     fn id(&self) -> AgentId {
         self.id
     }
