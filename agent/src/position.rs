@@ -121,7 +121,7 @@ pub fn untangle_ties(
     map: &ObstacleMap,
     positions: &[Vec2],
     eta: &[f64],
-    members: &[Member],
+    starts: &[Vec2],
     pos: &mut [usize],
 ) -> Result<(), PathError> {
     let same = |a: f64, b: f64| (a - b).abs() <= 1e-12 * a.abs().max(b.abs());
@@ -144,7 +144,7 @@ pub fn untangle_ties(
         for &q in &class {
             let mut row = Vec::with_capacity(cols.len());
             for &c in &cols {
-                let d = map.path_length(members[q].position, positions[c])?;
+                let d = map.path_length(starts[q], positions[c])?;
                 row.push(-d * d);
             }
             w.push(row);
@@ -155,6 +155,15 @@ pub fn untangle_ties(
         }
     }
     Ok(())
+}
+
+/// η_m of every position of a task: the jamming model's efficiency at its distance from the
+/// radar.
+pub fn efficiencies(model: &JammingModel, center: Vec2, positions: &[Vec2]) -> Vec<f64> {
+    positions
+        .iter()
+        .map(|p| model.efficiency(dist(*p, center)))
+        .collect()
 }
 
 /// The allocation of one coalition.
@@ -177,10 +186,8 @@ pub fn allocate_task(
     positions: &[Vec2],
     members: &[Member],
 ) -> Result<TaskAllocation, PathError> {
-    let eta: Vec<f64> = positions
-        .iter()
-        .map(|p| model.efficiency(dist(*p, center)))
-        .collect();
+    let eta = efficiencies(model, center, positions);
+    let starts: Vec<Vec2> = members.iter().map(|m| m.position).collect();
     let r_p = positions
         .iter()
         .map(|p| dist(*p, center))
@@ -202,7 +209,7 @@ pub fn allocate_task(
         Method::Sort | Method::Auto => {
             let keyed: Vec<(usize, f64)> = members.iter().map(|m| (m.key, m.w_bar)).collect();
             let mut pos = by_sorting(&keyed, &eta);
-            untangle_ties(map, positions, &eta, members, &mut pos)?;
+            untangle_ties(map, positions, &eta, &starts, &mut pos)?;
             let weights = members
                 .iter()
                 .zip(&pos)
@@ -234,7 +241,7 @@ pub fn allocate_task(
             // Within a class of equal efficiency the exact weights differ by the travel cost
             // alone: the order-keeping matching of the class costs at most a few metres of
             // flight and spares crossing and overtaking (see `untangle_ties`).
-            untangle_ties(map, positions, &eta, members, &mut pos)?;
+            untangle_ties(map, positions, &eta, &starts, &mut pos)?;
             let weights = pos.iter().enumerate().map(|(i, &p)| w[i][p]).collect();
             Ok(TaskAllocation {
                 method: Method::Exact,

@@ -217,9 +217,10 @@ pub fn settle(
     // round to mend what it tangles (measured: swaps of neighbouring positions there made
     // pairs cross within metres of their goals).
     let final_horizon = t + s.horizon.t_h >= s.horizon.t_f - 1e-9;
-    let chosen: Vec<usize> = match kept {
-        None => fresh,
-        Some(k) if alloc.method != position::Method::Exact || final_horizon => k,
+    // The fresh assignment comes with its ties untangled (position allocation does it).
+    let (mut chosen, is_kept): (Vec<usize>, bool) = match kept {
+        None => (fresh, false),
+        Some(k) if alloc.method != position::Method::Exact || final_horizon => (k, true),
         Some(k) => {
             // True weights (Eq. 1) of the kept and of the fresh assignment.
             let weight = |q: usize, m: usize| -> Result<f64, AllocError> {
@@ -238,39 +239,28 @@ pub fn settle(
                 fresh_w += weight(q, fresh[r])?;
             }
             if fresh_w > kept_w + 1e-9 * kept_w.abs() {
-                fresh
+                (fresh, false)
             } else {
-                k
+                (k, true)
             }
         }
     };
-    // Whichever assignment stands, its members keep the order they fly in: within each
-    // class of positions of equal efficiency they are matched by the least total squared
-    // distance from where they are now (Prop. 4's objective does not change). Agents
-    // overtake one another on the way; a kept assignment would then have them cross or
-    // swap places in front of their positions, which parked neighbours 20 m apart may
-    // leave no room for.
-    let mut chosen = chosen;
-    let members: Vec<position::Member> = ks
-        .iter()
-        .map(|&q| position::Member {
-            key: q,
-            position: states[q].position,
-            w_bar: instance.w(q, j),
-            w0: s.model.initial_resource(states[q].k_a),
-            reach: f64::INFINITY,
-        })
-        .collect();
-    let eta: Vec<f64> = positions
-        .iter()
-        .map(|p| s.model.efficiency(dist(*p, s.tasks[j].center)))
-        .collect();
-    position::untangle_ties(map, &positions, &eta, &members, &mut chosen).map_err(|e| {
-        AllocError::Path {
-            agent: ids[ks[0]],
-            source: e,
-        }
-    })?;
+    // A kept assignment keeps its members in the order they fly in too: within each class
+    // of positions of equal efficiency they are matched by the least total squared distance
+    // from where they are now (Prop. 4's objective does not change). Agents overtake one
+    // another on the way; the assignment as it was would then have them cross or swap
+    // places in front of their positions, which parked neighbours 20 m apart may leave no
+    // room for.
+    if is_kept {
+        let starts: Vec<Vec2> = ks.iter().map(|&q| states[q].position).collect();
+        let eta = position::efficiencies(&s.model, s.tasks[j].center, &positions);
+        position::untangle_ties(map, &positions, &eta, &starts, &mut chosen).map_err(|e| {
+            AllocError::Path {
+                agent: ids[ks[0]],
+                source: e,
+            }
+        })?;
+    }
     let r_me = ks.iter().position(|&q| q == me).unwrap_or(0);
     Ok(Settled {
         partition,

@@ -113,16 +113,17 @@ impl Scenario {
     /// Refuses a mission whose [`Scenario::memory_estimate`] exceeds `limit` bytes.
     pub fn check_memory(&self, limit: u64) -> Result<u64, String> {
         let need = self.memory_estimate();
+        let sz = self.sizes();
         if need > limit {
             Err(format!(
                 "the mission {:?} needs about {} of memory, more than the limit of {} (raise it with --memory-limit-gib): {} agents, {} samples each, {} plan steps, {} rounds",
                 self.name,
                 gib(need),
                 gib(limit),
-                self.agents.len(),
-                self.sizes().samples,
-                self.sizes().plan_steps,
-                self.sizes().rounds
+                sz.agents,
+                sz.samples,
+                sz.plan_steps,
+                sz.rounds
             ))
         } else {
             Ok(need)

@@ -385,9 +385,13 @@ impl Scenario {
         // (each plan's safe part stays within reach_at_rest(T_H) of its start, for ever), so
         // a plan only has to keep clear of the neighbours it hears. The paper's
         // 2·V_max·T_H + r_col is more than this whenever dt_inner ≤ 2·V_max/U_max.
+        // What a step of constant acceleration may leave its chord by: one agent, and the
+        // relative motion of two ([`crate::planner::corridor`]).
+        let bow = self.margins().bow(h.dt_inner).max(0.0);
+        let pair_bow = self.margins().pair_bow(h.dt_inner).max(0.0);
         if let (Some(r), true) = (a.r_comm, d.u_max > 0.0 && d.v_max > 0.0) {
             let reach = crate::planner::grid::reach_at_rest(d.v_max, d.u_max, h.t_h);
-            let need = 2.0 * reach + d.r_col + d.u_max * h.dt_inner * h.dt_inner / 4.0;
+            let need = 2.0 * reach + d.r_col + pair_bow;
             if r < need * (1.0 - 1e-12) {
                 e.push(
                     "algorithm.r_comm",
@@ -457,7 +461,6 @@ impl Scenario {
             e.positive(&format!("{f}.k_a"), ag.k_a);
             // The planner proves a step clear of an obstacle by its chord, with the step's
             // bow U_max·dt_inner²/8 to spare.
-            let bow = (d.u_max * h.dt_inner * h.dt_inner / 8.0).max(0.0);
             for (k, c) in circles.iter().enumerate() {
                 let dd = dist(ag.position, c.center);
                 if dd < c.radius {
@@ -480,9 +483,8 @@ impl Scenario {
             }
         }
         // Agents that stand still this far apart can be proved apart by r_col in continuous
-        // time once they move: a step of constant acceleration leaves its chord by up to
-        // U_max·dt_inner²/8 per agent ([`crate::planner::corridor`]).
-        let clear = d.r_col + (d.u_max * h.dt_inner * h.dt_inner / 4.0).max(0.0);
+        // time once they move.
+        let clear = d.r_col + pair_bow;
         // Pairwise start distances (sorted sweep on x keeps this near-linear).
         let mut order: Vec<usize> = (0..self.agents.len()).collect();
         order.sort_by(|&x, &y| self.agents[x].position[0].total_cmp(&self.agents[y].position[0]));
@@ -685,6 +687,17 @@ impl Scenario {
         e.0
     }
 
+    /// The corridor's geometry for this scenario's dynamics, without the planner's δ: what
+    /// validation checks the proof's margins with.
+    fn margins(&self) -> crate::planner::corridor::Margins {
+        crate::planner::corridor::Margins {
+            r_col: self.dynamics.r_col,
+            delta: 0.0,
+            v_max: self.dynamics.v_max,
+            u_max: self.dynamics.u_max,
+        }
+    }
+
     /// The first round's start plans (every agent braking to rest at U_max from its start
     /// state) must keep the invariant of the planner ([`crate::planner`]): pairwise and from
     /// the obstacles, with the margins a step's bow needs.
@@ -692,12 +705,7 @@ impl Scenario {
         use crate::planner::{corridor, grid::Grid, plan::Plan};
         let d = &self.dynamics;
         let grid = Grid::for_scenario(self, 0.0);
-        let m = corridor::Margins {
-            r_col: d.r_col,
-            delta: 0.0,
-            v_max: d.v_max,
-            u_max: d.u_max,
-        };
+        let m = self.margins();
         let mut plans = Vec::with_capacity(self.agents.len());
         for (i, a) in self.agents.iter().enumerate() {
             match Plan::brake(&grid, a.position, a.velocity, d.u_max) {

@@ -453,7 +453,7 @@ pub fn obstacle_planes(
 /// Drops the half-planes implied by the others on the same control point within the square
 /// that point cannot leave (V_max·t around the start, plus half a step for a middle point):
 /// the feasible set is unchanged.
-pub fn reduce(grid: &Grid, p0: Vec2, v_max: f64, planes: Vec<HalfPlane>) -> Vec<HalfPlane> {
+pub fn reduce(grid: &Grid, p0: Vec2, v_max: f64, planes: &[HalfPlane]) -> Vec<HalfPlane> {
     let times = grid.times();
     let mut by_point: std::collections::BTreeMap<(Branch, usize, bool), Vec<usize>> =
         std::collections::BTreeMap::new();
@@ -494,8 +494,8 @@ pub fn reduce(grid: &Grid, p0: Vec2, v_max: f64, planes: Vec<HalfPlane>) -> Vec<
         }
     }
     planes
-        .into_iter()
+        .iter()
         .zip(keep)
-        .filter_map(|(h, k)| k.then_some(h))
+        .filter_map(|(h, k)| k.then_some(*h))
         .collect()
 }

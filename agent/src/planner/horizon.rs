@@ -231,6 +231,11 @@ pub(crate) mod tests {
 
     use super::super::check::check_safe;
 
+    /// The round grid from `t0` of these tests.
+    fn grid_at(t0: f64) -> Grid {
+        Grid::new(t0, TIMES.t_f, TIMES.t_h, TIMES.dt_inner, TIMES.dt_outer).with_stop(4)
+    }
+
     /// One round of `n` agents of a ring (crossing at the centre) from `starts`, planned
     /// by the sequential reference on the grid from `t0`.
     fn round(
@@ -239,7 +244,7 @@ pub(crate) mod tests {
         goals: &[Vec2],
         s: &Settings,
     ) -> (Grid, Vec<Plan>, swarm::Outcome) {
-        let grid = Grid::new(t0, TIMES.t_f, TIMES.t_h, TIMES.dt_inner, TIMES.dt_outer).with_stop(4);
+        let grid = grid_at(t0);
         let map = ObstacleMap::new(&[]);
         let inputs: Vec<AgentInput> = starts
             .into_iter()
@@ -250,6 +255,21 @@ pub(crate) mod tests {
         let out = swarm::plan_swarm(&grid, &map, &inputs, *s, &mut |_, _| {});
         let plans = out.agents.iter().map(|a| a.plan.clone()).collect();
         (grid, plans, out)
+    }
+
+    /// The first round, every agent hovering at its start until then.
+    fn first_round(
+        starts: &[Vec2],
+        goals: &[Vec2],
+        s: &Settings,
+    ) -> (Grid, Vec<Plan>, swarm::Outcome) {
+        let g0 = grid_at(0.0);
+        round(
+            0.0,
+            starts.iter().map(|&p| Plan::hover(&g0, p)).collect(),
+            goals,
+            s,
+        )
     }
 
     fn assert_safe(what: &str, grid: &Grid, plans: &[Plan], s: &Settings) {
@@ -274,15 +294,9 @@ pub(crate) mod tests {
     fn continuing_plans_onto_the_next_round_keeps_them_exact_and_safe() {
         let s = settings(ASAP);
         let (a, b) = ring(6, 120.0);
-        let g0 = Grid::new(0.0, TIMES.t_f, TIMES.t_h, 1.0, 10.0).with_stop(4);
-        let (g0, plans, _) = round(
-            0.0,
-            a.iter().map(|&p| Plan::hover(&g0, p)).collect(),
-            &b,
-            &s,
-        );
+        let (g0, plans, _) = first_round(&a, &b, &s);
         assert_safe("round 0", &g0, &plans, &s);
-        let g1 = Grid::new(20.0, TIMES.t_f, TIMES.t_h, 1.0, 10.0).with_stop(4);
+        let g1 = grid_at(20.0);
         let next: Vec<Plan> = plans
             .iter()
             .map(|p| p.continued(&g0, &g1).expect("aligned"))
@@ -315,14 +329,8 @@ pub(crate) mod tests {
     fn a_round_restarted_after_failures_keeps_the_survivors_safe() {
         let s = settings(ASAP);
         let (a, b) = ring(8, 120.0);
-        let g0 = Grid::new(0.0, TIMES.t_f, TIMES.t_h, 1.0, 10.0).with_stop(4);
-        let (g0, plans, _) = round(
-            0.0,
-            a.iter().map(|&p| Plan::hover(&g0, p)).collect(),
-            &b,
-            &s,
-        );
-        let g1 = Grid::new(20.0, TIMES.t_f, TIMES.t_h, 1.0, 10.0).with_stop(4);
+        let (g0, plans, _) = first_round(&a, &b, &s);
+        let g1 = grid_at(20.0);
         let survivors = [0usize, 2, 3, 5, 6];
         let starts: Vec<Plan> = survivors
             .iter()
@@ -341,22 +349,16 @@ pub(crate) mod tests {
     fn a_late_round_keeps_every_previous_plan_safe() {
         let s = settings(ASAP);
         let (a, b) = ring(8, 150.0);
-        let g0 = Grid::new(0.0, TIMES.t_f, TIMES.t_h, 1.0, 10.0).with_stop(4);
-        let (g0, plans, _) = round(
-            0.0,
-            a.iter().map(|&p| Plan::hover(&g0, p)).collect(),
-            &b,
-            &s,
-        );
+        let (g0, plans, _) = first_round(&a, &b, &s);
         // Round 1 came late: its plans are not flown; at t = 40 everyone is where its plan
         // of round 0 (continued, braking, hovering) put it.
-        let g1 = Grid::new(20.0, TIMES.t_f, TIMES.t_h, 1.0, 10.0).with_stop(4);
+        let g1 = grid_at(20.0);
         let kept: Vec<Plan> = plans
             .iter()
             .map(|p| p.continued(&g0, &g1).expect("aligned"))
             .collect();
         assert_safe("kept through the late window", &g1, &kept, &s);
-        let g2 = Grid::new(40.0, TIMES.t_f, TIMES.t_h, 1.0, 10.0).with_stop(4);
+        let g2 = grid_at(40.0);
         let at_40: Vec<Plan> = kept
             .iter()
             .map(|p| p.continued(&g1, &g2).expect("aligned"))
@@ -379,13 +381,7 @@ pub(crate) mod tests {
             let mut s = settings(ASAP);
             s.max_iters = bound;
             let (a, b) = ring(8, 100.0);
-            let g0 = Grid::new(0.0, TIMES.t_f, TIMES.t_h, 1.0, 10.0).with_stop(4);
-            let (g0, plans, out) = round(
-                0.0,
-                a.iter().map(|&p| Plan::hover(&g0, p)).collect(),
-                &b,
-                &s,
-            );
+            let (g0, plans, out) = first_round(&a, &b, &s);
             assert_eq!(out.rounds, bound);
             assert!(!out.converged, "bound {bound}: converged anyway");
             assert_safe(&format!("bound {bound}"), &g0, &plans, &s);

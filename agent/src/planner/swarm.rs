@@ -289,8 +289,8 @@ pub fn iterate(
     // The solver gets the planes that bound the feasible set; a solution is taken only if
     // it keeps all of them, each to its own tolerance (the dropped ones are implied
     // exactly, but not to the same rounding).
-    let all = planes.clone();
-    let planes = corridor::reduce(grid, a.p0, s.v_max, planes);
+    let all = planes;
+    let planes = corridor::reduce(grid, a.p0, s.v_max, &all);
     let now: Vec<f64> = planes
         .iter()
         .map(|h| dot(h.normal, convex::point_value(grid, own, h.point)))
