@@ -25,7 +25,7 @@ endpoint="tcp/127.0.0.1:${port}"
 out="out/launch"
 mkdir -p "$out/logs"
 
-cargo build --release -p orchestrator -p swarm-agent
+cargo build --release -p orchestrator -p swarm-agent-net
 
 pids=()
 cleanup() {

@@ -7,11 +7,13 @@ use protocol::{AgentId, RoundTag};
 use serde::Serialize;
 
 use crate::coalition::{self, CoalitionAgent, Decision};
-use crate::geometry::{ObstacleMap, PathError};
+use crate::geometry::ObstacleMap;
 use crate::mission::costs::{abstract_row, centers, AgentState};
 use crate::mission::{Instance, Scenario};
 use crate::partition::{slot_task, Partition};
-use crate::position::{self, Member, Method, TaskAllocation};
+use crate::position::{Method, TaskAllocation};
+use crate::round::{self, rules};
+pub use crate::round::{agent_seed, AllocError};
 use crate::sim::{self, Network, Topology};
 
 /// How to run a round.
@@ -28,44 +30,19 @@ pub struct Options {
 }
 
 impl Options {
-    /// The paper's settings for a scenario: its ε_CF and λ, synchronous ideal delivery.
+    /// The paper's settings for a scenario (those every agent uses,
+    /// [`round::Settings::for_scenario`]), synchronous ideal delivery.
     pub fn for_scenario(s: &Scenario) -> Options {
-        let net = Network::ideal(s.mission_id(), s.seed);
-        let mut cfg = coalition::Config::paper(s.algorithm.eps_cf, s.algorithm.lambda);
-        // Back-off slot of one message delay (see `coalition::Config::slot_us`).
-        cfg.slot_us = net.delay_us.1;
+        let r = round::Settings::for_scenario(s);
         Options {
-            cfg,
-            net,
+            cfg: r.coalition,
+            net: Network::ideal(s.mission_id(), s.seed),
             use_r_comm: true,
-            method: Method::Auto,
+            method: r.method,
             limit_us: 3_600_000_000,
             max_events: 2_000_000_000,
         }
     }
-}
-
-/// Why a round could not produce an allocation.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum AllocError {
-    #[error("agent {agent}: {source}")]
-    Path { agent: AgentId, source: PathError },
-    #[error(
-        "the communication graph by R_comm = {r_comm} m is not strongly connected (Assumption 4)"
-    )]
-    Disconnected { r_comm: f64 },
-    #[error("coalition formation did not finish: {done} of {n} agents decided within the limits")]
-    Unfinished { done: usize, n: usize },
-    #[error("agents disagree on the partition (agent {a} vs agent {b})")]
-    Disagreement { a: AgentId, b: AgentId },
-    #[error("task {task}: {agents} agents for {positions} positions")]
-    TooFewPositions {
-        task: usize,
-        agents: usize,
-        positions: usize,
-    },
-    #[error("{0}")]
-    Setup(String),
 }
 
 /// Position of one member.
@@ -102,62 +79,6 @@ pub struct Round {
     pub costs_ns: Vec<u64>,
     /// CPU time per agent of position allocation for its coalition, ns.
     pub position_ns: Vec<u64>,
-}
-
-/// Position allocation (Sec. 5) for task `j`'s coalition `ks` (indices into `states`,
-/// `ids` and the rows of `instance`, all in the members' order) onto the task's work
-/// positions, each member able to fly at most `reach` metres (see [`Member::reach`]).
-/// Every member computes this same pure function. Returns the positions and the allocation.
-#[allow(clippy::too_many_arguments)]
-pub fn place_task(
-    s: &Scenario,
-    map: &ObstacleMap,
-    method: Method,
-    instance: &Instance,
-    states: &[AgentState],
-    ids: &[AgentId],
-    ks: &[usize],
-    j: usize,
-    reach: f64,
-) -> Result<(Vec<[f64; 2]>, TaskAllocation), AllocError> {
-    let positions = s.positions(j);
-    if positions.len() < ks.len() {
-        return Err(AllocError::TooFewPositions {
-            task: j,
-            agents: ks.len(),
-            positions: positions.len(),
-        });
-    }
-    let members: Vec<Member> = ks
-        .iter()
-        .map(|&k| Member {
-            key: k,
-            position: states[k].position,
-            w_bar: instance.w(k, j),
-            w0: s.model.initial_resource(states[k].k_a),
-            reach,
-        })
-        .collect();
-    let alloc = position::allocate_task(
-        method,
-        &s.model,
-        map,
-        s.tasks[j].center,
-        &positions,
-        &members,
-    )
-    .map_err(|e| AllocError::Path {
-        agent: ids[ks[0]],
-        source: e,
-    })?;
-    Ok((positions, alloc))
-}
-
-/// The seed of agent `id`'s random time stamps in round `tag` (every driver uses this).
-pub fn agent_seed(s: &Scenario, id: AgentId, tag: RoundTag) -> u64 {
-    crate::coalition::mutex::mix(
-        s.seed ^ (u64::from(id) << 20) ^ u64::from(tag.round) << 40 ^ u64::from(tag.epoch),
-    )
 }
 
 /// Runs coalition formation and position allocation for `members` (scenario agent indices)
@@ -205,22 +126,25 @@ pub fn run_round(
         })?;
         costs_ns.push(t0.elapsed().as_nanos() as u64);
         let seed = agent_seed(s, id, tag);
-        let node = CoalitionAgent::new(
-            opts.cfg,
-            opts.net.mission,
+        let round = coalition::RoundSetup {
+            cfg: opts.cfg,
+            mission: opts.net.mission,
             tag,
-            id,
-            &ids,
-            topo.out_degree(n, k) + 1 == n,
-            row.w.clone(),
-            row.c.clone(),
-            st[k],
-            req.clone(),
-            initial.clone(),
+            members: &ids,
+            requirements: req.clone(),
+            initial: initial.clone(),
+        };
+        let own = coalition::Joining {
+            me: id,
+            reaches_all: topo.out_degree(n, k) + 1 == n,
+            w: row.w.clone(),
+            c: row.c.clone(),
+            state: st[k],
             seed,
-        )
-        .map_err(AllocError::Setup)?
-        .with_table_cache(cache.clone());
+        };
+        let node = CoalitionAgent::new(round, own)
+            .map_err(AllocError::Setup)?
+            .with_table_cache(cache.clone());
         nodes.push(node);
         rows.push(row);
     }
@@ -268,17 +192,16 @@ pub fn run_round(
             continue;
         }
         let t0 = Instant::now();
-        let (positions, alloc) = place_task(
-            s,
-            &map,
-            opts.method,
-            &instance,
-            &st,
-            &ids,
-            &ks,
-            j,
-            f64::INFINITY,
-        )?;
+        let facts = rules::Facts {
+            scenario: s,
+            map: &map,
+            method: opts.method,
+            instance: &instance,
+            ids: &ids,
+            states: &st,
+            t: 0.0,
+        };
+        let (positions, alloc) = rules::place_task(&facts, &ks, j, f64::INFINITY)?;
         let ns = t0.elapsed().as_nanos() as u64;
         for (q, &k) in ks.iter().enumerate() {
             position_ns[k] = ns;

@@ -9,7 +9,7 @@
 //! | [`coalition`] | Algorithms 1, 2 and 5 and the max-min improvement phase, as one state machine |
 //! | [`position`] | position allocation (Sec. 5, Proposition 4, and the exact assignment) |
 //! | [`planner`] | path planning: the time grid (Eq. 46, 51), one convexified Problem 6 as an SOCP (Clarabel), Algorithm 3 per agent as a state machine, the hard check (Eq. 54–57) |
-//! | [`round_agent`] | one agent's whole round (Alg. 4, lines 3–12) as one state machine: coalition formation, keep-or-adopt, position allocation, Algorithm 3 |
+//! | [`round`] | one agent's whole round (Alg. 4, lines 3–12) as one state machine (coalition formation, keep-or-adopt, position allocation, Algorithm 3), its pure rules, and the agent's life from round to round |
 //! | [`node`] | the sans-IO interface every core implements, with its call order |
 //! | [`sim`] | the in-process driver with seeded message delivery |
 //! | [`allocate`] | one decision round (Alg. 4, lines 3–11) over the whole swarm |
@@ -30,7 +30,5 @@ pub mod node;
 pub mod partition;
 pub mod planner;
 pub mod position;
-pub mod round_agent;
-#[cfg(feature = "runtime")]
-pub mod runtime;
+pub mod round;
 pub mod sim;

@@ -1,5 +1,5 @@
 //! The sans-IO interface every core implements and both drivers run: the in-process
-//! simulator ([`crate::sim`]) and the Zenoh process runtime ([`crate::runtime`]).
+//! simulator ([`crate::sim`]) and the Zenoh process driver (crate `swarm-agent-net`).
 //!
 //! A node never touches a socket or reads a clock; time is the driver's `now`, in
 //! microseconds of the driver's clock, never decreasing from call to call. The contract

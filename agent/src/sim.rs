@@ -3,7 +3,7 @@
 //! optional encoding of every message through the wire codec.
 //!
 //! This is one of the two thin drivers of the sans-IO cores (the other is the Zenoh process
-//! runtime). It owns the clock: the cores only see the `now` it passes them. It measures the
+//! driver, crate `swarm-agent-net`). It owns the clock: the cores only see the `now` it passes them. It measures the
 //! CPU time spent inside each node (the cores never read a clock themselves).
 
 use std::cmp::Reverse;

@@ -79,7 +79,7 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
-    agent::runtime::init_logging();
+    agent_net::init_logging();
     let cli = Cli::parse();
     let r = match cli.cmd {
         Cmd::Allocate(a) => allocate_cmd::run(a),

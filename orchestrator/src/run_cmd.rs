@@ -41,7 +41,7 @@ use std::time::{Duration, Instant};
 use agent::mission::scenario::FailureSpec;
 use agent::mission::Scenario;
 use agent::mission_loop::{self, Decider, Decisions, MissionError, Progress, RoundCall};
-use agent::runtime::{self, Mode};
+use agent_net::{self as runtime, Mode};
 use protocol::control::{Control, RoundReport, Telemetry};
 use protocol::{keys, AgentId, MissionId};
 use zenoh::handlers::FifoChannelHandler;
@@ -634,7 +634,7 @@ pub fn run(a: Args) -> Result<(), String> {
             ClockMode::Lockstep => serde_json::json!("lockstep"),
             ClockMode::Realtime => serde_json::json!({"realtime": {"time_scale": a.time_scale}}),
         },
-        "deadlines_missed": results.events.iter().filter(|e| e.kind == "deadline_missed").count(),
+        "deadlines_missed": results.events.iter().filter(|e| e.kind == mission_loop::EventKind::DeadlineMissed).count(),
         "agents": s.agents.len(),
         "spawned": a.spawn,
         "startup_s": startup_s,
@@ -677,7 +677,7 @@ pub fn run(a: Args) -> Result<(), String> {
         let late_plans = results
             .events
             .iter()
-            .filter(|e| e.kind == "late_plan")
+            .filter(|e| e.kind == mission_loop::EventKind::LatePlan)
             .count();
         if late_plans > 0 {
             println!(

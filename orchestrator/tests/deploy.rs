@@ -21,7 +21,7 @@ fn agent_bin() -> PathBuf {
                 .with_file_name(format!("agent{}", std::env::consts::EXE_SUFFIX));
             let release = bin.to_string_lossy().contains("/release/");
             let mut c = Command::new(env!("CARGO"));
-            c.args(["build", "-p", "swarm-agent", "--bin", "agent"]);
+            c.args(["build", "-p", "swarm-agent-net", "--bin", "agent"]);
             // The profile the tests were built with, so the dependencies are shared.
             if release {
                 c.arg("--release");
@@ -283,13 +283,13 @@ fn garbage_on_the_mission_keys_does_not_change_the_outcome() {
     // A foreign process floods the mission's frame keys: random bytes, a frame of another
     // mission, and well-formed frames of rounds 0 to 9 from an agent that is not in the
     // mission, until the orchestrator is done.
-    let rt = agent::runtime::async_runtime().unwrap();
+    let rt = agent_net::async_runtime().unwrap();
     let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let stop = done.clone();
     let flood = std::thread::spawn(move || {
         rt.block_on(async {
-            let cfg = agent::runtime::config(
-                agent::runtime::Mode::Client,
+            let cfg = agent_net::config(
+                agent_net::Mode::Client,
                 &[],
                 &[format!("tcp/127.0.0.1:{port}")],
                 None,

@@ -104,21 +104,25 @@ pub fn run_instance(
             let w = (0..inst.n_tasks).map(|j| inst.w(i, j)).collect();
             let c = (0..inst.n_tasks).map(|j| inst.c(i, j)).collect();
             CoalitionAgent::new(
-                cfg,
-                net.mission,
-                RoundTag { round: 0, epoch: 0 },
-                i as u32,
-                &ids,
-                topo.out_degree(n, i) + 1 == n,
-                w,
-                c,
-                agent::mission::costs::AgentState {
-                    position: [i as f64, 0.0],
-                    k_a: 0.0,
+                agent::coalition::RoundSetup {
+                    cfg,
+                    mission: net.mission,
+                    tag: RoundTag { round: 0, epoch: 0 },
+                    members: &ids,
+                    requirements: inst.r.clone(),
+                    initial: None,
                 },
-                inst.r.clone(),
-                None,
-                seed ^ (i as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15),
+                agent::coalition::Joining {
+                    me: i as u32,
+                    reaches_all: topo.out_degree(n, i) + 1 == n,
+                    w,
+                    c,
+                    state: agent::mission::costs::AgentState {
+                        position: [i as f64, 0.0],
+                        k_a: 0.0,
+                    },
+                    seed: seed ^ (i as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15),
+                },
             )
             .expect("valid agent")
         })

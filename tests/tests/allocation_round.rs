@@ -162,13 +162,13 @@ fn every_jamming50_agent_can_fly_alone_to_its_position() {
     }
 }
 
-/// Untangling coalitions (`round_agent::untangle_coalitions`) keeps every task's RSI within
+/// Untangling coalitions (`round::rules::untangle_coalitions`) keeps every task's RSI within
 /// the slack of the partition's minimum and shortens the members' distances to their tasks.
 #[test]
 fn untangling_coalitions_keeps_the_objective_and_shortens_the_flows() {
     use agent::geometry::dist;
     use agent::partition::slot_task;
-    use agent::round_agent::{untangle_coalitions, UNTANGLE_SLACK};
+    use agent::round::rules::{untangle_coalitions, UNTANGLE_SLACK};
     let s = load("jamming-50.toml");
     let r = run_start(&s, &Options::for_scenario(&s)).unwrap();
     let pos: Vec<[f64; 2]> = r

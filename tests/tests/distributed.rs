@@ -238,21 +238,25 @@ fn other_rounds_and_strangers_are_ignored() {
     let make = |me: u32, tag: RoundTag| {
         let i = me as usize;
         CoalitionAgent::new(
-            config(true),
-            MISSION,
-            tag,
-            me,
-            &ids,
-            true,
-            (0..2).map(|j| inst.w(i, j)).collect(),
-            (0..2).map(|j| inst.c(i, j)).collect(),
-            agent::mission::costs::AgentState {
-                position: [0.0, 0.0],
-                k_a: 0.0,
+            agent::coalition::RoundSetup {
+                cfg: config(true),
+                mission: MISSION,
+                tag,
+                members: &ids,
+                requirements: inst.r.clone(),
+                initial: None,
             },
-            inst.r.clone(),
-            None,
-            7,
+            agent::coalition::Joining {
+                me,
+                reaches_all: true,
+                w: (0..2).map(|j| inst.w(i, j)).collect(),
+                c: (0..2).map(|j| inst.c(i, j)).collect(),
+                state: agent::mission::costs::AgentState {
+                    position: [0.0, 0.0],
+                    k_a: 0.0,
+                },
+                seed: 7,
+            },
         )
         .unwrap()
     };

@@ -252,7 +252,7 @@ fn real_round() -> &'static Corpus {
         use agent::geometry::ObstacleMap;
         use agent::node::Node;
         use agent::planner::grid::Grid;
-        use agent::round_agent::{Context, Own, RoundAgent};
+        use agent::round::{Context, Own, RoundAgent};
         use agent::sim::{self, Topology};
         use protocol::control::{Control, Telemetry};
         use protocol::{Body, RoundTag};

@@ -7,6 +7,7 @@ pub mod generate;
 pub mod jamming;
 pub mod limits;
 pub mod scenario;
+mod validate;
 
 pub use costs::{AgentState, Instance};
 pub use jamming::JammingModel;

@@ -14,8 +14,11 @@
 //! one. The safe part is also what an agent flies when no later plan is taken up
 //! ([`Plan::continued`]), and the start every round's iterations grow from.
 
+use protocol::control::{StopBranch, Trajectory};
+
 use super::grid::{self, Grid};
 use crate::geometry::{dist, Vec2};
+use crate::mission::Scenario;
 
 /// The braking branch of a plan: the states after the stop point and the controls from it.
 #[derive(Debug, Clone, PartialEq)]
@@ -232,5 +235,94 @@ impl Plan {
             *vk = [0.0, 0.0];
         }
         Some(Plan::from_main(new, p, v, u))
+    }
+}
+
+impl Plan {
+    /// The plan as it travels in a round report.
+    pub fn to_wire(&self) -> Trajectory {
+        let p = self;
+        Trajectory {
+            t: p.t.clone(),
+            p: p.p.clone(),
+            v: p.v.clone(),
+            u: p.u.clone(),
+            stop: p.stop.as_ref().map(|s| StopBranch {
+                from: s.from as u32,
+                p: s.p.clone(),
+                v: s.v.clone(),
+                u: s.u.clone(),
+            }),
+            reduced_accuracy: p.reduced_accuracy,
+        }
+    }
+
+    /// A plan from a round report; `None` when its vectors do not fit each other or hold
+    /// values that are not finite.
+    pub fn from_wire(w: &Trajectory) -> Option<Plan> {
+        let n = w.t.len();
+        let finite = |v: &[[f64; 2]]| v.iter().flatten().all(|x| x.is_finite());
+        if n == 0
+            || w.p.len() != n
+            || w.v.len() != n
+            || w.u.len() + 1 != n
+            || !w.t.iter().all(|x| x.is_finite())
+            || !finite(&w.p)
+            || !finite(&w.v)
+            || !finite(&w.u)
+        {
+            return None;
+        }
+        let stop = match &w.stop {
+            None => None,
+            Some(s) => {
+                let from = s.from as usize;
+                let m = s.u.len();
+                if from + m >= n
+                    || s.p.len() != m
+                    || s.v.len() != m
+                    || m == 0
+                    || !finite(&s.p)
+                    || !finite(&s.v)
+                    || !finite(&s.u)
+                {
+                    return None;
+                }
+                Some(Stop {
+                    from,
+                    p: s.p.clone(),
+                    v: s.v.clone(),
+                    u: s.u.clone(),
+                })
+            }
+        };
+        Some(Plan {
+            t: w.t.clone(),
+            p: w.p.clone(),
+            v: w.v.clone(),
+            u: w.u.clone(),
+            stop,
+            length: w.p.windows(2).map(|x| dist(x[0], x[1])).sum(),
+            iterations: 0,
+            reduced_accuracy: w.reduced_accuracy,
+        })
+    }
+}
+
+/// What `plan` (made on the grid of its own first time) flies on the round grid `g` when no
+/// later plan is taken up: its safe part, then hovering ([`Plan::continued`]).
+pub fn carry(s: &Scenario, plan: &Plan, g: &Grid) -> Option<Plan> {
+    let t0 = *plan.t.first()?;
+    plan.continued(&Grid::for_scenario(s, t0), g)
+}
+
+/// Advances an agent one step along its plan (state k to k + 1): the exact discretisation
+/// the plan was computed with, and k^A falling with the distance flown (f_c, Sec. 8.1).
+/// Past the plan's end it stays where it is.
+pub fn fly_step(s: &Scenario, p: &mut Vec2, v: &mut Vec2, k_a: &mut f64, plan: &Plan, k: usize) {
+    if let (Some(&np), Some(&nv)) = (plan.p.get(k + 1), plan.v.get(k + 1)) {
+        *k_a = s.model.k_a_after(*k_a, dist(*p, np));
+        *p = np;
+        *v = nv;
     }
 }

@@ -1,0 +1,178 @@
+//! `agent --id I --connect tcp/HOST:PORT`: one swarm-decide agent, one OS process.
+//!
+//! It connects to the orchestrator's Zenoh router, fetches the mission (the scenario),
+//! declares its subscribers and then its liveliness token, and then lives the mission as
+//! the same sans-IO machine the in-process simulator runs
+//! ([`agent::round::AgentLife`]: the clock's orders, flight to each window, every
+//! round's cost row, coalition formation, keep-or-adopt, position allocation and
+//! Algorithm 3, lost members, late plans), driven by [`swarm_agent_net::drive`]: it
+//! publishes its frames and, per round, its report (state, decision, plan, counters, CPU
+//! time per stage) as telemetry. It exits on a stop or failure command, or when the
+//! orchestrator's token or its own is gone.
+//!
+//! Logs go to stderr through `tracing` (`RUST_LOG`).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use agent::geometry::ObstacleMap;
+use agent::mission::Scenario;
+use agent::round::{AgentLife, Settings};
+use clap::Parser;
+use protocol::{keys, AgentId};
+use swarm_agent_net::{self as runtime, Incoming, Links, Mode};
+
+/// Frames the subscription queues (and the stash keeps) at most.
+const FRAME_QUEUE: usize = 65_536;
+/// Re-broadcast period of the latest coalition state and nominal, µs.
+const RETRANSMIT_US: u64 = 2_000_000;
+
+/// One swarm-decide agent process.
+#[derive(Parser)]
+#[command(name = "agent", version, about, long_about)]
+struct Args {
+    /// This agent's id in the scenario.
+    #[arg(long)]
+    id: AgentId,
+    /// Zenoh endpoint(s) of the orchestrator's router, e.g. tcp/127.0.0.1:7447.
+    #[arg(long, required_unless_present = "config")]
+    connect: Vec<String>,
+    /// A Zenoh configuration file (JSON5) for anything else; --connect still applies.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// How long to wait for the mission and for the first round, s.
+    #[arg(long, default_value_t = 60.0)]
+    timeout: f64,
+}
+
+fn main() -> ExitCode {
+    runtime::init_logging();
+    let args = Args::parse();
+    let rt = match runtime::async_runtime() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match rt.block_on(run(args)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+async fn fetch_scenario(session: &zenoh::Session, deadline: Instant) -> Result<Scenario, String> {
+    loop {
+        let replies = session
+            .get(keys::scenario())
+            .timeout(Duration::from_secs(2))
+            .await
+            .map_err(|e| format!("asking for the mission: {e}"))?;
+        while let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result() {
+                let text = String::from_utf8(sample.payload().to_bytes().into_owned())
+                    .map_err(|_| "the mission is not UTF-8 text".to_string())?;
+                let s: Scenario = toml::from_str(&text)
+                    .map_err(|e| format!("the mission does not parse: {e}"))?;
+                let errors = s.validate();
+                if !errors.is_empty() {
+                    return Err(format!("the mission is not valid: {}", errors[0]));
+                }
+                return Ok(s);
+            }
+        }
+        if Instant::now() > deadline {
+            return Err(format!(
+                "no orchestrator answered on {} in time",
+                keys::scenario()
+            ));
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
+async fn run(args: Args) -> Result<(), String> {
+    let deadline = Instant::now() + Duration::from_secs_f64(args.timeout);
+    let cfg = runtime::config(Mode::Client, &[], &args.connect, args.config.as_deref())?;
+    // The router may not listen yet (agents started together with the orchestrator): retry.
+    let session = loop {
+        match zenoh::open(cfg.clone()).await {
+            Ok(s) => break s,
+            Err(e) if Instant::now() < deadline => {
+                tracing::debug!("router not reachable yet ({e}); retrying");
+                tokio::time::sleep(Duration::from_millis(250)).await;
+            }
+            Err(e) => return Err(format!("cannot open a Zenoh session: {e}")),
+        }
+    };
+    let s = fetch_scenario(&session, deadline).await?;
+    let mission = s.mission_id();
+    if !s.agents.iter().any(|a| a.id == args.id) {
+        return Err(format!("agent {} is not in mission {}", args.id, s.name));
+    }
+    tracing::info!(agent = args.id, mission = %format!("{mission:016x}"), "joined {}", s.name);
+
+    // Subscribers first, then the token (Zenoh keeps no publication for a subscriber declared after it).
+    // A deep queue: a process busy in a solve must not stall the router's link to it.
+    let frames = session
+        .declare_subscriber(keys::all_agent_frames(mission))
+        .with(zenoh::handlers::FifoChannel::new(FRAME_QUEUE))
+        .await
+        .map_err(|e| e.to_string())?;
+    // The control key and every liveliness token feed one queue, in arrival order (a
+    // member's token that went before the clock's reaction is seen first), and wake the
+    // driver at once.
+    let (tx, incoming) = std::sync::mpsc::channel::<Incoming>();
+    let wake = Arc::new(tokio::sync::Notify::new());
+    let feed = |kind: fn(zenoh::sample::Sample) -> Incoming| {
+        let (tx, wake) = (tx.clone(), wake.clone());
+        move |sample: zenoh::sample::Sample| {
+            let _ = tx.send(kind(sample));
+            wake.notify_one();
+        }
+    };
+    let _control = session
+        .declare_subscriber(keys::control(mission))
+        .callback(feed(Incoming::Control))
+        .await
+        .map_err(|e| e.to_string())?;
+    let _orchestrator = session
+        .liveliness()
+        .declare_subscriber(keys::orchestrator_alive(mission))
+        .history(true)
+        .callback(feed(Incoming::Orchestrator))
+        .await
+        .map_err(|e| e.to_string())?;
+    let _agents_alive = session
+        .liveliness()
+        .declare_subscriber(keys::all_alive(mission))
+        .callback(feed(Incoming::Agent))
+        .await
+        .map_err(|e| e.to_string())?;
+    let _token = session
+        .liveliness()
+        .declare_token(keys::alive(mission, args.id))
+        .await
+        .map_err(|e| e.to_string())?;
+    tracing::info!("token declared; waiting for the first round");
+
+    let mut settings = Settings::for_scenario(&s);
+    // Frames of a round this agent has not reached yet wait for it in its life's stash, so
+    // over the reliable transport nothing is lost; a slow re-broadcast (and re-request of
+    // missing profiles) only guards against the unforeseen.
+    settings.coalition.retransmit_us = Some(RETRANSMIT_US);
+    settings.plan_retransmit_us = Some(RETRANSMIT_US);
+    let map = Arc::new(ObstacleMap::new(&s.circles()));
+    let mut life = AgentLife::new(Arc::new(s), map, settings, args.id, FRAME_QUEUE)?;
+    let links = Links {
+        frames,
+        incoming,
+        wake,
+    };
+    swarm_agent_net::drive(&session, mission, &mut life, &links, deadline).await
+}

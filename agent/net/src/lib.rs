@@ -1,0 +1,296 @@
+//! The Zenoh side of swarm-decide: the process driver of the sans-IO cores (one agent per
+//! OS process; the in-process driver is `agent::sim`), the Zenoh configuration every
+//! process uses, and the `agent` binary.
+//!
+//! [`drive`] runs one [`AgentLife`] on a session: it owns the clock (microseconds since the
+//! driver started) and the sockets; the machine sees only its inputs and hands back frames
+//! to publish and events (a decided round to report, an exit). Every frame goes out with
+//! congestion control `Block` (nothing is dropped on a healthy link) on the sender's own
+//! key, and every agent subscribes to all agents' frame keys; its own frames are skipped.
+//! Anything on those keys that does not decode, or is of another mission or protocol
+//! version, is counted and dropped by the cores.
+//!
+//! Configuration ([`config`]): clients connect to the orchestrator's router; multicast
+//! scouting is always off (it would send multicast traffic beyond loopback and find
+//! routers nobody named).
+
+use std::path::Path;
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use agent::node::STAGES;
+use agent::round::{self, AgentLife, Event, Input};
+use protocol::control::{Control, StageTimes, Telemetry};
+use protocol::{keys, MissionId, RoundTag};
+use zenoh::qos::CongestionControl;
+use zenoh::sample::{Sample, SampleKind};
+
+/// Logs through `tracing` to stderr, filtered by `RUST_LOG` (default `info`): what every
+/// process of the project sets up first.
+pub fn init_logging() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        // Colours only on a terminal: log files stay plain text.
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .init();
+}
+
+/// The async runtime of a process: multi-threaded (a Zenoh session needs it), two workers.
+pub fn async_runtime() -> Result<tokio::runtime::Runtime, String> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| format!("cannot start the async runtime: {e}"))
+}
+
+/// Role of a session.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    Router,
+    Client,
+}
+
+/// A Zenoh configuration: from `file` if given (its settings win, except the ones passed
+/// here), else the defaults; then `mode`, `listen` and `connect` endpoints, and multicast
+/// scouting switched off (also when the file switches it on: nothing the project runs may
+/// send traffic beyond the endpoints it is given).
+pub fn config(
+    mode: Mode,
+    listen: &[String],
+    connect: &[String],
+    file: Option<&Path>,
+) -> Result<zenoh::Config, String> {
+    let mut c = match file {
+        Some(p) => {
+            zenoh::Config::from_file(p).map_err(|e| format!("Zenoh config {}: {e}", p.display()))?
+        }
+        None => zenoh::Config::default(),
+    };
+    let set = |c: &mut zenoh::Config, key: &str, value: String| {
+        c.insert_json5(key, &value)
+            .map_err(|e| format!("Zenoh config {key} = {value}: {e}"))
+    };
+    let m = match mode {
+        Mode::Router => "\"router\"",
+        Mode::Client => "\"client\"",
+    };
+    set(&mut c, "mode", m.into())?;
+    let list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
+    if !listen.is_empty() {
+        set(&mut c, "listen/endpoints", list(listen))?;
+    }
+    if !connect.is_empty() {
+        set(&mut c, "connect/endpoints", list(connect))?;
+    }
+    set(&mut c, "scouting/multicast/enabled", "false".into())?;
+    Ok(c)
+}
+
+/// Microseconds since the driver started: the `now` the cores see.
+#[derive(Debug, Clone, Copy)]
+pub struct Clock(Instant);
+
+impl Clock {
+    pub fn start() -> Clock {
+        Clock(Instant::now())
+    }
+    pub fn now_us(&self) -> u64 {
+        self.0.elapsed().as_micros() as u64
+    }
+    pub fn at(&self, us: u64) -> tokio::time::Instant {
+        tokio::time::Instant::from_std(self.0 + Duration::from_micros(us))
+    }
+}
+
+/// What the control key and the liveliness subscriptions deliver, in arrival order.
+pub enum Incoming {
+    Control(Sample),
+    Orchestrator(Sample),
+    Agent(Sample),
+}
+
+impl Incoming {
+    /// The machine's input, if the sample is one.
+    fn input(&self) -> Option<Input<'static>> {
+        match self {
+            Incoming::Control(sample) => match Control::from_json(&sample.payload().to_bytes()) {
+                Ok(c) => Some(Input::Control(c)),
+                Err(e) => {
+                    tracing::warn!("ignored a control message: {e}");
+                    None
+                }
+            },
+            Incoming::Orchestrator(sample) if sample.kind() == SampleKind::Delete => {
+                Some(Input::OrchestratorGone)
+            }
+            Incoming::Agent(sample) if sample.kind() == SampleKind::Delete => {
+                keys::agent_of_frames_key(sample.key_expr().as_str()).map(Input::TokenGone)
+            }
+            Incoming::Orchestrator(_) | Incoming::Agent(_) => None,
+        }
+    }
+}
+
+/// The subscriptions an agent process reads: every agent's frames (a deep queue, so that a
+/// process busy in a solve does not stall the router's link to it), and the control key
+/// and liveliness tokens through one channel whose callbacks also `wake` the driver.
+pub struct Links {
+    pub frames: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<Sample>>,
+    pub incoming: mpsc::Receiver<Incoming>,
+    pub wake: std::sync::Arc<tokio::sync::Notify>,
+}
+
+/// What the driver measured of the round in progress.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct Counters {
+    /// CPU time of the call that started the round (its cost row and set-up), ns.
+    costs_ns: u64,
+    /// CPU time inside the machine, ns, by the stage it was in ([`AgentLife::stage`]).
+    stage_ns: [u64; STAGES],
+    /// Encoded bytes published.
+    bytes: u64,
+}
+
+impl Counters {
+    fn times(&self) -> StageTimes {
+        round::stage_times(self.costs_ns, &self.stage_ns)
+    }
+
+    /// Runs `f` on `life`, charging its CPU time: to the round's set-up when it started a
+    /// round (the counters start afresh), else to the stage the round was in.
+    fn timed<T>(&mut self, life: &mut AgentLife, f: impl FnOnce(&mut AgentLife) -> T) -> T {
+        let (round, stage) = (life.round(), life.stage());
+        let t0 = Instant::now();
+        let out = f(life);
+        let ns = t0.elapsed().as_nanos() as u64;
+        if life.round() != round {
+            *self = Counters {
+                costs_ns: ns,
+                ..Counters::default()
+            };
+        } else if let Some(st) = stage {
+            self.stage_ns[st.min(STAGES - 1)] += ns;
+        }
+        out
+    }
+}
+
+/// Publishes a telemetry message on the agent's key.
+pub async fn publish(session: &zenoh::Session, t: &Telemetry) -> Result<(), String> {
+    let (mission, agent) = match t {
+        Telemetry::Round(r) => (r.mission, r.agent),
+        Telemetry::Error { mission, agent, .. } => (*mission, *agent),
+    };
+    session
+        .put(keys::telemetry(mission, agent), t.to_json())
+        .congestion_control(CongestionControl::Block)
+        .await
+        .map_err(|e| e.to_string())
+}
+
+/// Runs `life` on the session until it exits (`Ok`) or fails (`Err`, after publishing
+/// why): control and liveliness inputs first, in arrival order, then frames from the other
+/// agents and its timer; its frames are published as they come, a decided round's report
+/// as telemetry. Without a first round by `first_round_by` it gives up.
+pub async fn drive(
+    session: &zenoh::Session,
+    mission: MissionId,
+    life: &mut AgentLife,
+    links: &Links,
+    first_round_by: Instant,
+) -> Result<(), String> {
+    let id = life.id();
+    let own = keys::agent_frames(mission, id);
+    let clock = Clock::start();
+    let mut c = Counters::default();
+    loop {
+        while let Ok(msg) = links.incoming.try_recv() {
+            if let Some(input) = msg.input() {
+                c.timed(life, |l| l.handle(clock.now_us(), input));
+            }
+        }
+        while let Some(body) = c.timed(life, |l| l.poll_transmit(clock.now_us())) {
+            let bytes = protocol::encode(mission, id, &body);
+            c.bytes += bytes.len() as u64;
+            session
+                .put(&own, bytes)
+                .congestion_control(CongestionControl::Block)
+                .await
+                .map_err(|e| format!("publishing a frame: {e}"))?;
+        }
+        while let Some(event) = life.poll_event() {
+            match event {
+                Event::Decided(tag) => {
+                    let report = life
+                        .report(c.times(), c.bytes)
+                        .ok_or("the round ended without a report")?;
+                    tracing::info!(
+                        round = tag.round,
+                        epoch = tag.epoch,
+                        task = ?report.task,
+                        position = ?report.position_index,
+                        iters = report.planning.iters,
+                        "decided"
+                    );
+                    publish(session, &Telemetry::Round(Box::new(report))).await?;
+                }
+                Event::Failed { tag, reason } => {
+                    report_error(session, mission, id, tag, &reason).await;
+                    return Err(reason);
+                }
+                Event::Exit(why) => {
+                    tracing::info!("exiting: {why}");
+                    let _ = session.close().await;
+                    return Ok(());
+                }
+            }
+        }
+        if life.round().is_none() && !life.has_decided() && Instant::now() > first_round_by {
+            return Err("no round from the orchestrator in time".into());
+        }
+        let latest = tokio::time::Instant::now() + Duration::from_millis(100);
+        let timer = life.poll_timeout().map(|t| clock.at(t));
+        let at = timer.map_or(latest, |t| t.min(latest));
+        tokio::select! {
+            s = links.frames.recv_async() => {
+                let Ok(sample) = s else {
+                    return Err("the frame subscription closed".into());
+                };
+                if sample.key_expr().as_str() == own {
+                    continue;
+                }
+                let bytes = sample.payload().to_bytes();
+                c.timed(life, |l| l.handle(clock.now_us(), Input::Frame(&bytes)));
+            }
+            _ = links.wake.notified() => {}
+            _ = tokio::time::sleep_until(at) => {
+                if timer.is_some_and(|t| t <= tokio::time::Instant::now()) {
+                    c.timed(life, |l| l.handle(clock.now_us(), Input::Timeout));
+                }
+            }
+        }
+    }
+}
+
+async fn report_error(
+    session: &zenoh::Session,
+    mission: MissionId,
+    agent: protocol::AgentId,
+    tag: RoundTag,
+    reason: &str,
+) {
+    let t = Telemetry::Error {
+        agent,
+        mission,
+        round: tag.round,
+        epoch: tag.epoch,
+        reason: reason.to_string(),
+    };
+    if let Err(e) = publish(session, &t).await {
+        tracing::warn!("could not report the error: {e}");
+    }
+}

@@ -1,0 +1,538 @@
+//! Algorithm 4: the integrated loop over a moving horizon, for a whole mission in the
+//! in-process driver.
+//!
+//! **Rounds and pipelining (Sec. 8.2).** Round r decides for the window that starts at
+//! t_r = r·Δ_replan: coalition formation and position allocation ([`crate::allocate`]) on the
+//! agents' states predicted at t_r, then Algorithm 3 ([`crate::planner::agent`], one state
+//! machine per agent, driven by [`crate::sim`]) from those states to t_f. As in the paper
+//! the first round is done before t = 0, and round r + 1 is computed while window r is
+//! flown, from the states the current plans predict at t_{r+1}. Agents follow their plans
+//! exactly (the exact discretisation of Eq. 51), so predicted and flown states agree; in
+//! lockstep the computing time does not advance the mission clock.
+//!
+//! **Drivers.** The loop owns mission time, flight, failures and the results; a
+//! [`Decider`] decides each round: [`InProcess`] hands every live agent's
+//! [`crate::round::AgentLife`] the round's order and runs them in one [`crate::sim::run`];
+//! the orchestrator's deployment publishes the order to the agent processes, which run the
+//! same machine and report. Each report's start
+//! state is checked against the loop's flight, bit for bit. An agent a driver loses while
+//! it decides a round (a process that died, not a scheduled failure) stops at the window's
+//! start and the round restarts without it (epoch + 1 per lost agent). With a real-time
+//! clock a driver may also name agents whose plan came in after its window began: then every
+//! agent flies the plan it had through that window (event `late_plan`), because plans are
+//! proved safe only against the plans of the same round ([`crate::planner`]).
+//!
+//! **Failures.** At a scheduled failure time the chosen agents stop and leave the network:
+//! they are removed from the airspace and from every later check (they are no obstacle).
+//! The survivors notice at once (Sec. 8.2: "shortly"); the round in flight for the next
+//! window was computed with the failed agents, so it is restarted (epoch + 1) with the
+//! survivors, from the same predicted states. Until that window starts the survivors fly the
+//! plans they have; those kept r_col from everyone, the failed included.
+//!
+//! **Resources.** An agent's k^A falls with the distance it flew (the straight segments
+//! between its 1 s samples, f_c of Sec. 8.1); each round's abstraction uses the predicted
+//! k^A at the window's start.
+//!
+//! **Keep or adopt.** Every round runs coalition formation, but the max-min game has many
+//! near-ties, so on slowly changing states it returns a different, barely better partition
+//! each time and agents would be shuffled between tasks and positions all mission long
+//! (measured on jamming-50: 26–37 of 50 goals changed every round). The agents therefore
+//! adopt the new partition only when the set of live agents changed, the partition in
+//! force no longer satisfies every task (min RSI < 1), or the new one raises the minimum
+//! RSI by more than ε_CF (relative); otherwise they keep their coalitions and positions.
+//! A task whose members did not change keeps its positions, except once its members are
+//! near (Assumption 6 fails): then the exact assignment from where they are replaces the
+//! kept one when it is better by Eq. 1's true weights (it shortens the remaining paths and
+//! untangles approaches into the ring) — but not in the last round, whose horizon reaches
+//! t_f: there is no later round to mend a swap of neighbouring positions, and such swaps
+//! made pairs cross within metres of their goals. Every agent evaluates the same
+//! rule on the same instance, so the choice stays decentralised (the paper allows the
+//! allocation modules a longer cycle than path planning, Sec. 7).
+//!
+//! An adopted partition is untangled first ([`crate::round::rules::untangle_coalitions`]):
+//! members of two tasks swap when that shortens their flows and keeps every task's RSI
+//! within 0.5 % of the partition's minimum.
+//!
+//! **Void agents** (the void coalition S_0) hold their position: their goal is where they are
+//! at the window's start, at rest. They still plan, and are avoided, like everyone.
+//!
+//! **Fallbacks**: an agent whose solve fails or breaks its corridor keeps its current plan
+//! (Alg. 3, lines 7–12; counted in each round's `planning.rejected` and `errors`), which is
+//! safe by construction ([`crate::planner`]); an agent that cannot reach its goal by t_f
+//! still flies a safe plan and is reported not parked, with the reason.
+
+mod assess;
+mod in_process;
+pub mod results;
+mod rounds;
+
+use std::time::Instant;
+
+use protocol::control::RoundReport;
+use protocol::AgentId;
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+pub use self::in_process::InProcess;
+pub use self::results::*;
+use crate::allocate;
+use crate::geometry::{ObstacleMap, Vec2};
+use crate::mission::Scenario;
+use crate::planner::grid::Grid;
+use crate::planner::plan::{carry, fly_step, Plan};
+pub use crate::round::Assigned;
+use crate::round::{self, AllocError, Own};
+use crate::sim::Network;
+
+/// How to run a mission in process.
+#[derive(Debug, Clone)]
+pub struct Options {
+    pub round: round::Settings,
+    /// Message delivery of the rounds (its seed is mixed with the round's tag).
+    pub net: Network,
+    /// Complete graph, or by the scenario's R_comm when it has one.
+    pub use_r_comm: bool,
+    /// Simulated-time and event limits of one round.
+    pub limit_us: u64,
+    pub max_events: u64,
+    /// Tolerance of the acceptance checks (m, m/s, m/s²).
+    pub tolerance: f64,
+}
+
+impl Options {
+    pub fn for_scenario(s: &Scenario) -> Options {
+        let a = allocate::Options::for_scenario(s);
+        Options {
+            round: round::Settings::for_scenario(s),
+            net: a.net,
+            use_r_comm: a.use_r_comm,
+            limit_us: a.limit_us,
+            max_events: a.max_events,
+            tolerance: 1e-3,
+        }
+    }
+}
+
+/// Why a mission stopped before t_f.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MissionError {
+    #[error("round {round} (t = {t} s): {source}")]
+    Alloc {
+        round: u32,
+        t: f64,
+        source: AllocError,
+    },
+    #[error("agent {agent} cannot be flown (round {round}, t = {t} s): {reason}")]
+    Unflyable {
+        agent: AgentId,
+        round: u32,
+        t: f64,
+        reason: String,
+    },
+    #[error("round {round} (t = {t} s), agent {agent}: {reason}")]
+    Agent {
+        agent: AgentId,
+        round: u32,
+        t: f64,
+        reason: String,
+    },
+    #[error("horizon.replan_every = {0} s is not a whole number of dt_inner steps")]
+    Grid(f64),
+    /// The driver of the rounds failed (processes, network).
+    #[error("{0}")]
+    Driver(String),
+}
+
+/// A live agent as the mission clock knows it at a window's start: the state its
+/// [`RoundAgent`] starts from.
+pub type LiveAgent = Own;
+
+/// One round to decide: live agents sorted by id.
+#[derive(Debug, Clone, Copy)]
+pub struct RoundCall<'a> {
+    pub index: u32,
+    pub epoch: u32,
+    /// Window start, and the mission time at which the round is computed.
+    pub t: f64,
+    pub computed_at: f64,
+    pub live: &'a [LiveAgent],
+}
+
+/// What a driver returns for a round: every live agent's report (sorted by id).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decisions {
+    pub reports: Vec<RoundReport>,
+    /// Wall time of the round in the driver, ms.
+    pub wall_ms: f64,
+    /// With a real-time clock: how many mission seconds after the window's start the last
+    /// report came (the plan missed its deadline, Assumption 9).
+    pub late_s: Option<f64>,
+    /// With a real-time clock: the agents whose own report came after the window began.
+    /// Their new plan was not there when they had to fly: they fly the plan they had
+    /// through the window (the decision itself, task and position, holds), and the next
+    /// round plans from where that took them.
+    pub late: Vec<AgentId>,
+    /// Members the driver lost during the round without a scheduled failure (their
+    /// processes died): the round is restarted without them and `reports` is ignored.
+    pub lost: Vec<AgentId>,
+}
+
+/// Runs the rounds of a mission: the in-process simulator ([`InProcess`]) or agent
+/// processes (the orchestrator's lockstep clock). The mission loop owns time, flight,
+/// failures and the results; the driver only decides rounds.
+pub trait Decider {
+    /// Decides one round; every agent of `call.live` must report.
+    fn decide(&mut self, s: &Scenario, call: &RoundCall) -> Result<Decisions, MissionError>;
+    /// The scheduled failure of `agents` at mission time `t`: they stop and leave.
+    fn fail(&mut self, _agents: &[AgentId], _t: f64) -> Result<(), MissionError> {
+        Ok(())
+    }
+}
+
+struct Flyer {
+    idx: usize,
+    id: AgentId,
+    alive: bool,
+    p: Vec2,
+    v: Vec2,
+    k_a: f64,
+    plan: Option<Plan>,
+    assigned: Option<Assigned>,
+    /// The last round it planned in: its start (t, p) and the neighbours pressing it at the
+    /// end of its planning.
+    last_round: Option<(f64, Vec2, Vec<AgentId>)>,
+}
+
+const EPS_T: f64 = 1e-6;
+
+/// Runs the whole mission in process (see the module docs).
+pub fn run(
+    s: &Scenario,
+    opts: &Options,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<(Results, Timings), MissionError> {
+    let tolerance = opts.tolerance;
+    run_with(s, &mut InProcess::new(opts.clone()), tolerance, progress)
+}
+
+/// Runs the whole mission with the rounds decided by `decider` (see the module docs).
+pub fn run_with(
+    s: &Scenario,
+    decider: &mut dyn Decider,
+    tolerance: f64,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<(Results, Timings), MissionError> {
+    let wall = Instant::now();
+    let h = s.horizon;
+    let dt = h.dt_inner;
+    let per_window = (h.replan_every / dt).round();
+    if (per_window * dt - h.replan_every).abs() > 1e-9 || per_window < 1.0 {
+        return Err(MissionError::Grid(h.replan_every));
+    }
+    let map = ObstacleMap::new(&s.circles());
+    let req = s.requirements();
+    let n_rounds = (h.t_f / h.replan_every - EPS_T).ceil().max(1.0) as u32;
+
+    let mut fl = flyers(s);
+    let mut rec = assess::Recorder::new(s);
+    let mut rounds = Vec::new();
+    let mut round_times = Vec::new();
+    let mut events = Vec::new();
+    let mut failures: Vec<(f64, usize)> = s
+        .failures
+        .iter()
+        .enumerate()
+        .map(|(k, f)| (f.at, k))
+        .collect();
+    failures.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let mut next_failure = 0;
+
+    let mut t = 0.0;
+    let mut index = 0u32;
+    // Round 0 is computed before t = 0; round r + 1 while window r is flown, or again at
+    // the failure that restarted it.
+    let (mut epoch, mut computed_at) = (0, 0.0);
+    loop {
+        // The round for the window from t, from the previous plans on its grid.
+        let g = Grid::for_scenario(s, t);
+        for f in fl.iter_mut().filter(|f| f.alive) {
+            f.plan = f.plan.as_ref().and_then(|p| carry(s, p, &g));
+        }
+        // Decide the round; an agent the driver lost meanwhile (not scheduled) stops at the
+        // window's start and the round restarts (epoch + 1) without it.
+        let (live, decisions) = loop {
+            let live = live_agents(&fl);
+            let call = RoundCall {
+                index,
+                epoch,
+                t,
+                computed_at,
+                live: &live,
+            };
+            let d = decider.decide(s, &call)?;
+            if d.lost.is_empty() {
+                break (live, d);
+            }
+            for id in &d.lost {
+                if let Some(i) = fl.iter().position(|f| f.alive && f.id == *id) {
+                    fl[i].alive = false;
+                    rec.tracks[i].failed_at = Some(t);
+                    events.push(Event {
+                        t,
+                        agent: Some(*id),
+                        kind: EventKind::Lost,
+                        detail: format!(
+                            "agent {id} was lost while round {index} was decided (not a scheduled failure): the round restarted without it"
+                        ),
+                    });
+                }
+            }
+            // One epoch per lost agent: the rule the agents apply themselves when they see
+            // a member's token go mid-round, one loss at a time.
+            epoch += d.lost.len() as u32;
+        };
+        let call = RoundCall {
+            index,
+            epoch,
+            t,
+            computed_at,
+            live: &live,
+        };
+        if let Some(late) = decisions.late_s {
+            events.push(Event {
+                t,
+                agent: None,
+                kind: EventKind::DeadlineMissed,
+                detail: format!(
+                    "the round for the window from t = {t} s was decided {late:.2} s of mission time after the window began (Assumption 9)"
+                ),
+            });
+        }
+        let (record, times, plans) =
+            rounds::assemble(s, &map, &call, &decisions, tolerance, &mut events)?;
+        // Plans are taken up all together: when any came after the window began, every
+        // agent keeps the plan it had (already on this window's grid) through the window,
+        // so that no new plan is flown beside an old one it was not planned against.
+        let late = !decisions.late.is_empty();
+        for ((a, plan), r) in record.assignment.iter().zip(plans).zip(&decisions.reports) {
+            if let Some(f) = fl.iter_mut().find(|f| f.id == a.agent) {
+                f.assigned = Some(a.clone());
+                f.last_round = Some((t, f.p, r.planning.pressed_by.clone()));
+                if late && f.plan.is_some() {
+                    events.push(Event {
+                        t,
+                        agent: Some(a.agent),
+                        kind: EventKind::LatePlan,
+                        detail: format!(
+                            "the plans for the window from t = {t} s came after the window began (Assumption 9; {} late): every agent flew the plan it had through the window",
+                            decisions.late.len()
+                        ),
+                    });
+                } else {
+                    f.plan = Some(plan);
+                }
+            }
+        }
+        progress(Progress {
+            round: index,
+            rounds: n_rounds,
+            t,
+            live: record.members.len(),
+            min_rsi: record.min_rsi,
+        });
+        rounds.push(record);
+        round_times.push(times);
+
+        let t_next = (t + h.replan_every).min(h.t_f);
+        let last_window = t_next >= h.t_f - EPS_T;
+        // Fly the window sample by sample.
+        let mut failed_in_window: Option<f64> = None;
+        let mut k = 0usize;
+        loop {
+            let now = t + k as f64 * dt;
+            let at_end = now >= t_next - EPS_T;
+            // Record the sample at `now` (the window's end belongs to the next window,
+            // except at t_f).
+            if !at_end || last_window {
+                rec.sample(s, &map, &fl, now, k);
+            }
+            // Failures at or before `now` take effect after its sample.
+            while next_failure < failures.len() && failures[next_failure].0 <= now + EPS_T {
+                let spec = &s.failures[failures[next_failure].1];
+                let chosen = choose_failed(s, spec, &fl, failures[next_failure].1);
+                for &i in &chosen {
+                    fl[i].alive = false;
+                    rec.tracks[i].failed_at = Some(spec.at);
+                    events.push(Event {
+                        t: spec.at,
+                        agent: Some(fl[i].id),
+                        kind: EventKind::Failure,
+                        detail: format!(
+                            "agent {} stopped and left the network (scheduled failure {})",
+                            fl[i].id, failures[next_failure].1
+                        ),
+                    });
+                }
+                if !chosen.is_empty() {
+                    let ids: Vec<AgentId> = chosen.iter().map(|&i| fl[i].id).collect();
+                    decider.fail(&ids, spec.at)?;
+                    failed_in_window = Some(spec.at);
+                }
+                next_failure += 1;
+            }
+            if at_end {
+                break;
+            }
+            // Advance every live agent one step along its plan.
+            for f in fl.iter_mut().filter(|f| f.alive) {
+                let plan = f.plan.as_ref().expect("live agents have plans");
+                fly_step(s, &mut f.p, &mut f.v, &mut f.k_a, plan, k);
+            }
+            k += 1;
+        }
+        if last_window {
+            break;
+        }
+        (epoch, computed_at) = match failed_in_window {
+            Some(at) => (1, at),
+            None => (0, t),
+        };
+        index += 1;
+        t = t_next;
+    }
+
+    let outcome = assess::assess(s, tolerance, &map, &fl, &rec.tracks, &rec.series)?;
+    let results = Results {
+        schema: RESULTS_SCHEMA,
+        scenario: s.name.clone(),
+        mission_id: format!("{:016x}", s.mission_id()),
+        seed: s.seed,
+        t_f: h.t_f,
+        dt_sample: dt,
+        replan_every: h.replan_every,
+        r_col: s.dynamics.r_col,
+        v_max: s.dynamics.v_max,
+        u_max: s.dynamics.u_max,
+        tasks: s
+            .tasks
+            .iter()
+            .enumerate()
+            .map(|(j, t)| TaskInfo {
+                name: t.name.clone(),
+                center: t.center,
+                requirement: req[j],
+                d_min: s.model.d_min,
+                positions: s.positions(j),
+            })
+            .collect(),
+        obstacles: s
+            .circles()
+            .iter()
+            .map(|c| ObstacleInfo {
+                center: c.center,
+                radius: c.radius,
+            })
+            .collect(),
+        agents: rec.tracks,
+        rounds,
+        series: rec.series,
+        events,
+        outcome,
+    };
+    let timings = Timings {
+        schema: TIMINGS_SCHEMA,
+        scenario: s.name.clone(),
+        rounds: round_times,
+        mission_wall_ms: wall.elapsed().as_secs_f64() * 1e3,
+    };
+    Ok((results, timings))
+}
+
+/// The live agents, sorted by id, as a round sees them.
+fn live_agents(fl: &[Flyer]) -> Vec<LiveAgent> {
+    let mut live: Vec<&Flyer> = fl.iter().filter(|f| f.alive).collect();
+    live.sort_by_key(|f| f.id);
+    live.iter()
+        .map(|f| LiveAgent {
+            id: f.id,
+            p: f.p,
+            v: f.v,
+            k_a: f.k_a,
+            previous: f.plan.clone(),
+        })
+        .collect()
+}
+
+fn flyers(s: &Scenario) -> Vec<Flyer> {
+    s.agents
+        .iter()
+        .enumerate()
+        .map(|(idx, a)| Flyer {
+            idx,
+            id: a.id,
+            alive: true,
+            p: a.position,
+            v: a.velocity,
+            k_a: a.k_a,
+            plan: None,
+            assigned: None,
+            last_round: None,
+        })
+        .collect()
+}
+
+/// Only the first round (before t = 0): allocation and path planning from the start state,
+/// for benchmarks.
+pub fn first_round(
+    s: &Scenario,
+    opts: &Options,
+) -> Result<(RoundRecord, RoundTimes), MissionError> {
+    let map = ObstacleMap::new(&s.circles());
+    let live = live_agents(&flyers(s));
+    let call = RoundCall {
+        index: 0,
+        epoch: 0,
+        t: 0.0,
+        computed_at: 0.0,
+        live: &live,
+    };
+    let d = InProcess::new(opts.clone()).decide(s, &call)?;
+    let (rec, times, _) = rounds::assemble(s, &map, &call, &d, opts.tolerance, &mut Vec::new())?;
+    Ok((rec, times))
+}
+
+/// The agents a scheduled failure stops: the listed ones, or `fraction` (rounded, at least
+/// one) of the live agents assigned to the named task, chosen with the scenario seed.
+fn choose_failed(
+    s: &Scenario,
+    spec: &crate::mission::scenario::FailureSpec,
+    fl: &[Flyer],
+    k: usize,
+) -> Vec<usize> {
+    let mut out: Vec<usize> = fl
+        .iter()
+        .enumerate()
+        .filter(|(_, f)| f.alive && spec.agents.contains(&f.id))
+        .map(|(i, _)| i)
+        .collect();
+    if let (Some(name), Some(frac)) = (&spec.task, spec.fraction) {
+        if let Some(j) = s.tasks.iter().position(|t| &t.name == name) {
+            let mut pool: Vec<usize> = fl
+                .iter()
+                .enumerate()
+                .filter(|(_, f)| f.alive && f.assigned.as_ref().and_then(|a| a.task) == Some(j))
+                .map(|(i, _)| i)
+                .collect();
+            let count = ((frac * pool.len() as f64).round() as usize)
+                .max(usize::from(frac > 0.0))
+                .min(pool.len());
+            let mut rng = ChaCha8Rng::seed_from_u64(s.seed ^ 0xfa11_0000 ^ k as u64);
+            pool.shuffle(&mut rng);
+            out.extend(pool.into_iter().take(count));
+        }
+    }
+    out.sort_unstable();
+    out.dedup();
+    out
+}

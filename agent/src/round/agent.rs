@@ -1,0 +1,378 @@
+//! [`RoundAgent`]: one agent's round (Algorithm 4, lines 3–12) as one sans-IO state machine
+//! (see [`super`] for its stages).
+
+use std::sync::Arc;
+
+use protocol::control::{PlanningSummary, RoundReport, StageTimes};
+use protocol::{AgentId, Body};
+
+use super::rules::{self, Facts, Settled};
+use super::{Context, Memory, Own, STAGE_COALITION, STAGE_PLANNING, STAGE_POSITION};
+use crate::coalition::{self, CoalitionAgent};
+use crate::mission::costs::{abstract_row, centers, AgentState};
+use crate::partition::slot_task;
+use crate::planner::agent::{Member, PlannerAgent};
+use crate::planner::plan::Plan;
+use crate::planner::swarm::{AgentInput, AgentOutcome};
+
+/// Counters of one agent's round.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Stats {
+    pub coalition_sent: u64,
+    pub planning_sent: u64,
+    /// Frames that did not decode or belong to another mission or version.
+    pub undecodable: u64,
+    pub dropped: u64,
+}
+
+pub struct RoundAgent {
+    ctx: Arc<Context>,
+    own: Own,
+    memory: Option<Memory>,
+    ids: Vec<AgentId>,
+    coalition: CoalitionAgent,
+    stage: usize,
+    settled: Option<Settled>,
+    planner: Option<PlannerAgent>,
+    early: Vec<(AgentId, Body)>,
+    /// A stage change waits for a timer at this time.
+    wake: Option<u64>,
+    last_now: u64,
+    error: Option<String>,
+    stats: Stats,
+}
+
+impl RoundAgent {
+    /// Builds agent `own.id`'s round among `members` (the live agents): computes its cost
+    /// row and starts coalition formation. `seed` seeds its random time stamps.
+    pub fn new(
+        ctx: Arc<Context>,
+        own: Own,
+        members: &[AgentId],
+        memory: Option<Memory>,
+        reaches_all: bool,
+        seed: u64,
+    ) -> Result<RoundAgent, String> {
+        let s = &ctx.scenario;
+        let mut ids = members.to_vec();
+        ids.sort_unstable();
+        ids.dedup();
+        let state = AgentState {
+            position: own.p,
+            k_a: own.k_a,
+        };
+        let row = abstract_row(&s.model, &ctx.map, &centers(s), &state)
+            .map_err(|e| format!("agent {}: {e}", own.id))?;
+        let initial = rules::partition_in_force(memory.as_ref(), &ids);
+        let coalition = CoalitionAgent::new(
+            coalition::RoundSetup {
+                cfg: ctx.settings.coalition,
+                mission: ctx.mission,
+                tag: ctx.tag,
+                members: &ids,
+                requirements: s.requirements(),
+                initial,
+            },
+            coalition::Joining {
+                me: own.id,
+                reaches_all,
+                w: row.w,
+                c: row.c,
+                state,
+                seed,
+            },
+        )?;
+        Ok(RoundAgent {
+            ctx,
+            own,
+            memory,
+            ids,
+            coalition,
+            stage: STAGE_COALITION,
+            settled: None,
+            planner: None,
+            early: Vec::new(),
+            wake: None,
+            last_now: 0,
+            error: None,
+            stats: Stats::default(),
+        })
+    }
+
+    /// Shares coalition tables between agents of one process ([`CoalitionAgent::with_table_cache`]).
+    pub fn with_table_cache(mut self, cache: coalition::TableCache) -> Self {
+        self.coalition = self.coalition.with_table_cache(cache);
+        self
+    }
+
+    pub fn id(&self) -> AgentId {
+        self.own.id
+    }
+    /// The stage it is in (see [`super`]).
+    pub fn stage(&self) -> usize {
+        self.stage
+    }
+    pub fn settled(&self) -> Option<&Settled> {
+        self.settled.as_ref()
+    }
+    /// The planning outcome, once path planning stopped.
+    pub fn outcome(&self) -> Option<&AgentOutcome> {
+        self.planner.as_ref().and_then(|p| p.outcome())
+    }
+    /// Why the round failed for this agent (position allocation had no answer).
+    pub fn error(&self) -> Option<&str> {
+        self.error.as_deref()
+    }
+    pub fn stats(&self) -> Stats {
+        let mut st = self.stats;
+        let c = self.coalition.stats();
+        st.dropped += c.dropped + c.other_round;
+        if let Some(p) = &self.planner {
+            st.dropped += p.stats().dropped;
+        }
+        st
+    }
+    /// |K_i| once the planner exists.
+    pub fn neighbours(&self) -> usize {
+        self.planner.as_ref().map_or(0, |p| p.neighbours().count())
+    }
+
+    /// What the agent carries into the next round, once it is done.
+    pub fn memory(&self) -> Option<Memory> {
+        let st = self.settled.as_ref()?;
+        self.outcome()?;
+        Some(Memory {
+            members: self.ids.clone(),
+            partition: st.partition.clone(),
+            positions: st.positions.clone(),
+            assigned: st.assigned.clone(),
+        })
+    }
+
+    /// Moves through the stages as far as the state allows without waiting for a timer.
+    fn progress(&mut self, now: u64) {
+        self.last_now = self.last_now.max(now);
+        if self.stage == STAGE_COALITION && self.coalition.decision().is_some() {
+            self.stage = STAGE_POSITION;
+            self.wake = Some(self.last_now);
+        }
+    }
+
+    fn run_stage(&mut self, now: u64) {
+        match self.stage {
+            STAGE_POSITION if self.settled.is_none() => {
+                let ctx = self.ctx.clone();
+                let (Some(inst), Some(states), Some(dec)) = (
+                    self.coalition.instance(),
+                    self.coalition.member_states(),
+                    self.coalition.decision(),
+                ) else {
+                    self.error = Some("coalition formation ended without an instance".into());
+                    return;
+                };
+                let me = self.ids.binary_search(&self.own.id).unwrap_or(0);
+                let facts = Facts {
+                    scenario: &ctx.scenario,
+                    map: &ctx.map,
+                    method: ctx.settings.method,
+                    instance: inst,
+                    ids: &self.ids,
+                    states: &states,
+                    t: ctx.t,
+                };
+                match rules::settle(&facts, me, self.memory.as_ref(), &dec.partition) {
+                    Ok(st) => {
+                        self.settled = Some(st);
+                        self.stage = STAGE_PLANNING;
+                        self.wake = Some(now);
+                    }
+                    Err(e) => self.error = Some(e.to_string()),
+                }
+            }
+            STAGE_PLANNING if self.planner.is_none() => {
+                let (Some(st), Some(states)) = (&self.settled, self.coalition.member_states())
+                else {
+                    return;
+                };
+                let members: Vec<Member> = self
+                    .ids
+                    .iter()
+                    .zip(&states)
+                    .map(|(&id, x)| Member { id, p0: x.position })
+                    .collect();
+                let grid = &self.ctx.grid;
+                // Iteration 0: the plan it flies now, continued onto this round's grid, or
+                // (first round) braking to rest where it is.
+                let start = match &self.own.previous {
+                    Some(p) => p.clone(),
+                    None => match Plan::brake(
+                        grid,
+                        self.own.p,
+                        self.own.v,
+                        self.ctx.scenario.dynamics.u_max,
+                    ) {
+                        Some(p) => p,
+                        None => {
+                            self.error = Some("the horizon is too short to stop in".to_string());
+                            return;
+                        }
+                    },
+                };
+                let input =
+                    AgentInput::new(grid, &self.ctx.map, self.own.id, start, st.assigned.goal);
+                let mut planner = PlannerAgent::new(
+                    self.ctx.tag,
+                    self.ctx.mission,
+                    self.ctx.grid.clone(),
+                    self.ctx.map.clone(),
+                    input,
+                    &members,
+                    self.ctx.settings.plan,
+                    self.ctx.settings.plan_retransmit_us,
+                );
+                for (from, body) in std::mem::take(&mut self.early) {
+                    planner.handle_message(now, from, &body);
+                }
+                self.planner = Some(planner);
+            }
+            _ => {}
+        }
+    }
+
+    pub fn handle_message(&mut self, now: u64, from: AgentId, body: &Body) {
+        match body {
+            Body::Nominal(n) => match &mut self.planner {
+                Some(p) => p.handle_message(now, from, body),
+                None if n.tag == self.ctx.tag && self.ids.binary_search(&from).is_ok() => {
+                    self.early.push((from, body.clone()))
+                }
+                None => self.stats.dropped += 1,
+            },
+            _ => self.coalition.handle_message(now, from, body),
+        }
+        self.progress(now);
+    }
+
+    pub fn handle_bytes(&mut self, now: u64, bytes: &[u8]) {
+        match protocol::decode(bytes, self.ctx.mission) {
+            Ok(f) => self.handle_message(now, f.from, &f.body),
+            Err(_) => self.stats.undecodable += 1,
+        }
+    }
+
+    pub fn handle_timeout(&mut self, now: u64) {
+        if self.wake.is_some_and(|w| now >= w) {
+            self.wake = None;
+            self.run_stage(now);
+        }
+        if self.coalition.poll_timeout().is_some_and(|t| now >= t) {
+            self.coalition.handle_timeout(now);
+        }
+        if let Some(p) = &mut self.planner {
+            if p.poll_timeout().is_some_and(|t| now >= t) {
+                p.handle_timeout(now);
+            }
+        }
+        self.progress(now);
+    }
+
+    pub fn poll_transmit(&mut self, now: u64) -> Option<Body> {
+        if let Some(b) = self.coalition.poll_transmit(now) {
+            self.stats.coalition_sent += 1;
+            self.progress(now);
+            return Some(b);
+        }
+        self.progress(now);
+        let b = self.planner.as_mut()?.poll_transmit(now)?;
+        self.stats.planning_sent += 1;
+        Some(b)
+    }
+
+    pub fn poll_timeout(&self) -> Option<u64> {
+        [
+            self.wake,
+            self.coalition.poll_timeout(),
+            self.planner.as_ref().and_then(|p| p.poll_timeout()),
+        ]
+        .into_iter()
+        .flatten()
+        .min()
+    }
+
+    pub fn is_done(&self) -> bool {
+        self.error.is_some() || self.outcome().is_some()
+    }
+
+    /// The agent's decision as published: `times` and `bytes` are what the driver measured.
+    pub fn report(&self, times: StageTimes, bytes: u64) -> Option<RoundReport> {
+        let st = self.settled.as_ref()?;
+        let out = self.outcome()?;
+        let dec = self.coalition.decision()?;
+        let inst = self.coalition.instance()?;
+        let stats = self.stats();
+        Some(RoundReport {
+            agent: self.own.id,
+            mission: self.ctx.mission,
+            round: self.ctx.tag.round,
+            epoch: self.ctx.tag.epoch,
+            t: self.ctx.t,
+            members: self.ids.clone(),
+            p: self.own.p,
+            v: self.own.v,
+            k_a: self.own.k_a,
+            partition: st.partition.iter().map(|&x| slot_task(x)).collect(),
+            adopted: st.adopted,
+            kept_min_rsi: st.kept_min_rsi,
+            found_min_rsi: st.found_min_rsi,
+            rsi: inst.rsi(&st.partition),
+            lhr: inst.lhr(),
+            iterations: dec.iterations,
+            guard: dec.guard,
+            task: st.assigned.task,
+            position_index: st.assigned.position_index,
+            goal: st.assigned.goal,
+            plan: Some(out.plan.to_wire()),
+            planning: PlanningSummary {
+                iters: out.iters,
+                solves: out.solves,
+                converged: out.converged,
+                rejected: out.rejected,
+                error: out.error.as_ref().map(|e| e.to_string()),
+                neighbours: self.neighbours() as u32,
+                pressed_by: out.pressed_by.clone(),
+            },
+            coalition_frames: stats.coalition_sent,
+            planning_frames: stats.planning_sent,
+            bytes,
+            dropped: stats.dropped + stats.undecodable,
+            times,
+        })
+    }
+}
+
+impl crate::node::Node for RoundAgent {
+    fn id(&self) -> AgentId {
+        self.own.id
+    }
+    fn handle_message(&mut self, now: u64, from: AgentId, msg: &Body) {
+        RoundAgent::handle_message(self, now, from, msg)
+    }
+    fn handle_bytes(&mut self, now: u64, bytes: &[u8]) {
+        RoundAgent::handle_bytes(self, now, bytes)
+    }
+    fn handle_timeout(&mut self, now: u64) {
+        RoundAgent::handle_timeout(self, now)
+    }
+    fn poll_transmit(&mut self, now: u64) -> Option<Body> {
+        RoundAgent::poll_transmit(self, now)
+    }
+    fn poll_timeout(&self) -> Option<u64> {
+        RoundAgent::poll_timeout(self)
+    }
+    fn is_done(&self) -> bool {
+        RoundAgent::is_done(self)
+    }
+    fn stage(&self) -> usize {
+        self.stage
+    }
+}

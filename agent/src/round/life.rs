@@ -1,0 +1,736 @@
+//! [`AgentLife`]: one agent's life from round to round (Algorithm 4 over the moving horizon,
+//! as one agent lives it) as one sans-IO machine with one input enum.
+//!
+//! Both drivers run it: the agent process feeds it what its subscriptions deliver (the
+//! mission's control key, liveliness tokens, every agent's frames) and publishes what it
+//! hands back; the in-process mission loop feeds every agent's machine the clock's orders and
+//! delivers their frames through [`crate::sim`]. The rules live here once:
+//! - **Orders.** A round the clock announces ([`Control::Round`]) that names this agent and
+//!   is later than any it has seen starts it; anything older or equal is ignored. A higher
+//!   epoch of the same round restarts it with the members the clock names.
+//! - **Lost members.** An agent whose liveliness token went has failed. A member of the
+//!   round this agent is deciding restarts the round at once without it (epoch + 1 per lost
+//!   member, the rule the clock applies too, [`Order::without`]), so a round never waits for a
+//!   dead neighbour; a round already decided is the clock's to restart.
+//! - **Flight.** Before a round it flies the plan in force from where it last was to the
+//!   window's start (the exact discretisation the plan was computed with,
+//!   [`fly_step`]). A decided round's plan and memory come into force only when a later round
+//!   is announced — unless the clock says some plan of that round came after its window began
+//!   (real-time clock): then every agent flies the plan it had through that window, so that
+//!   no new plan is flown beside an old one it was not planned against.
+//! - **Frames of later rounds** wait in a bounded stash for the round they belong to: over a
+//!   reliable transport nothing then needs re-sending when agents start a round at different
+//!   moments. Every frame is decoded once.
+//! - **Leaving.** A stop or failure command, or the orchestrator's or its own token gone,
+//!   ends the life ([`Event::Exit`]); so does a round it cannot decide ([`Event::Failed`]).
+//!
+//! Call order: [`AgentLife::handle`] for every input as it arrives, then
+//! [`AgentLife::poll_transmit`] until `None` (frames to publish on the agent's key), then
+//! [`AgentLife::poll_event`] until `None`, then [`AgentLife::poll_timeout`] for the next
+//! wake-up. The driver measures CPU time: [`AgentLife::stage`] names the stage of the round
+//! being decided, and a call that starts a round ([`AgentLife::round`] changes) is the
+//! round's set-up (its cost row).
+
+use std::collections::{BTreeSet, VecDeque};
+use std::sync::Arc;
+
+use protocol::control::{Control, RoundReport, StageTimes};
+use protocol::{AgentId, Body, MissionId, RoundTag};
+
+use super::{agent_seed, Context, Memory, Own, RoundAgent, Settings, Settled};
+use crate::coalition::TableCache;
+use crate::geometry::{ObstacleMap, Vec2};
+use crate::mission::Scenario;
+use crate::planner::grid::Grid;
+use crate::planner::plan::{carry, fly_step, Plan};
+
+/// Why an agent whose own token went leaves: the others count it as failed.
+pub const LOST_MYSELF: &str = "my own liveliness token went: the swarm counts me as failed";
+
+/// A round the clock announced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Order {
+    pub tag: RoundTag,
+    /// The window's start (mission time, s).
+    pub t: f64,
+    pub members: Vec<AgentId>,
+    /// Agents whose plan of the previous round came late (real-time clock).
+    pub late: Vec<AgentId>,
+}
+
+impl Order {
+    /// The same round without the members in `gone`: one epoch later per member removed.
+    pub fn without(mut self, gone: &BTreeSet<AgentId>) -> Order {
+        let before = self.members.len();
+        self.members.retain(|i| !gone.contains(i));
+        self.tag.epoch += (before - self.members.len()) as u32;
+        self
+    }
+}
+
+/// What a driver feeds an [`AgentLife`].
+#[derive(Debug, Clone)]
+pub enum Input<'a> {
+    /// A message on the mission's control key.
+    Control(Control),
+    /// An agent's liveliness token went: it failed or left.
+    TokenGone(AgentId),
+    /// The orchestrator's liveliness token went.
+    OrchestratorGone,
+    /// A frame on the agents' frame keys, as it came off the wire.
+    Frame(&'a [u8]),
+    /// The time [`AgentLife::poll_timeout`] named has come.
+    Timeout,
+}
+
+/// What an [`AgentLife`] tells its driver, besides frames.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    /// Round `tag` is decided: publish [`AgentLife::report`] (the agent keeps answering its
+    /// neighbours until the next round).
+    Decided(RoundTag),
+    /// The agent cannot go on in round `tag`: publish the reason and exit with an error.
+    Failed { tag: RoundTag, reason: String },
+    /// The agent leaves (stopped, failed by the orchestrator, the orchestrator or its own
+    /// token gone).
+    Exit(String),
+}
+
+/// The agent's own flight: its state at `t`, the plan in force (on the grid from `t`), and
+/// what it carries into the next round.
+#[derive(Debug, Clone)]
+struct Flight {
+    t: f64,
+    p: Vec2,
+    v: Vec2,
+    k_a: f64,
+    plan: Option<Plan>,
+    memory: Option<Memory>,
+    /// The last round it decided, not yet in force: (tag, memory, plan).
+    pending: Option<(RoundTag, Memory, Plan)>,
+}
+
+impl Flight {
+    /// Makes the decided round in force once a later round is announced (its plan too,
+    /// unless the clock says some plan came late: then the plan before it, on the grid from
+    /// `self.t`, if there is one), and flies the plan in force from `self.t` to the order's
+    /// window start.
+    fn advance(&mut self, s: &Scenario, order: &Order) -> Result<(), String> {
+        if self
+            .pending
+            .as_ref()
+            .is_some_and(|(tag, _, _)| tag.round < order.tag.round)
+        {
+            let Some((tag, m, p)) = self.pending.take() else {
+                return Ok(());
+            };
+            self.memory = Some(m);
+            let kept = (!order.late.is_empty())
+                .then(|| self.previous(s, &Grid::for_scenario(s, self.t)))
+                .flatten();
+            if kept.is_some() {
+                tracing::warn!(
+                    round = tag.round,
+                    late = order.late.len(),
+                    "plans of the round came after its window began: flying the one I had"
+                );
+            }
+            self.plan = Some(kept.unwrap_or(p));
+        }
+        let dt = s.horizon.dt_inner;
+        let steps = ((order.t - self.t) / dt).round();
+        if steps < 0.0 || ((order.t - self.t) - steps * dt).abs() > 1e-6 {
+            return Err(format!(
+                "round {} starts at t = {} s, not a whole number of steps after t = {} s",
+                order.tag.round, order.t, self.t
+            ));
+        }
+        if steps > 0.0 {
+            let plan = self
+                .plan
+                .as_ref()
+                .ok_or_else(|| format!("no plan to fly from t = {} s", self.t))?;
+            for k in 0..steps as usize {
+                fly_step(s, &mut self.p, &mut self.v, &mut self.k_a, plan, k);
+            }
+            self.t = order.t;
+        }
+        Ok(())
+    }
+
+    /// The plan in force, continued onto the grid of a round.
+    fn previous(&self, s: &Scenario, g: &Grid) -> Option<Plan> {
+        self.plan.as_ref().and_then(|p| carry(s, p, g))
+    }
+}
+
+/// Decoded frames of rounds the agent has not reached yet, for the round they belong to.
+/// Bounded: beyond its capacity the oldest are dropped.
+#[derive(Debug, Default)]
+struct Stash {
+    frames: VecDeque<(RoundTag, AgentId, Body)>,
+    cap: usize,
+}
+
+impl Stash {
+    fn keep(&mut self, tag: RoundTag, from: AgentId, body: Body) {
+        if self.frames.len() >= self.cap.max(1) {
+            self.frames.pop_front();
+        }
+        self.frames.push_back((tag, from, body));
+    }
+
+    /// Takes the frames of round `tag` and forgets those of earlier rounds.
+    fn take(&mut self, tag: RoundTag) -> Vec<(AgentId, Body)> {
+        let (now, later): (Vec<_>, Vec<_>) = std::mem::take(&mut self.frames)
+            .into_iter()
+            .filter(|(t, _, _)| *t >= tag)
+            .partition(|(t, _, _)| *t == tag);
+        self.frames = later.into();
+        now.into_iter().map(|(_, from, b)| (from, b)).collect()
+    }
+}
+
+/// The round being decided (or decided and still answering its neighbours).
+struct Current {
+    order: Order,
+    node: RoundAgent,
+    decided: bool,
+}
+
+/// One agent's life from round to round (see the module docs).
+pub struct AgentLife {
+    scenario: Arc<Scenario>,
+    map: Arc<ObstacleMap>,
+    settings: Settings,
+    mission: MissionId,
+    me: AgentId,
+    flight: Flight,
+    /// The latest round announced (or restarted here).
+    latest: Option<RoundTag>,
+    /// Agents whose tokens went.
+    gone: BTreeSet<AgentId>,
+    current: Option<Current>,
+    stash: Stash,
+    events: VecDeque<Event>,
+    ended: bool,
+    /// Whether this agent's broadcasts reach every member directly (a complete graph, as
+    /// over a router): coalition formation then needs no relaying.
+    pub reaches_all: bool,
+    /// Coalition tables shared with the other agents of the same process (memory only).
+    pub table_cache: Option<TableCache>,
+}
+
+impl AgentLife {
+    /// Agent `me` of `scenario`, at its start state, before any round; frames of rounds it
+    /// has not reached are kept up to `stash_cap`.
+    pub fn new(
+        scenario: Arc<Scenario>,
+        map: Arc<ObstacleMap>,
+        settings: Settings,
+        me: AgentId,
+        stash_cap: usize,
+    ) -> Result<AgentLife, String> {
+        let a = scenario
+            .agents
+            .iter()
+            .find(|a| a.id == me)
+            .ok_or_else(|| format!("agent {me} is not in mission {}", scenario.name))?;
+        let flight = Flight {
+            t: 0.0,
+            p: a.position,
+            v: a.velocity,
+            k_a: a.k_a,
+            plan: None,
+            memory: None,
+            pending: None,
+        };
+        Ok(AgentLife {
+            mission: scenario.mission_id(),
+            scenario,
+            map,
+            settings,
+            me,
+            flight,
+            latest: None,
+            gone: BTreeSet::new(),
+            current: None,
+            stash: Stash {
+                frames: VecDeque::new(),
+                cap: stash_cap,
+            },
+            events: VecDeque::new(),
+            ended: false,
+            reaches_all: true,
+            table_cache: None,
+        })
+    }
+
+    pub fn id(&self) -> AgentId {
+        self.me
+    }
+
+    /// The round it is in (deciding, or decided and answering), if any.
+    pub fn round(&self) -> Option<RoundTag> {
+        self.current.as_ref().map(|c| c.order.tag)
+    }
+
+    /// Whether it has decided a round since it last saw an order.
+    pub fn has_decided(&self) -> bool {
+        self.flight.pending.is_some() || self.flight.memory.is_some()
+    }
+
+    /// The stage of the round being decided; `None` between rounds and once decided.
+    pub fn stage(&self) -> Option<usize> {
+        self.current
+            .as_ref()
+            .filter(|c| !c.decided)
+            .map(|c| c.node.stage())
+    }
+
+    /// Keep or adopt and position allocation of the current round, once settled.
+    pub fn settled(&self) -> Option<&Settled> {
+        self.current.as_ref().and_then(|c| c.node.settled())
+    }
+
+    /// The current round's decision as published: `times` and `bytes` are what the driver
+    /// measured.
+    pub fn report(&self, times: StageTimes, bytes: u64) -> Option<RoundReport> {
+        self.current.as_ref()?.node.report(times, bytes)
+    }
+
+    /// Feeds one input (see the module docs).
+    pub fn handle(&mut self, now: u64, input: Input) {
+        if self.ended {
+            return;
+        }
+        match input {
+            Input::Control(c) => self.handle_control(now, c),
+            Input::TokenGone(id) if id == self.me => self.end(Event::Exit(LOST_MYSELF.into())),
+            Input::TokenGone(id) => {
+                let deciding = self
+                    .current
+                    .as_ref()
+                    .filter(|c| !c.decided && c.order.members.contains(&id))
+                    .map(|c| c.order.clone());
+                if self.gone.insert(id) {
+                    if let Some(order) = deciding {
+                        let o = order.without(&self.gone);
+                        tracing::warn!(
+                            lost = id,
+                            round = o.tag.round,
+                            epoch = o.tag.epoch,
+                            "a member's token went mid-round: restarting the round without it"
+                        );
+                        self.begin(now, o);
+                    }
+                }
+            }
+            Input::OrchestratorGone => self.end(Event::Exit("the orchestrator is gone".into())),
+            Input::Frame(bytes) => match protocol::decode(bytes, self.mission) {
+                Ok(f) => self.deliver(now, f.from, &f.body),
+                // Counted (and dropped) by the round.
+                Err(_) => {
+                    if let Some(c) = &mut self.current {
+                        c.node.handle_bytes(now, bytes);
+                    }
+                }
+            },
+            Input::Timeout => {
+                if let Some(c) = &mut self.current {
+                    c.node.handle_timeout(now);
+                }
+            }
+        }
+        self.check_decided();
+    }
+
+    /// Next frame to publish on the agent's own key.
+    pub fn poll_transmit(&mut self, now: u64) -> Option<Body> {
+        if self.ended {
+            return None;
+        }
+        let b = self.current.as_mut()?.node.poll_transmit(now);
+        self.check_decided();
+        b
+    }
+
+    pub fn poll_event(&mut self) -> Option<Event> {
+        self.events.pop_front()
+    }
+
+    /// When to call [`AgentLife::handle`] with [`Input::Timeout`] next.
+    pub fn poll_timeout(&self) -> Option<u64> {
+        if self.ended {
+            return None;
+        }
+        self.current.as_ref()?.node.poll_timeout()
+    }
+
+    fn handle_control(&mut self, now: u64, c: Control) {
+        if c.mission() != self.mission {
+            return;
+        }
+        match c {
+            Control::Round {
+                round,
+                epoch,
+                t,
+                members,
+                late,
+                ..
+            } => {
+                let tag = RoundTag { round, epoch };
+                if self.latest.is_none_or(|l| tag > l) && members.contains(&self.me) {
+                    self.latest = Some(tag);
+                    let order = Order {
+                        tag,
+                        t,
+                        members,
+                        late,
+                    };
+                    self.begin(now, order);
+                }
+            }
+            Control::Stop { .. } => self.end(Event::Exit("stopped by the orchestrator".into())),
+            Control::Fail { agents, .. } if agents.contains(&self.me) => {
+                self.end(Event::Exit("failed by the orchestrator".into()))
+            }
+            Control::Fail { .. } => {}
+        }
+    }
+
+    /// Starts the round `order` names (without members already known to have failed).
+    fn begin(&mut self, now: u64, order: Order) {
+        let o = order.clone().without(&self.gone);
+        if o.tag != order.tag {
+            tracing::warn!(
+                round = o.tag.round,
+                epoch = o.tag.epoch,
+                "members of the round already lost their tokens: restarting it without them"
+            );
+        }
+        self.latest = Some(o.tag);
+        self.current = None;
+        let s = self.scenario.clone();
+        if let Err(reason) = self.flight.advance(&s, &o) {
+            return self.end(Event::Failed { tag: o.tag, reason });
+        }
+        let grid = Arc::new(Grid::for_scenario(&s, o.t));
+        let ctx = Arc::new(Context {
+            scenario: s.clone(),
+            map: self.map.clone(),
+            grid: grid.clone(),
+            settings: self.settings.clone(),
+            mission: self.mission,
+            tag: o.tag,
+            t: o.t,
+        });
+        let own = Own {
+            id: self.me,
+            p: self.flight.p,
+            v: self.flight.v,
+            k_a: self.flight.k_a,
+            previous: self.flight.previous(&s, &grid),
+        };
+        let seed = agent_seed(&s, self.me, o.tag);
+        let memory = self.flight.memory.clone();
+        let mut node = match RoundAgent::new(ctx, own, &o.members, memory, self.reaches_all, seed) {
+            Ok(n) => n,
+            Err(reason) => return self.end(Event::Failed { tag: o.tag, reason }),
+        };
+        if let Some(cache) = &self.table_cache {
+            node = node.with_table_cache(cache.clone());
+        }
+        for (from, body) in self.stash.take(o.tag) {
+            node.handle_message(now, from, &body);
+        }
+        tracing::debug!(round = o.tag.round, epoch = o.tag.epoch, t = o.t, "round");
+        self.current = Some(Current {
+            order: o,
+            node,
+            decided: false,
+        });
+    }
+
+    /// A decoded frame: to the round it belongs to, or kept for a later one.
+    fn deliver(&mut self, now: u64, from: AgentId, body: &Body) {
+        let tag = body.tag();
+        match &mut self.current {
+            Some(c) if tag <= c.order.tag => c.node.handle_message(now, from, body),
+            _ => self.stash.keep(tag, from, body.clone()),
+        }
+    }
+
+    /// Once the current round is done: its plan and memory wait for the next order.
+    fn check_decided(&mut self) {
+        let Some(c) = self.current.as_mut().filter(|c| !c.decided) else {
+            return;
+        };
+        if !c.node.is_done() {
+            return;
+        }
+        c.decided = true;
+        let tag = c.order.tag;
+        if let Some(reason) = c.node.error() {
+            let reason = reason.to_string();
+            return self.end(Event::Failed { tag, reason });
+        }
+        // The plan as every other party sees it: through its wire form.
+        let plan = c
+            .node
+            .outcome()
+            .and_then(|o| Plan::from_wire(&o.plan.to_wire()));
+        match (c.node.memory(), plan) {
+            (Some(m), Some(p)) => self.flight.pending = Some((tag, m, p)),
+            // The clock ends the mission with this agent named (its report says why).
+            _ => tracing::warn!(round = tag.round, "no plan in this round"),
+        }
+        self.events.push_back(Event::Decided(tag));
+    }
+
+    fn end(&mut self, e: Event) {
+        self.ended = true;
+        self.events.push_back(e);
+    }
+}
+
+/// An [`AgentLife`] in the simulator: frames in, frames out, done once its round is decided.
+impl crate::node::Node for AgentLife {
+    fn id(&self) -> AgentId {
+        self.me
+    }
+    fn handle_message(&mut self, now: u64, from: AgentId, msg: &Body) {
+        if !self.ended {
+            self.deliver(now, from, msg);
+            self.check_decided();
+        }
+    }
+    fn handle_bytes(&mut self, now: u64, bytes: &[u8]) {
+        self.handle(now, Input::Frame(bytes))
+    }
+    fn handle_timeout(&mut self, now: u64) {
+        self.handle(now, Input::Timeout)
+    }
+    fn poll_transmit(&mut self, now: u64) -> Option<Body> {
+        AgentLife::poll_transmit(self, now)
+    }
+    fn poll_timeout(&self) -> Option<u64> {
+        AgentLife::poll_timeout(self)
+    }
+    fn is_done(&self) -> bool {
+        self.ended || self.current.as_ref().is_none_or(|c| c.decided)
+    }
+    fn stage(&self) -> usize {
+        self.current.as_ref().map_or(0, |c| c.node.stage())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::{self, Network, Topology};
+
+    fn scenario() -> Arc<Scenario> {
+        let text = include_str!("../../../scenarios/small-4.toml");
+        Arc::new(Scenario::from_toml(text, "small-4.toml").expect("small-4"))
+    }
+
+    fn lives(s: &Arc<Scenario>) -> Vec<AgentLife> {
+        let map = Arc::new(ObstacleMap::new(&s.circles()));
+        s.agents
+            .iter()
+            .map(|a| {
+                AgentLife::new(
+                    s.clone(),
+                    map.clone(),
+                    Settings::for_scenario(s),
+                    a.id,
+                    1024,
+                )
+                .expect("a life")
+            })
+            .collect()
+    }
+
+    fn order(s: &Scenario, round: u32, epoch: u32, members: &[AgentId]) -> Input<'static> {
+        Input::Control(Control::Round {
+            mission: s.mission_id(),
+            round,
+            epoch,
+            t: f64::from(round) * s.horizon.replan_every,
+            members: members.to_vec(),
+            late: Vec::new(),
+        })
+    }
+
+    fn ids(s: &Scenario) -> Vec<AgentId> {
+        s.agents.iter().map(|a| a.id).collect()
+    }
+
+    fn decide(lives: &mut [AgentLife], s: &Scenario) -> Vec<RoundReport> {
+        sim::run(
+            lives,
+            &Topology::Complete,
+            &Network::ideal(s.mission_id(), s.seed),
+            3_600_000_000,
+            100_000_000,
+        );
+        lives
+            .iter_mut()
+            .map(|l| {
+                assert!(matches!(l.poll_event(), Some(Event::Decided(_))));
+                l.report(StageTimes::default(), 0).expect("a report")
+            })
+            .collect()
+    }
+
+    #[test]
+    fn only_later_orders_that_name_the_agent_start_a_round() {
+        let s = scenario();
+        let mut l = lives(&s).remove(0);
+        let all = ids(&s);
+        let mut other = order(&s, 0, 0, &all);
+        if let Input::Control(Control::Round { mission, .. }) = &mut other {
+            *mission ^= 1;
+        }
+        l.handle(0, other);
+        assert_eq!(l.round(), None, "another mission's order");
+        l.handle(0, order(&s, 0, 0, &all[1..]));
+        assert_eq!(l.round(), None, "an order without this agent");
+        l.handle(0, order(&s, 0, 1, &all));
+        assert_eq!(l.round(), Some(RoundTag { round: 0, epoch: 1 }));
+        l.handle(0, order(&s, 0, 0, &all));
+        assert_eq!(
+            l.round(),
+            Some(RoundTag { round: 0, epoch: 1 }),
+            "an older epoch"
+        );
+        assert_eq!(l.poll_event(), None);
+    }
+
+    #[test]
+    fn a_member_lost_mid_round_restarts_it_without_the_member() {
+        let s = scenario();
+        let mut l = lives(&s).remove(0);
+        let all = ids(&s);
+        l.handle(0, order(&s, 0, 0, &all));
+        l.handle(0, Input::TokenGone(all[2]));
+        assert_eq!(l.round(), Some(RoundTag { round: 0, epoch: 1 }));
+        // The same token again, and the clock's own restart of the round: no change.
+        l.handle(0, Input::TokenGone(all[2]));
+        let rest: Vec<AgentId> = all.iter().copied().filter(|&i| i != all[2]).collect();
+        l.handle(0, order(&s, 0, 1, &rest));
+        assert_eq!(l.round(), Some(RoundTag { round: 0, epoch: 1 }));
+        let report = l.report(StageTimes::default(), 0);
+        assert!(report.is_none(), "not decided yet");
+        // An order that still names the lost agent is taken without it.
+        l.handle(0, order(&s, 0, 2, &all));
+        assert_eq!(l.round(), Some(RoundTag { round: 0, epoch: 3 }));
+        // A later window with no plan decided to fly there: the agent cannot go on.
+        l.handle(0, order(&s, 1, 0, &rest));
+        match l.poll_event() {
+            Some(Event::Failed { reason, .. }) => assert!(reason.contains("no plan"), "{reason}"),
+            e => panic!("expected a failure, got {e:?}"),
+        }
+    }
+
+    #[test]
+    fn stop_failure_and_lost_tokens_end_the_life() {
+        let s = scenario();
+        let all = ids(&s);
+        let me = all[0];
+        let cases: Vec<(Input, &str)> = vec![
+            (
+                Input::Control(Control::Stop {
+                    mission: s.mission_id(),
+                }),
+                "stopped",
+            ),
+            (
+                Input::Control(Control::Fail {
+                    mission: s.mission_id(),
+                    agents: vec![me],
+                }),
+                "failed",
+            ),
+            (Input::TokenGone(me), "own liveliness token"),
+            (Input::OrchestratorGone, "orchestrator is gone"),
+        ];
+        for (input, why) in cases {
+            let mut l = lives(&s).remove(0);
+            l.handle(0, order(&s, 0, 0, &all));
+            l.handle(
+                0,
+                Input::Control(Control::Fail {
+                    mission: s.mission_id(),
+                    agents: vec![all[1]],
+                }),
+            );
+            assert_eq!(l.poll_event(), None, "another agent's failure command");
+            l.handle(0, input);
+            match l.poll_event() {
+                Some(Event::Exit(e)) => assert!(e.contains(why), "{e}"),
+                e => panic!("expected an exit ({why}), got {e:?}"),
+            }
+            l.handle(0, order(&s, 1, 0, &all));
+            assert_eq!(l.poll_event(), None);
+            assert_eq!(l.poll_transmit(0), None);
+            assert_eq!(l.poll_timeout(), None);
+        }
+    }
+
+    #[test]
+    fn frames_of_a_round_not_reached_yet_wait_for_it() {
+        let s = scenario();
+        let all = ids(&s);
+        // Together: every agent gets each order at once.
+        let mut together = lives(&s);
+        for r in 0..2 {
+            for l in &mut together {
+                l.handle(0, order(&s, r, 0, &all));
+            }
+            decide(&mut together, &s);
+        }
+        let reference: Vec<_> = together
+            .iter()
+            .map(|l| l.report(StageTimes::default(), 0).expect("a report"))
+            .collect();
+        // Apart: agent 0 hears round 1's first frames before its own order of round 1.
+        let mut apart = lives(&s);
+        for l in &mut apart {
+            l.handle(0, order(&s, 0, 0, &all));
+        }
+        decide(&mut apart, &s);
+        for l in &mut apart[1..] {
+            l.handle(0, order(&s, 1, 0, &all));
+        }
+        let mut early = Vec::new();
+        for k in 1..apart.len() {
+            while let Some(b) = apart[k].poll_transmit(0) {
+                early.push((k, protocol::encode(s.mission_id(), all[k], &b)));
+            }
+        }
+        assert!(!early.is_empty());
+        for (k, bytes) in &early {
+            for (q, l) in apart.iter_mut().enumerate() {
+                if q != *k {
+                    l.handle(0, Input::Frame(bytes));
+                }
+            }
+        }
+        assert_eq!(apart[0].round(), Some(RoundTag { round: 0, epoch: 0 }));
+        apart[0].handle(0, order(&s, 1, 0, &all));
+        let reports = decide(&mut apart, &s);
+        for (a, b) in reports.iter().zip(&reference) {
+            assert_eq!((a.round, a.agent), (b.round, b.agent));
+            assert_eq!(a.partition, b.partition);
+            assert_eq!(
+                (a.p, a.v, a.k_a),
+                (b.p, b.v, b.k_a),
+                "flown to the window alike"
+            );
+            assert_eq!(a.goal, b.goal);
+        }
+    }
+}
