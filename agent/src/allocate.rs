@@ -11,20 +11,21 @@ use crate::geometry::ObstacleMap;
 use crate::mission::costs::{abstract_row, centers, AgentState};
 use crate::mission::{Instance, Scenario};
 use crate::partition::{slot_task, Partition};
-use crate::position::{Method, TaskAllocation};
+use crate::position::TaskAllocation;
 use crate::round::{self, rules};
 pub use crate::round::{agent_seed, AllocError};
 use crate::sim::{self, Network, Topology};
 
-/// How to run a round.
+/// How the in-process drivers ([`run_round`], [`crate::mission_loop`]) run a round.
 #[derive(Debug, Clone)]
 pub struct Options {
-    pub cfg: coalition::Config,
+    /// What every agent runs with.
+    pub round: round::Settings,
+    /// Message delivery (the mission loop mixes its seed with each round's tag).
     pub net: Network,
     /// Complete graph, or by the scenario's R_comm when it has one.
     pub use_r_comm: bool,
-    pub method: Method,
-    /// Simulated-time limit, µs.
+    /// Simulated-time (µs) and event limits of one round.
     pub limit_us: u64,
     pub max_events: u64,
 }
@@ -33,14 +34,27 @@ impl Options {
     /// The paper's settings for a scenario (those every agent uses,
     /// [`round::Settings::for_scenario`]), synchronous ideal delivery.
     pub fn for_scenario(s: &Scenario) -> Options {
-        let r = round::Settings::for_scenario(s);
         Options {
-            cfg: r.coalition,
+            round: round::Settings::for_scenario(s),
             net: Network::ideal(s.mission_id(), s.seed),
             use_r_comm: true,
-            method: r.method,
             limit_us: 3_600_000_000,
             max_events: 2_000_000_000,
+        }
+    }
+
+    /// The round's communication graph among agents at `points`: complete, or by the
+    /// scenario's R_comm, which must connect them (Assumption 4).
+    pub fn topology(&self, s: &Scenario, points: &[crate::geometry::Vec2]) -> Result<Topology, AllocError> {
+        match (self.use_r_comm, s.algorithm.r_comm) {
+            (true, Some(r)) => {
+                let t = Topology::by_radius(points, r);
+                if !t.strongly_connected(points.len()) {
+                    return Err(AllocError::Disconnected { r_comm: r });
+                }
+                Ok(t)
+            }
+            _ => Ok(Topology::Complete),
         }
     }
 }
@@ -100,17 +114,8 @@ pub fn run_round(
     let st: Vec<AgentState> = order.iter().map(|&k| states[k]).collect();
     let n = ids.len();
 
-    let topo = match (opts.use_r_comm, s.algorithm.r_comm) {
-        (true, Some(r)) => {
-            let pts: Vec<[f64; 2]> = st.iter().map(|x| x.position).collect();
-            let t = Topology::by_radius(&pts, r);
-            if !t.strongly_connected(n) {
-                return Err(AllocError::Disconnected { r_comm: r });
-            }
-            t
-        }
-        _ => Topology::Complete,
-    };
+    let pts: Vec<[f64; 2]> = st.iter().map(|x| x.position).collect();
+    let topo = opts.topology(s, &pts)?;
 
     let req = s.requirements();
     // All agents of this process derive equal tables: share them (memory only).
@@ -127,7 +132,7 @@ pub fn run_round(
         costs_ns.push(t0.elapsed().as_nanos() as u64);
         let seed = agent_seed(s, id, tag);
         let round = coalition::RoundSetup {
-            cfg: opts.cfg,
+            cfg: opts.round.coalition,
             mission: opts.net.mission,
             tag,
             members: &ids,
@@ -195,7 +200,7 @@ pub fn run_round(
         let facts = rules::Facts {
             scenario: s,
             map: &map,
-            method: opts.method,
+            method: opts.round.method,
             instance: &instance,
             ids: &ids,
             states: &st,

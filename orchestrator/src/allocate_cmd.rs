@@ -70,17 +70,17 @@ pub fn run(a: Args) -> Result<(), String> {
         return Err("--delay-max-us is below --delay-min-us".into());
     }
     let mut opts = Options::for_scenario(&s);
-    opts.cfg.improve = !a.no_improve;
-    opts.cfg.remark2 = !a.no_remark2;
-    opts.cfg.retransmit_us = a.retransmit_ms.map(|m| m * 1000);
+    opts.round.coalition.improve = !a.no_improve;
+    opts.round.coalition.remark2 = !a.no_remark2;
+    opts.round.coalition.retransmit_us = a.retransmit_ms.map(|m| m * 1000);
     opts.use_r_comm = !a.complete;
-    opts.method = match a.method {
+    opts.round.method = match a.method {
         MethodArg::Sort => Method::Sort,
         MethodArg::Exact => Method::Exact,
         MethodArg::Auto => Method::Auto,
     };
     opts.net.delay_us = (a.delay_min_us, a.delay_max_us);
-    opts.cfg.slot_us = a.slot_us.unwrap_or(a.delay_max_us);
+    opts.round.coalition.slot_us = a.slot_us.unwrap_or(a.delay_max_us);
     opts.net.loss = a.loss;
     if let Some(seed) = a.net_seed {
         opts.net.seed = seed;

@@ -144,9 +144,9 @@ fn suite_runs(k: u64, seed: u64) -> Result<(Scenario, Round, Round), String> {
     let s = family(suite_params(k, seed));
     let mut opts = Options::for_scenario(&s);
     opts.use_r_comm = false;
-    opts.cfg.improve = false;
+    opts.round.coalition.improve = false;
     let paper = run_start(&s, &opts).map_err(|e| format!("instance {k}: {e}"))?;
-    opts.cfg.improve = true;
+    opts.round.coalition.improve = true;
     let imp = run_start(&s, &opts).map_err(|e| format!("instance {k}: {e}"))?;
     Ok((s, paper, imp))
 }

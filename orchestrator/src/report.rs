@@ -261,19 +261,33 @@ fn snapshot(r: &Value, t: f64, path: &Path) -> Result<(), String> {
 type TimeChart<'a, 'b> =
     ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
-/// A chart over mission time [0, t_f] × [0, y_max]: `lines` draws the data, then a
-/// horizontal reference line at `level` with its legend label, then the legend.
-#[allow(clippy::too_many_arguments)]
-fn time_chart(
-    path: &Path,
-    caption: &str,
+/// The frame of a chart over mission time.
+struct Axes<'a> {
+    caption: &'a str,
+    /// [0, t_f] × [0, y_max].
     t_f: f64,
     y_max: f64,
-    y_desc: &str,
+    y_desc: &'a str,
+    /// A horizontal reference line: its height, legend label and style.
     level: (f64, String, ShapeStyle),
     legend_at: Option<SeriesLabelPosition>,
+}
+
+/// A chart over mission time: `lines` draws the data, then the reference line with its
+/// legend label, then the legend.
+fn time_chart(
+    path: &Path,
+    axes: Axes,
     lines: impl FnOnce(&mut TimeChart) -> Result<(), String>,
 ) -> Result<(), String> {
+    let Axes {
+        caption,
+        t_f,
+        y_max,
+        y_desc,
+        level,
+        legend_at,
+    } = axes;
     let root = SVGBackend::new(path, (1000, 600)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let mut chart = ChartBuilder::on(&root)
@@ -320,14 +334,17 @@ fn separation(r: &Value, path: &Path) -> Result<(), String> {
         }
     }
     let y_max = y_max.min(10.0 * r_col);
-    time_chart(
-        path,
-        "Distance to the nearest neighbour (Fig. 7)",
+    let axes = Axes {
+        caption: "Distance to the nearest neighbour (Fig. 7)",
         t_f,
         y_max,
-        "distance (m)",
-        (r_col, format!("r_col = {r_col} m"), BLACK.stroke_width(2)),
-        None,
+        y_desc: "distance (m)",
+        level: (r_col, format!("r_col = {r_col} m"), BLACK.stroke_width(2)),
+        legend_at: None,
+    };
+    time_chart(
+        path,
+        axes,
         |chart| {
             for (i, a) in agents.iter().enumerate() {
                 let task_colour = arr(a, "samples")?
@@ -359,14 +376,17 @@ fn rsi(r: &Value, path: &Path) -> Result<(), String> {
             y_max = y_max.max(v * 1.1);
         }
     }
-    time_chart(
-        path,
-        "Achieved RSI per task (J/S over burn-through)",
+    let axes = Axes {
+        caption: "Achieved RSI per task (J/S over burn-through)",
         t_f,
         y_max,
-        "RSI",
-        (1.0, "requirement (RSI = 1)".into(), BLACK.into()),
-        Some(SeriesLabelPosition::UpperLeft),
+        y_desc: "RSI",
+        level: (1.0, "requirement (RSI = 1)".into(), BLACK.into()),
+        legend_at: Some(SeriesLabelPosition::UpperLeft),
+    };
+    time_chart(
+        path,
+        axes,
         |chart| {
             for (j, tk) in tasks.iter().enumerate() {
                 let pts: Vec<(f64, f64)> = series

@@ -42,7 +42,7 @@ fn slots_or_not_the_round_agrees_and_is_sound() {
         let s = load(f);
         for slot in [0, 1000] {
             let mut opts = Options::for_scenario(&s);
-            opts.cfg.slot_us = slot;
+            opts.round.coalition.slot_us = slot;
             let r = run_start(&s, &opts).unwrap_or_else(|e| panic!("{f}: {e}"));
             assert!(r.min_rsi >= 1.0, "{f}");
         }

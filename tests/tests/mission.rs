@@ -196,16 +196,15 @@ fn distributed(
     let mut nodes: Vec<PlannerAgent> = agents
         .iter()
         .map(|a| {
-            PlannerAgent::new(
-                RoundTag { round: 3, epoch: 0 },
-                net.mission,
-                g.clone(),
-                m.clone(),
-                a.clone(),
-                &members,
-                s,
-                Some(50_000),
-            )
+            let round = agent::planner::agent::PlanningRound {
+                tag: RoundTag { round: 3, epoch: 0 },
+                mission: net.mission,
+                grid: g.clone(),
+                map: m.clone(),
+                settings: s,
+                retransmit_us: Some(50_000),
+            };
+            PlannerAgent::new(round, a.clone(), &members)
         })
         .collect();
     let rep = sim::run(

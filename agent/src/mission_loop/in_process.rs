@@ -13,8 +13,8 @@ use protocol::AgentId;
 use super::{Decider, Decisions, MissionError, Options, RoundCall};
 use crate::geometry::{ObstacleMap, Vec2};
 use crate::mission::Scenario;
-use crate::round::{self, AgentLife, AllocError, Event, Input};
-use crate::sim::{self, Topology};
+use crate::round::{self, AgentLife, Event, Input};
+use crate::sim;
 
 /// Frames of later rounds an agent keeps; in process no round overtakes another, so this
 /// only bounds what a fault could pile up.
@@ -59,21 +59,15 @@ impl Decider for InProcess {
         let wall = Instant::now();
         let ids: Vec<AgentId> = call.live.iter().map(|a| a.id).collect();
         let n = ids.len();
-        let topo = match (self.opts.use_r_comm, s.algorithm.r_comm) {
-            (true, Some(r)) => {
-                let pts: Vec<Vec2> = call.live.iter().map(|a| a.p).collect();
-                let t = Topology::by_radius(&pts, r);
-                if !t.strongly_connected(n) {
-                    return Err(MissionError::Alloc {
-                        round: call.index,
-                        t: call.t,
-                        source: AllocError::Disconnected { r_comm: r },
-                    });
-                }
-                t
-            }
-            _ => Topology::Complete,
-        };
+        let pts: Vec<Vec2> = call.live.iter().map(|a| a.p).collect();
+        let topo = self
+            .opts
+            .topology(s, &pts)
+            .map_err(|source| MissionError::Alloc {
+                round: call.index,
+                t: call.t,
+                source,
+            })?;
         let agent_error = |agent: AgentId, reason: String| MissionError::Agent {
             agent,
             round: call.index,

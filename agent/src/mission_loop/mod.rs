@@ -76,43 +76,18 @@ use rand_chacha::ChaCha8Rng;
 
 pub use self::in_process::InProcess;
 pub use self::results::*;
-use crate::allocate;
 use crate::geometry::{ObstacleMap, Vec2};
 use crate::mission::Scenario;
 use crate::planner::grid::Grid;
 use crate::planner::plan::{carry, fly_step, Plan};
 pub use crate::round::Assigned;
-use crate::round::{self, AllocError, Own};
-use crate::sim::Network;
+use crate::round::{AllocError, Own};
 
-/// How to run a mission in process.
-#[derive(Debug, Clone)]
-pub struct Options {
-    pub round: round::Settings,
-    /// Message delivery of the rounds (its seed is mixed with the round's tag).
-    pub net: Network,
-    /// Complete graph, or by the scenario's R_comm when it has one.
-    pub use_r_comm: bool,
-    /// Simulated-time and event limits of one round.
-    pub limit_us: u64,
-    pub max_events: u64,
-    /// Tolerance of the acceptance checks (m, m/s, m/s²).
-    pub tolerance: f64,
-}
+/// How to run a mission in process: as a round ([`crate::allocate::Options`]).
+pub use crate::allocate::Options;
 
-impl Options {
-    pub fn for_scenario(s: &Scenario) -> Options {
-        let a = allocate::Options::for_scenario(s);
-        Options {
-            round: round::Settings::for_scenario(s),
-            net: a.net,
-            use_r_comm: a.use_r_comm,
-            limit_us: a.limit_us,
-            max_events: a.max_events,
-            tolerance: 1e-3,
-        }
-    }
-}
+/// Tolerance of the acceptance checks (m, m/s, m/s²).
+pub const TOLERANCE: f64 = 1e-3;
 
 /// Why a mission stopped before t_f.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -212,8 +187,7 @@ pub fn run(
     opts: &Options,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<(Results, Timings), MissionError> {
-    let tolerance = opts.tolerance;
-    run_with(s, &mut InProcess::new(opts.clone()), tolerance, progress)
+    run_with(s, &mut InProcess::new(opts.clone()), TOLERANCE, progress)
 }
 
 /// Runs the whole mission with the rounds decided by `decider` (see the module docs).
@@ -498,7 +472,7 @@ pub fn first_round(
         live: &live,
     };
     let d = InProcess::new(opts.clone()).decide(s, &call)?;
-    let (rec, times, _) = rounds::assemble(s, &map, &call, &d, opts.tolerance, &mut Vec::new())?;
+    let (rec, times, _) = rounds::assemble(s, &map, &call, &d, TOLERANCE, &mut Vec::new())?;
     Ok((rec, times))
 }
 

@@ -85,20 +85,30 @@ pub struct PlannerAgent {
     stats: Stats,
 }
 
+/// What every member's planner shares in a round.
+#[derive(Debug, Clone)]
+pub struct PlanningRound {
+    pub tag: RoundTag,
+    pub mission: protocol::MissionId,
+    pub grid: Arc<Grid>,
+    pub map: Arc<ObstacleMap>,
+    pub settings: Settings,
+    /// Re-send the latest nominal on this period (lossy or late-joining links).
+    pub retransmit_us: Option<u64>,
+}
+
 impl PlannerAgent {
     /// Builds the agent and publishes its iteration 0. `members` holds every live member
     /// (including this one).
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        tag: RoundTag,
-        mission: protocol::MissionId,
-        grid: Arc<Grid>,
-        map: Arc<ObstacleMap>,
-        input: AgentInput,
-        members: &[Member],
-        settings: Settings,
-        retransmit_us: Option<u64>,
-    ) -> PlannerAgent {
+    pub fn new(round: PlanningRound, input: AgentInput, members: &[Member]) -> PlannerAgent {
+        let PlanningRound {
+            tag,
+            mission,
+            grid,
+            map,
+            settings,
+            retransmit_us,
+        } = round;
         let id = input.id;
         let near = members
             .iter()

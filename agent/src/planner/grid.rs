@@ -12,28 +12,16 @@
 use crate::geometry::Vec2;
 
 /// Step durations of a plan from `t0`.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Grid {
     pub t0: f64,
-    /// Duration of each step, s. Fixed once built (the grid's [`Grid::frame`] is built
-    /// from it on first use).
+    /// Duration of each step, s.
     pub dt: Vec<f64>,
     /// Number of steps inside the horizon (the steps where inter-agent avoidance applies).
     pub inner: usize,
     /// Steps of the braking branch that ends the safe part at rest at the horizon's end
     /// ([`super::plan`]); 0 until [`Grid::with_stop`].
     pub stop: usize,
-    /// The SOCP rows that depend on the grid alone, built on first use.
-    frame: std::sync::OnceLock<super::convex::Frame>,
-}
-
-impl PartialEq for Grid {
-    fn eq(&self, other: &Grid) -> bool {
-        self.t0 == other.t0
-            && self.dt == other.dt
-            && self.inner == other.inner
-            && self.stop == other.stop
-    }
 }
 
 /// Relative tolerance for "lands on t_f".
@@ -62,14 +50,12 @@ impl Grid {
             dt,
             inner,
             stop: 0,
-            frame: std::sync::OnceLock::new(),
         }
     }
 
     /// The same grid with a braking branch of `steps` fine steps (at least one).
     pub fn with_stop(mut self, steps: usize) -> Grid {
         self.stop = steps.max(1);
-        self.frame = std::sync::OnceLock::new();
         self
     }
 
@@ -102,12 +88,6 @@ impl Grid {
             s.dynamics.u_max,
             s.horizon.dt_inner,
         ))
-    }
-
-    /// The rows of every Problem 6 on this grid that do not depend on the problem
-    /// ([`super::convex::Frame`]), built once.
-    pub fn frame(&self) -> &super::convex::Frame {
-        self.frame.get_or_init(|| super::convex::Frame::new(self))
     }
 
     /// The grid of a plan starting at `t0` under a scenario's horizon settings.

@@ -176,6 +176,7 @@ pub mod agent;
 pub mod check;
 pub mod convex;
 pub mod corridor;
+pub mod frame;
 pub mod grid;
 pub mod guide;
 pub mod horizon;

@@ -25,8 +25,11 @@
 //! of a head-on pair turn the same way round each other instead of stopping face to face.
 //! It changes only the objective, never the corridor.
 
+use std::sync::Arc;
+
 use super::convex::{self, Branch, HalfPlane, Linear, Point, Problem, SolveError};
 use super::corridor::{self, Margins, Peer};
+use super::frame::Frame;
 use super::grid::Grid;
 use super::plan::Plan;
 use crate::geometry::{dist, dot, norm, sub, ObstacleMap, Vec2};
@@ -124,6 +127,8 @@ pub struct AgentInput {
     /// the farthest point of it in sight ([`AgentInput::target`]).
     pub route: Vec<Vec2>,
     pub blockers: Vec<crate::geometry::Circle>,
+    /// The SOCP rows of the round's grid that every solve of this agent shares.
+    pub frame: Arc<Frame>,
 }
 
 impl AgentInput {
@@ -142,6 +147,7 @@ impl AgentInput {
             guide,
             route: Vec::new(),
             blockers: Vec::new(),
+            frame: Arc::new(Frame::new(grid)),
         }
     }
 }
@@ -342,6 +348,7 @@ pub fn iterate(
             .collect();
         let res = convex::solve(&Problem {
             grid,
+            frame: &a.frame,
             p0: a.p0,
             v0: a.v0,
             goal: target,

@@ -11,7 +11,7 @@ use super::{Context, Memory, Own, STAGE_COALITION, STAGE_PLANNING, STAGE_POSITIO
 use crate::coalition::{self, CoalitionAgent};
 use crate::mission::costs::{abstract_row, centers, AgentState};
 use crate::partition::slot_task;
-use crate::planner::agent::{Member, PlannerAgent};
+use crate::planner::agent::{Member, PlannerAgent, PlanningRound};
 use crate::planner::plan::Plan;
 use crate::planner::swarm::{AgentInput, AgentOutcome};
 
@@ -220,16 +220,15 @@ impl RoundAgent {
                 };
                 let input =
                     AgentInput::new(grid, &self.ctx.map, self.own.id, start, st.assigned.goal);
-                let mut planner = PlannerAgent::new(
-                    self.ctx.tag,
-                    self.ctx.mission,
-                    self.ctx.grid.clone(),
-                    self.ctx.map.clone(),
-                    input,
-                    &members,
-                    self.ctx.settings.plan,
-                    self.ctx.settings.plan_retransmit_us,
-                );
+                let round = PlanningRound {
+                    tag: self.ctx.tag,
+                    mission: self.ctx.mission,
+                    grid: self.ctx.grid.clone(),
+                    map: self.ctx.map.clone(),
+                    settings: self.ctx.settings.plan,
+                    retransmit_us: self.ctx.settings.plan_retransmit_us,
+                };
+                let mut planner = PlannerAgent::new(round, input, &members);
                 for (from, body) in std::mem::take(&mut self.early) {
                     planner.handle_message(now, from, &body);
                 }

@@ -1,0 +1,339 @@
+//! The deployment's driver of the rounds: the orchestrator's side of the lockstep (or
+//! real-time) clock. It publishes each round's order, collects the agents' reports, notices
+//! agents lost without its doing, and injects the scheduled failures.
+
+use std::time::{Duration, Instant};
+
+use agent::mission::Scenario;
+use agent::mission_loop::{Decider, Decisions, MissionError, RoundCall};
+use protocol::control::{Control, RoundReport, Telemetry};
+use protocol::{keys, AgentId, MissionId};
+use zenoh::qos::CongestionControl;
+use zenoh::sample::{Sample, SampleKind};
+
+use super::record::RoundNet;
+use super::start::{Fleet, Sub};
+
+/// How long the clock takes in further lost tokens before it announces the restart of a
+/// round (the agents still deciding it restart at once by themselves).
+const LOSS_GRACE: Duration = Duration::from_millis(250);
+
+/// The lockstep clock's side of the deployment: publishes rounds, collects reports,
+/// injects failures.
+pub struct Deployment<'r> {
+    pub rt: &'r tokio::runtime::Runtime,
+    pub session: zenoh::Session,
+    pub alive: Sub,
+    pub telemetry: Sub,
+    pub fleet: Fleet,
+    pub mission: MissionId,
+    pub timeout: Duration,
+    pub gone: std::collections::BTreeSet<AgentId>,
+    pub rounds: Vec<RoundNet>,
+    pub killed: Vec<(f64, AgentId)>,
+    /// `realtime`: mission seconds per wall second, and the wall time of t = 0 (set when
+    /// round 0, decided before the start, is in).
+    pub realtime: Option<(f64, Option<Instant>)>,
+    /// The agents late in the last round decided (told with the next round).
+    pub late: Vec<AgentId>,
+    /// Reports of a later epoch of the round being decided, kept for it with the mission
+    /// time they came in at.
+    pub early: Vec<(RoundReport, Option<f64>)>,
+}
+
+fn driver(m: impl Into<String>) -> MissionError {
+    MissionError::Driver(m.into())
+}
+
+impl Deployment<'_> {
+    /// With the real-time clock, waits until mission time `t` (once the clock runs).
+    pub fn wait_for(&self, t: f64) {
+        if let Some((scale, Some(t0))) = self.realtime {
+            let at = t0 + Duration::from_secs_f64((t / scale).max(0.0));
+            let now = Instant::now();
+            if at > now {
+                std::thread::sleep(at - now);
+            }
+        }
+    }
+
+    /// Mission time now (real-time clock running), s.
+    fn mission_now(&self) -> Option<f64> {
+        match self.realtime {
+            Some((scale, Some(t0))) => Some(t0.elapsed().as_secs_f64() * scale),
+            _ => None,
+        }
+    }
+
+    /// Notes an agent's lost token from a liveliness sample; returns the agent when it is
+    /// newly gone.
+    fn note_gone(&mut self, sample: &Sample) -> Option<AgentId> {
+        if sample.kind() != SampleKind::Delete {
+            return None;
+        }
+        let id = keys::agent_of_frames_key(sample.key_expr().as_str())?;
+        self.gone.insert(id).then_some(id)
+    }
+}
+
+impl Decider for Deployment<'_> {
+    fn decide(&mut self, _s: &Scenario, call: &RoundCall) -> Result<Decisions, MissionError> {
+        let members: Vec<AgentId> = call.live.iter().map(|a| a.id).collect();
+        let (mission, timeout) = (self.mission, self.timeout);
+        let control = Control::Round {
+            mission,
+            round: call.index,
+            epoch: call.epoch,
+            t: call.t,
+            members: members.clone(),
+            late: self.late.clone(),
+        };
+        // Real time: the round is computed while the window before it is flown.
+        self.wait_for(call.computed_at);
+        let t0 = Instant::now();
+        let rt = self.rt;
+        // Reports by agent, with the mission time they came in at (real-time clock).
+        let mut got: std::collections::BTreeMap<AgentId, (RoundReport, Option<f64>)> =
+            Default::default();
+        // Agents that restarted this round by themselves (they saw a member's token go
+        // first) may have reported it before it was announced here.
+        for (r, at) in std::mem::take(&mut self.early) {
+            if r.round == call.index && r.epoch == call.epoch && members.contains(&r.agent) {
+                got.insert(r.agent, (r, at));
+            } else if r.round == call.index && r.epoch > call.epoch {
+                self.early.push((r, at));
+            }
+        }
+        // Members whose tokens were already gone (lost between rounds).
+        let gone: Vec<AgentId> = members
+            .iter()
+            .copied()
+            .filter(|i| self.gone.contains(i))
+            .collect();
+        if !gone.is_empty() {
+            return Ok(Decisions {
+                reports: Vec::new(),
+                wall_ms: 0.0,
+                late_s: None,
+                late: Vec::new(),
+                lost: gone,
+            });
+        }
+        let lost = rt.block_on(async {
+            self.session
+                .put(keys::control(mission), control.to_json())
+                .congestion_control(CongestionControl::Block)
+                .await
+                .map_err(|e| driver(format!("publishing round {}: {e}", call.index)))?;
+            let deadline = tokio::time::Instant::now() + timeout;
+            while got.len() < members.len() {
+                tokio::select! {
+                    r = self.telemetry.recv_async() => {
+                        let Ok(sample) = r else {
+                            return Err(driver("the telemetry subscription closed"));
+                        };
+                        match Telemetry::from_json(&sample.payload().to_bytes()) {
+                            Ok(Telemetry::Round(r))
+                                if r.mission == mission
+                                    && r.round == call.index
+                                    && r.epoch == call.epoch
+                                    && members.contains(&r.agent) =>
+                            {
+                                got.insert(r.agent, (*r, self.mission_now()));
+                            }
+                            Ok(Telemetry::Round(r))
+                                if r.mission == mission
+                                    && r.round == call.index
+                                    && r.epoch > call.epoch =>
+                            {
+                                self.early.push((*r, self.mission_now()));
+                            }
+                            Ok(Telemetry::Error { agent, mission: m, round, reason, .. })
+                                if m == mission && members.contains(&agent) =>
+                            {
+                                return Err(MissionError::Agent { agent, round, t: call.t, reason });
+                            }
+                            Ok(_) => {}
+                            Err(e) => tracing::warn!("ignored telemetry: {e}"),
+                        }
+                    }
+                    r = self.alive.recv_async() => {
+                        let Ok(sample) = r else {
+                            return Err(driver("the liveliness subscription closed"));
+                        };
+                        if let Some(id) = self.note_gone(&sample) {
+                            if members.contains(&id) {
+                                // The members still deciding the round restart it by
+                                // themselves; the announcement (for those already done)
+                                // waits a moment to take in other tokens going at the
+                                // same time, so that one restart covers them all.
+                                let mut lost = vec![id];
+                                let until = tokio::time::Instant::now() + LOSS_GRACE;
+                                while let Ok(Ok(s)) = tokio::time::timeout_at(until, self.alive.recv_async()).await {
+                                    if let Some(more) = self.note_gone(&s) {
+                                        if members.contains(&more) {
+                                            lost.push(more);
+                                        }
+                                    }
+                                }
+                                tracing::warn!(agents = ?lost, round = call.index, "lost agents' tokens during the round: restarting it without them");
+                                return Ok(lost);
+                            }
+                        }
+                    }
+                    _ = tokio::time::sleep_until(deadline) => {
+                        let missing: Vec<String> = members
+                            .iter()
+                            .filter(|i| !got.contains_key(*i))
+                            .map(|i| i.to_string())
+                            .collect();
+                        return Err(driver(format!(
+                            "round {} (t = {} s): no report within {} s from agents {}",
+                            call.index,
+                            call.t,
+                            timeout.as_secs_f64(),
+                            missing.join(", ")
+                        )));
+                    }
+                    _ = tokio::signal::ctrl_c() => {
+                        return Err(driver("interrupted (Ctrl-C): every agent process was stopped"));
+                    }
+                }
+            }
+            Ok(Vec::new())
+        })?;
+        if !lost.is_empty() {
+            return Ok(Decisions {
+                reports: Vec::new(),
+                wall_ms: t0.elapsed().as_secs_f64() * 1e3,
+                late_s: None,
+                late: Vec::new(),
+                lost,
+            });
+        }
+        let wall_s = t0.elapsed().as_secs_f64();
+        // Real time: an agent whose report came after the window began did not have its
+        // plan when it had to fly (round 0 is decided before the clock starts).
+        let late: Vec<AgentId> = got
+            .iter()
+            .filter(|(_, (_, at))| at.is_some_and(|at| at > call.t))
+            .map(|(&id, _)| id)
+            .collect();
+        // How long after the window began the last report came.
+        let late_s = got
+            .values()
+            .filter_map(|(_, at)| *at)
+            .reduce(f64::max)
+            .map(|at| at - call.t)
+            .filter(|&l| l > 0.0);
+        let reports: Vec<RoundReport> = got.into_values().map(|(r, _)| r).collect();
+        let n = reports.len().max(1) as f64;
+        let mean = |f: &dyn Fn(&RoundReport) -> f64| reports.iter().map(f).sum::<f64>() / n;
+        let compute = mean(&|r| {
+            r.times.costs_ms + r.times.coalition_ms + r.times.position_ms + r.times.planning_ms
+        });
+        self.rounds.push(RoundNet {
+            index: call.index,
+            epoch: call.epoch,
+            t: call.t,
+            agents: reports.len(),
+            wall_s,
+            frames_per_agent: mean(&|r| (r.coalition_frames + r.planning_frames) as f64),
+            bytes_per_agent: mean(&|r| r.bytes as f64),
+            compute_ms_per_agent: compute,
+            compute_share: compute / (wall_s * 1e3).max(1e-9),
+            dropped_per_agent: mean(&|r| r.dropped as f64),
+        });
+        tracing::info!(
+            round = call.index,
+            epoch = call.epoch,
+            t = call.t,
+            agents = reports.len(),
+            wall_s,
+            "round decided by the agent processes"
+        );
+        if let Some((scale, None)) = self.realtime {
+            // Round 0 is decided before the start: the clock starts now.
+            self.realtime = Some((scale, Some(Instant::now())));
+        }
+        if let Some(l) = late_s {
+            tracing::warn!(
+                round = call.index,
+                late_s = l,
+                late_agents = late.len(),
+                "the round missed its deadline: every agent flies its previous plan through the window"
+            );
+        }
+        // The next round's announcements say who was late (every agent then keeps its plan).
+        self.late = late.clone();
+        Ok(Decisions {
+            reports,
+            wall_ms: wall_s * 1e3,
+            late_s,
+            late,
+            lost: Vec::new(),
+        })
+    }
+
+    fn fail(&mut self, agents: &[AgentId], t: f64) -> Result<(), MissionError> {
+        self.wait_for(t);
+        let mission = self.mission;
+        let mut by_command = Vec::new();
+        for &id in agents {
+            match self.fleet.0.iter_mut().find(|(i, _)| *i == id) {
+                Some((_, child)) => {
+                    let _ = child.kill();
+                }
+                None => by_command.push(id),
+            }
+            self.killed.push((t, id));
+        }
+        tracing::warn!(?agents, t, "failures injected");
+        let rt = self.rt;
+        rt.block_on(async {
+            if !by_command.is_empty() {
+                self.session
+                    .put(
+                        keys::control(mission),
+                        Control::Fail {
+                            mission,
+                            agents: by_command,
+                        }
+                        .to_json(),
+                    )
+                    .congestion_control(CongestionControl::Block)
+                    .await
+                    .map_err(|e| driver(format!("publishing a failure: {e}")))?;
+            }
+            // The next round waits until every failed agent's token is gone.
+            let deadline = tokio::time::Instant::now() + self.timeout;
+            while agents.iter().any(|i| !self.gone.contains(i)) {
+                tokio::select! {
+                    r = self.alive.recv_async() => {
+                        let Ok(sample) = r else {
+                            return Err(driver("the liveliness subscription closed"));
+                        };
+                        self.note_gone(&sample);
+                    }
+                    _ = tokio::time::sleep_until(deadline) => {
+                        let left: Vec<String> = agents
+                            .iter()
+                            .filter(|i| !self.gone.contains(*i))
+                            .map(|i| i.to_string())
+                            .collect();
+                        return Err(driver(format!(
+                            "failed agents {} still hold their tokens after {} s",
+                            left.join(", "),
+                            self.timeout.as_secs_f64()
+                        )));
+                    }
+                    _ = tokio::signal::ctrl_c() => {
+                        return Err(driver("interrupted (Ctrl-C): every agent process was stopped"));
+                    }
+                }
+            }
+            Ok(())
+        })
+    }
+}
+

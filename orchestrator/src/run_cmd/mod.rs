@@ -1,0 +1,342 @@
+//! `orchestrator run SCENARIO --spawn`: the real deployment, one agent per OS process over
+//! Zenoh, the whole mission in lockstep.
+//!
+//! The orchestrator embeds the router (a session in router mode, loopback by default) or
+//! connects to one, answers the agents' request for the mission, waits for every expected
+//! agent's liveliness token (naming the missing ones on timeout), and then runs the mission
+//! loop of the in-process simulator ([`agent::mission_loop::run_with`]) with the rounds
+//! decided by the agent processes: the **lockstep clock**. For each round it publishes
+//! `Control::Round` (round, epoch, window start, live members) and waits until every live
+//! member has published its `RoundReport` (state, decision, plan); only then does mission
+//! time advance over the window, so the results do not depend on CPU speed. It flies the
+//! reported plans exactly as the agents do (each agent's reported start state is checked
+//! against it, bit for bit), injects the scenario's failures (and `--kill-random`) at their
+//! mission time (SIGKILL with `--spawn`, else a failure command the agent obeys by exiting)
+//! and waits until their tokens are gone before the next round. It writes the same
+//! results.json, timings.json, figures and summary.md as `sim`, plus `run.json` (the
+//! deployment's own numbers: start-up, wall time, frames and bytes per agent per round,
+//! compute versus waiting), and publishes the results on `keys::results`. With `--spawn` it
+//! launches the agents itself (one log file each in `DIR/logs/`) and kills every one of them
+//! on exit, Ctrl-C and error.
+//!
+//! An agent lost without the orchestrator's doing (its liveliness token gone) is dropped
+//! at the start of the window being decided, and that round restarts among the others
+//! (epoch + 1 per lost agent, event `lost`); the agents still deciding the round see the
+//! token go too and restart it by themselves under the same rule, without waiting for the
+//! announcement. With `--clock realtime` mission time runs at `--time-scale` × wall time
+//! instead: each round is announced when the window before it begins (or at the failure
+//! that restarts it), failures happen at their wall time, and a round whose reports come in
+//! after its window began is recorded as a missed deadline (Assumption 9; event
+//! `deadline_missed`, counted in run.json). When any agent's report came late, that agent had
+//! no new plan when the window began, and a new plan is proved safe only beside the plans
+//! of its own round: so every agent flies the plan it had through that window (event
+//! `late_plan`; the next round's announcement says so, and every reported start state of
+//! that round is checked like any other). Late plans change the mission, as they would for
+//! real, but never its safety.
+
+mod deployment;
+mod record;
+mod start;
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use agent::mission::scenario::FailureSpec;
+use agent::mission::Scenario;
+use agent::mission_loop::{self, EventKind, Progress};
+use agent_net::{self as runtime, Mode};
+use protocol::control::Control;
+use protocol::{keys, AgentId};
+use zenoh::qos::CongestionControl;
+
+use deployment::Deployment;
+use record::RunRecord;
+use start::{start, Fleet, Started};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Scenario file (TOML).
+    pub scenario: PathBuf,
+    /// Launch one agent process per scenario agent (else wait for agents started by hand,
+    /// e.g. with scripts/launch.sh).
+    #[arg(long)]
+    pub spawn: bool,
+    /// Endpoint the embedded router listens on. On a LAN give the host's own address, e.g.
+    /// tcp/192.168.1.10:7447 (not 0.0.0.0).
+    #[arg(long, default_value = "tcp/127.0.0.1:7447")]
+    pub listen: String,
+    /// Connect to an existing router instead of embedding one (the orchestrator is then a
+    /// client).
+    #[arg(long)]
+    pub connect: Option<String>,
+    /// A Zenoh configuration file (JSON5) for anything else.
+    #[arg(long)]
+    pub zenoh_config: Option<PathBuf>,
+    /// The agent binary to spawn (default: `agent` next to this binary).
+    #[arg(long)]
+    pub agent_bin: Option<PathBuf>,
+    /// Seconds to wait for every agent's token, and then for each round's reports.
+    #[arg(long, default_value_t = 60.0)]
+    pub timeout: f64,
+    /// Kill K random live agents at mission time T s (SIGKILL with --spawn, else a failure
+    /// command they obey by exiting), besides the scenario's failures, e.g. 1@30. The
+    /// agents are drawn with the scenario's seed.
+    #[arg(long, value_parser = parse_kill)]
+    pub kill_random: Option<(usize, f64)>,
+    /// The mission clock: `lockstep` advances mission time only when every live agent has
+    /// reported the round (results independent of CPU speed); `realtime` runs mission time
+    /// at --time-scale × wall time, announces each round when its window's predecessor
+    /// begins (or at the failure that restarts it), and records every round decided after
+    /// its window began as a missed deadline (Assumption 9); when any plan came late, every
+    /// agent flies its previous plan through that window.
+    #[arg(long, value_enum, default_value_t = ClockMode::Lockstep)]
+    pub clock: ClockMode,
+    /// Mission seconds per wall second in `realtime` (e.g. 4: a 180 s mission in 45 s).
+    #[arg(long, default_value_t = 1.0, value_parser = parse_scale)]
+    pub time_scale: f64,
+    /// Also fly the mission in the in-process simulator and compare partitions, positions
+    /// and trajectories with the deployment's (written to run.json; a difference is an
+    /// error, unless a real-time plan came late and was not flown).
+    #[arg(long)]
+    pub compare: bool,
+    /// Refuse a mission whose estimated memory (flown samples, every agent's copy of its
+    /// neighbours' plans, round records) exceeds this many GiB.
+    #[arg(long, default_value_t = 4.0)]
+    pub memory_limit_gib: f64,
+    /// Output directory: results.json, timings.json, figures, summary.md, run.json, logs/.
+    #[arg(long, default_value = "out/run")]
+    pub out: PathBuf,
+}
+
+/// How mission time advances.
+#[derive(Debug, Clone, Copy, PartialEq, clap::ValueEnum)]
+pub enum ClockMode {
+    Lockstep,
+    Realtime,
+}
+
+fn parse_scale(v: &str) -> Result<f64, String> {
+    let x: f64 = v.parse().map_err(|_| format!("`{v}` is not a number"))?;
+    if !(x.is_finite() && x > 0.0) {
+        return Err(format!("{v}: the time scale must be positive"));
+    }
+    Ok(x)
+}
+
+fn parse_kill(v: &str) -> Result<(usize, f64), String> {
+    let (k, t) = v
+        .split_once('@')
+        .ok_or_else(|| format!("`{v}`: expected K@T, e.g. 1@30"))?;
+    let k = k
+        .parse()
+        .map_err(|_| format!("`{k}` is not a count of agents"))?;
+    let t: f64 = t
+        .parse()
+        .map_err(|_| format!("`{t}` is not a time in seconds"))?;
+    if t.is_nan() || t < 0.0 {
+        return Err(format!("{t} s: the time must be non-negative"));
+    }
+    Ok((k, t))
+}
+
+
+/// `--kill-random K@T` as a scheduled failure: K agents drawn with the scenario's seed
+/// (those already failed by then are skipped).
+fn random_failure(s: &Scenario, k: usize, t: f64) -> FailureSpec {
+    let mut ids: Vec<AgentId> = s.agents.iter().map(|a| a.id).collect();
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(s.seed ^ 0x6b11);
+    rand::seq::SliceRandom::shuffle(ids.as_mut_slice(), &mut rng);
+    ids.truncate(k);
+    FailureSpec {
+        at: t,
+        agents: ids,
+        task: None,
+        fraction: None,
+    }
+}
+
+pub fn run(a: Args) -> Result<(), String> {
+    let rt = runtime::async_runtime()?;
+    let mut s = Scenario::load(&a.scenario).map_err(|e| e.to_string())?;
+    s.check_memory(crate::gib_bytes(a.memory_limit_gib))?;
+    if let Some((k, t)) = a.kill_random {
+        if t > s.horizon.t_f {
+            return Err(format!(
+                "--kill-random at {t} s is after the mission's end (t_f = {} s)",
+                s.horizon.t_f
+            ));
+        }
+        s.failures.push(random_failure(&s, k, t));
+    }
+    // The agents get the mission as flown (with --kill-random's failure): one mission id.
+    let text = s.to_toml();
+    let mission = s.mission_id();
+    std::fs::create_dir_all(a.out.join("logs"))
+        .map_err(|e| format!("cannot create {}: {e}", a.out.display()))?;
+    let cfg = match &a.connect {
+        Some(c) => runtime::config(
+            Mode::Client,
+            &[],
+            std::slice::from_ref(c),
+            a.zenoh_config.as_deref(),
+        )?,
+        None => runtime::config(
+            Mode::Router,
+            std::slice::from_ref(&a.listen),
+            &[],
+            a.zenoh_config.as_deref(),
+        )?,
+    };
+    let endpoint = a.connect.clone().unwrap_or_else(|| a.listen.clone());
+    let timeout = Duration::from_secs_f64(a.timeout);
+    let started = Instant::now();
+    let mut fleet = Fleet(Vec::new());
+    let setup = rt.block_on(async {
+        tokio::select! {
+            r = start(&a, &s, &text, cfg, &endpoint, &mut fleet) => r,
+            _ = tokio::signal::ctrl_c() => Err("interrupted (Ctrl-C): every agent process was stopped".into()),
+        }
+    });
+    let Started {
+        session,
+        _token,
+        alive,
+        telemetry,
+        serve,
+    } = setup?;
+    let startup_s = started.elapsed().as_secs_f64();
+    tracing::info!(
+        startup_s,
+        "every agent is live; starting the lockstep clock"
+    );
+    let mut dep = Deployment {
+        rt: &rt,
+        session: session.clone(),
+        alive,
+        telemetry,
+        fleet,
+        mission,
+        timeout,
+        gone: Default::default(),
+        rounds: Vec::new(),
+        killed: Vec::new(),
+        realtime: (a.clock == ClockMode::Realtime).then_some((a.time_scale, None)),
+        late: Vec::new(),
+        early: Vec::new(),
+    };
+    let t_mission = Instant::now();
+    let bar = crate::progress::Rounds::new();
+    let mut show = |p: Progress| bar.show(p);
+    let flown = mission_loop::run_with(&s, &mut dep, mission_loop::TOLERANCE, &mut show);
+    drop(bar);
+    // Real time: the mission ends at t_f, not when its last round is in.
+    if flown.is_ok() {
+        dep.wait_for(s.horizon.t_f);
+    }
+    let mission_s = t_mission.elapsed().as_secs_f64();
+    // Stop the agents whatever happened, give them a moment, then the fleet guard kills
+    // the rest.
+    rt.block_on(async {
+        let _ = session
+            .put(keys::control(mission), Control::Stop { mission }.to_json())
+            .congestion_control(CongestionControl::Block)
+            .await;
+        let wait_until = Instant::now() + Duration::from_secs(5);
+        for (_, c) in &mut dep.fleet.0 {
+            while Instant::now() < wait_until {
+                if let Ok(Some(_)) = c.try_wait() {
+                    break;
+                }
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+        }
+    });
+    let Deployment {
+        fleet,
+        rounds,
+        killed,
+        ..
+    } = dep;
+    drop(fleet);
+    let (results, timings) = flown.map_err(|e| e.to_string())?;
+    crate::sim_cmd::write_outputs(&a.out, &results, &timings)?;
+
+    let comparison = if a.compare {
+        let (local, _) =
+            mission_loop::run(&s, &mission_loop::Options::for_scenario(&s), &mut |_| {})
+                .map_err(|e| format!("the in-process run failed: {e}"))?;
+        Some(record::compare(&results, &local))
+    } else {
+        None
+    };
+    let run = RunRecord {
+        schema: record::RUN_SCHEMA,
+        scenario: s.name.clone(),
+        mission_id: format!("{mission:016x}"),
+        endpoint: endpoint.clone(),
+        clock: match a.clock {
+            ClockMode::Lockstep => record::Clock::Lockstep,
+            ClockMode::Realtime => record::Clock::Realtime {
+                time_scale: a.time_scale,
+            },
+        },
+        deadlines_missed: results
+            .events
+            .iter()
+            .filter(|e| e.kind == EventKind::DeadlineMissed)
+            .count(),
+        agents: s.agents.len(),
+        spawned: a.spawn,
+        startup_s,
+        mission_wall_s: mission_s,
+        killed: killed
+            .iter()
+            .map(|&(t, agent)| record::Killed { t, agent })
+            .collect(),
+        per_agent_per_round: record::PerAgent::mean(&rounds),
+        rounds,
+        in_process: comparison.clone(),
+    };
+    crate::sim_cmd::write_json(&a.out.join("run.json"), &run)?;
+    rt.block_on(async {
+        let body = serde_json::to_vec(&results).unwrap_or_default();
+        if let Err(e) = session
+            .put(keys::results(mission), body)
+            .congestion_control(CongestionControl::Block)
+            .await
+        {
+            tracing::warn!("could not publish the results: {e}");
+        }
+        serve.abort();
+        let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
+    });
+    println!(
+        "{} (deployment, {} agent processes, {:?} clock): mission in {:.1} s wall, start-up {:.2} s; {}",
+        s.name,
+        s.agents.len(),
+        a.clock,
+        mission_s,
+        startup_s,
+        crate::sim_cmd::headline(&s, &results, &a.out)
+    );
+    if let Some(c) = comparison {
+        println!("same as the in-process simulator: {}", c.same);
+        let late_plans = results
+            .events
+            .iter()
+            .filter(|e| e.kind == EventKind::LatePlan)
+            .count();
+        if late_plans > 0 {
+            println!(
+                "({late_plans} late plans were not flown, so the missions may differ: see the `late_plan` events)"
+            );
+        } else if !c.same {
+            return Err(format!(
+                "the deployment differs from the in-process simulator: {}",
+                c.first_difference.unwrap_or_default()
+            ));
+        }
+    }
+    Ok(())
+}
+

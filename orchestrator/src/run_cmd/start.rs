@@ -1,0 +1,152 @@
+//! Start-up of a deployment: the orchestrator's session, the mission served to the agents,
+//! the agent processes spawned (`--spawn`) and every expected agent's token awaited; and
+//! the guard that kills every spawned process on any exit.
+
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use agent::mission::Scenario;
+use protocol::{keys, AgentId};
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::pubsub::Subscriber;
+use zenoh::sample::{Sample, SampleKind};
+
+use super::Args;
+
+/// Kills and reaps every spawned agent when dropped (normal exit, error, or panic).
+pub struct Fleet(pub Vec<(AgentId, Child)>);
+
+impl Drop for Fleet {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.0 {
+            let _ = c.kill();
+        }
+        for (_, c) in &mut self.0 {
+            let _ = c.wait();
+        }
+    }
+}
+
+pub type Sub = Subscriber<FifoChannelHandler<Sample>>;
+
+/// Opens the session, serves the mission, spawns the agents (with `--spawn`) and waits for
+/// every expected token.
+pub async fn start(
+    a: &Args,
+    s: &Scenario,
+    text: &str,
+    cfg: zenoh::Config,
+    endpoint: &str,
+    fleet: &mut Fleet,
+) -> Result<Started, String> {
+    let mission = s.mission_id();
+    let session = zenoh::open(cfg)
+        .await
+        .map_err(|e| format!("cannot open the Zenoh session on {endpoint}: {e}"))?;
+    tracing::info!(%endpoint, mission = %format!("{mission:016x}"), "orchestrator up");
+
+    // Subscribers and the token first: agents can only join once the mission is served,
+    // so none of their tokens is declared before the subscriber that must see it.
+    let token = session
+        .liveliness()
+        .declare_token(keys::orchestrator_alive(mission))
+        .await
+        .map_err(|e| e.to_string())?;
+    let alive = session
+        .liveliness()
+        .declare_subscriber(keys::all_alive(mission))
+        .history(true)
+        .await
+        .map_err(|e| e.to_string())?;
+    let telemetry = session
+        .declare_subscriber(keys::all_telemetry(mission))
+        .await
+        .map_err(|e| e.to_string())?;
+    let queryable = session
+        .declare_queryable(keys::scenario())
+        .await
+        .map_err(|e| e.to_string())?;
+    let scenario_text = text.to_string();
+    let serve = tokio::spawn(async move {
+        while let Ok(q) = queryable.recv_async().await {
+            let _ = q
+                .reply(keys::scenario(), scenario_text.clone().into_bytes())
+                .await;
+        }
+    });
+    let expected: Vec<AgentId> = s.agents.iter().map(|a| a.id).collect();
+    if a.spawn {
+        let bin = match &a.agent_bin {
+            Some(b) => b.clone(),
+            None => std::env::current_exe()
+                .map_err(|e| e.to_string())?
+                .with_file_name(format!("agent{}", std::env::consts::EXE_SUFFIX)),
+        };
+        for &id in &expected {
+            let log = std::fs::File::create(a.out.join("logs").join(format!("agent-{id}.log")))
+                .map_err(|e| format!("cannot create the log of agent {id}: {e}"))?;
+            let child = Command::new(&bin)
+                .args(["--id", &id.to_string(), "--connect", endpoint])
+                .args(["--timeout", &a.timeout.to_string()])
+                .stdin(Stdio::null())
+                .stdout(log.try_clone().map_err(|e| e.to_string())?)
+                .stderr(log)
+                .spawn()
+                .map_err(|e| format!("cannot start {}: {e}", bin.display()))?;
+            fleet.0.push((id, child));
+        }
+        tracing::info!("spawned {} agent processes", fleet.0.len());
+    }
+    let deadline = Instant::now() + Duration::from_secs_f64(a.timeout);
+    let mut seen = std::collections::BTreeSet::new();
+    while seen.len() < expected.len() {
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            let missing: Vec<String> = expected
+                .iter()
+                .filter(|i| !seen.contains(*i))
+                .map(|i| i.to_string())
+                .collect();
+            return Err(format!(
+                "{} of {} agents never showed up within {} s: {}",
+                missing.len(),
+                expected.len(),
+                a.timeout,
+                missing.join(", ")
+            ));
+        }
+        if let Ok(Ok(sample)) = tokio::time::timeout(left, alive.recv_async()).await {
+            let Some(id) = keys::agent_of_frames_key(sample.key_expr().as_str()) else {
+                continue;
+            };
+            if !expected.contains(&id) {
+                tracing::warn!(id, "an agent that is not in the mission joined; ignored");
+                continue;
+            }
+            match sample.kind() {
+                SampleKind::Put => {
+                    seen.insert(id);
+                }
+                SampleKind::Delete => {
+                    return Err(format!("agent {id} left before the start"));
+                }
+            }
+        }
+    }
+    Ok(Started {
+        session,
+        _token: token,
+        alive,
+        telemetry,
+        serve,
+    })
+}
+
+/// What [`start`] set up.
+pub struct Started {
+    pub session: zenoh::Session,
+    pub _token: zenoh::liveliness::LivelinessToken,
+    pub alive: Sub,
+    pub telemetry: Sub,
+    pub serve: tokio::task::JoinHandle<()>,
+}
