@@ -45,7 +45,11 @@ impl Options {
 
     /// The round's communication graph among agents at `points`: complete, or by the
     /// scenario's R_comm, which must connect them (Assumption 4).
-    pub fn topology(&self, s: &Scenario, points: &[crate::geometry::Vec2]) -> Result<Topology, AllocError> {
+    pub fn topology(
+        &self,
+        s: &Scenario,
+        points: &[crate::geometry::Vec2],
+    ) -> Result<Topology, AllocError> {
         match (self.use_r_comm, s.algorithm.r_comm) {
             (true, Some(r)) => {
                 let t = Topology::by_radius(points, r);

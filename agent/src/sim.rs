@@ -13,7 +13,7 @@ use std::time::Instant;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::node::{Node, STAGES};
+use crate::node::{Micros, Node, STAGES};
 use protocol::{AgentId, Body, MissionId};
 
 /// Who hears whom: `Complete`, or directed out-neighbour lists (by node index).
@@ -212,7 +212,7 @@ pub fn run<N: Node>(
             let now = $now;
             let st = nodes[i].stage();
             let t0 = Instant::now();
-            while let Some(msg) = nodes[i].poll_transmit(now) {
+            while let Some(msg) = nodes[i].poll_transmit(Micros(now)) {
                 report.broadcasts += 1;
                 if net.garbage > 0.0 && junk_rng.random::<f64>() < net.garbage {
                     let to = junk_rng.random_range(0..n);
@@ -281,7 +281,7 @@ pub fn run<N: Node>(
             }
             // One timer event per node at a time: a later deadline waits for the earlier
             // event, which re-arms it.
-            if let Some(t) = nodes[i].poll_timeout() {
+            if let Some(t) = nodes[i].poll_timeout().map(|t| t.0) {
                 let t = t.max(now);
                 if timer_at[i].is_none_or(|s| t < s) {
                     timer_at[i] = Some(t);
@@ -322,7 +322,7 @@ pub fn run<N: Node>(
                     Payload::One { to, from, msg } => {
                         let st = nodes[to].stage();
                         let t0 = Instant::now();
-                        nodes[to].handle_message(now, ids[from], &msg);
+                        nodes[to].handle_message(Micros(now), ids[from], &msg);
                         charge(&mut report, to, st, t0.elapsed().as_nanos() as u64);
                         touch(to, &mut mark);
                     }
@@ -330,7 +330,7 @@ pub fn run<N: Node>(
                         report.garbage += u64::from(junk);
                         let st = nodes[to].stage();
                         let t0 = Instant::now();
-                        nodes[to].handle_bytes(now, &bytes);
+                        nodes[to].handle_bytes(Micros(now), &bytes);
                         charge(&mut report, to, st, t0.elapsed().as_nanos() as u64);
                         touch(to, &mut mark);
                     }
@@ -344,11 +344,11 @@ pub fn run<N: Node>(
                         for j in topo.out_neighbours(n, from) {
                             let st = nodes[j].stage();
                             if st == 0 {
-                                nodes[j].handle_message(now, ids[from], &msg);
+                                nodes[j].handle_message(Micros(now), ids[from], &msg);
                                 cheap.push(j);
                             } else {
                                 let t0 = Instant::now();
-                                nodes[j].handle_message(now, ids[from], &msg);
+                                nodes[j].handle_message(Micros(now), ids[from], &msg);
                                 let ns = t0.elapsed().as_nanos() as u64;
                                 timed_ns += ns;
                                 charge(&mut report, j, st, ns);
@@ -364,10 +364,14 @@ pub fn run<N: Node>(
                     Payload::Timer { node } => {
                         if timer_at[node] == Some(at) {
                             timer_at[node] = None;
-                            if nodes[node].poll_timeout().is_some_and(|t| t <= now) {
+                            if nodes[node]
+                                .poll_timeout()
+                                .map(|t| t.0)
+                                .is_some_and(|t| t <= now)
+                            {
                                 let st = nodes[node].stage();
                                 let t0 = Instant::now();
-                                nodes[node].handle_timeout(now);
+                                nodes[node].handle_timeout(Micros(now));
                                 charge(&mut report, node, st, t0.elapsed().as_nanos() as u64);
                             }
                             // Flushing re-arms the timer for a later deadline.

@@ -31,4 +31,3 @@ pub fn run(a: Args) -> Result<(), String> {
     );
     Ok(())
 }
-

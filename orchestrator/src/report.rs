@@ -342,28 +342,22 @@ fn separation(r: &Value, path: &Path) -> Result<(), String> {
         level: (r_col, format!("r_col = {r_col} m"), BLACK.stroke_width(2)),
         legend_at: None,
     };
-    time_chart(
-        path,
-        axes,
-        |chart| {
-            for (i, a) in agents.iter().enumerate() {
-                let task_colour = arr(a, "samples")?
-                    .last()
-                    .and_then(|s| s["task"].as_u64())
-                    .map_or(VOID, |j| palette(j as usize));
-                let pts: Vec<(f64, f64)> = series
-                    .iter()
-                    .filter_map(|s| {
-                        Some((s["t"].as_f64()?, s["nearest"].get(i)?.as_f64()?.min(y_max)))
-                    })
-                    .collect();
-                chart
-                    .draw_series(LineSeries::new(pts, task_colour.mix(0.6)))
-                    .map_err(err)?;
-            }
-            Ok(())
-        },
-    )
+    time_chart(path, axes, |chart| {
+        for (i, a) in agents.iter().enumerate() {
+            let task_colour = arr(a, "samples")?
+                .last()
+                .and_then(|s| s["task"].as_u64())
+                .map_or(VOID, |j| palette(j as usize));
+            let pts: Vec<(f64, f64)> = series
+                .iter()
+                .filter_map(|s| Some((s["t"].as_f64()?, s["nearest"].get(i)?.as_f64()?.min(y_max))))
+                .collect();
+            chart
+                .draw_series(LineSeries::new(pts, task_colour.mix(0.6)))
+                .map_err(err)?;
+        }
+        Ok(())
+    })
 }
 
 fn rsi(r: &Value, path: &Path) -> Result<(), String> {
@@ -384,27 +378,23 @@ fn rsi(r: &Value, path: &Path) -> Result<(), String> {
         level: (1.0, "requirement (RSI = 1)".into(), BLACK.into()),
         legend_at: Some(SeriesLabelPosition::UpperLeft),
     };
-    time_chart(
-        path,
-        axes,
-        |chart| {
-            for (j, tk) in tasks.iter().enumerate() {
-                let pts: Vec<(f64, f64)> = series
-                    .iter()
-                    .filter_map(|s| Some((s["t"].as_f64()?, s["rsi"].get(j)?.as_f64()?)))
-                    .collect();
-                let c = palette(j);
-                chart
-                    .draw_series(LineSeries::new(pts, c.stroke_width(2)))
-                    .map_err(err)?
-                    .label(tk["name"].as_str().unwrap_or("task").to_string())
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                    });
-            }
-            Ok(())
-        },
-    )
+    time_chart(path, axes, |chart| {
+        for (j, tk) in tasks.iter().enumerate() {
+            let pts: Vec<(f64, f64)> = series
+                .iter()
+                .filter_map(|s| Some((s["t"].as_f64()?, s["rsi"].get(j)?.as_f64()?)))
+                .collect();
+            let c = palette(j);
+            chart
+                .draw_series(LineSeries::new(pts, c.stroke_width(2)))
+                .map_err(err)?
+                .label(tk["name"].as_str().unwrap_or("task").to_string())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
+        }
+        Ok(())
+    })
 }
 
 fn median(mut v: Vec<f64>) -> f64 {

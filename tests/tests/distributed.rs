@@ -15,6 +15,7 @@
 //!   simulator agree.
 
 use agent::coalition::improve::best_move;
+use agent::node::Micros;
 use agent::partition::VOID;
 use agent::sim::{Network, Topology};
 use rand::Rng;
@@ -268,19 +269,19 @@ fn other_rounds_and_strangers_are_ignored() {
         RoundTag { round: 2, epoch: 1 },
     ] {
         let mut old = make(1, tag);
-        let msg = old.poll_transmit(0).expect("profile");
+        let msg = old.poll_transmit(Micros::ZERO).expect("profile");
         assert!(matches!(msg, Body::Profile(_)));
-        a.handle_message(0, 1, &msg);
+        a.handle_message(Micros::ZERO, 1, &msg);
     }
     assert_eq!(a.stats().other_round, 2);
     assert!(a.instance().is_none(), "a stale profile was taken");
     // A stranger's current-round profile.
     let mut b = make(1, now);
-    let msg = b.poll_transmit(0).unwrap();
-    a.handle_message(0, 99, &msg);
+    let msg = b.poll_transmit(Micros::ZERO).unwrap();
+    a.handle_message(Micros::ZERO, 99, &msg);
     assert_eq!(a.stats().dropped, 1);
     assert!(a.instance().is_none());
     // The member's own current-round profile counts.
-    a.handle_message(0, 1, &msg);
+    a.handle_message(Micros::ZERO, 1, &msg);
     assert!(a.instance().is_none(), "still missing agents 2 and 3");
 }

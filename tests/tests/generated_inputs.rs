@@ -266,22 +266,27 @@ fn real_round() -> &'static Corpus {
             fn id(&self) -> protocol::AgentId {
                 self.inner.id()
             }
-            fn handle_message(&mut self, now: u64, from: protocol::AgentId, msg: &Body) {
+            fn handle_message(
+                &mut self,
+                now: agent::node::Micros,
+                from: protocol::AgentId,
+                msg: &Body,
+            ) {
                 self.inner.handle_message(now, from, msg)
             }
-            fn handle_bytes(&mut self, now: u64, bytes: &[u8]) {
+            fn handle_bytes(&mut self, now: agent::node::Micros, bytes: &[u8]) {
                 self.inner.handle_bytes(now, bytes)
             }
-            fn handle_timeout(&mut self, now: u64) {
+            fn handle_timeout(&mut self, now: agent::node::Micros) {
                 self.inner.handle_timeout(now)
             }
-            fn poll_transmit(&mut self, now: u64) -> Option<Body> {
+            fn poll_transmit(&mut self, now: agent::node::Micros) -> Option<Body> {
                 let b = self.inner.poll_transmit(now)?;
                 self.sent
                     .push(protocol::encode(self.mission, self.inner.id(), &b));
                 Some(b)
             }
-            fn poll_timeout(&self) -> Option<u64> {
+            fn poll_timeout(&self) -> Option<agent::node::Micros> {
                 self.inner.poll_timeout()
             }
             fn is_done(&self) -> bool {

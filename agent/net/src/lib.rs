@@ -18,7 +18,7 @@ use std::path::Path;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use agent::node::STAGES;
+use agent::node::{Micros, STAGES};
 use agent::round::{self, AgentLife, Event, Input};
 use protocol::control::{Control, StageTimes, Telemetry};
 use protocol::{keys, MissionId, RoundTag};
@@ -90,7 +90,7 @@ pub fn config(
     Ok(c)
 }
 
-/// Microseconds since the driver started: the `now` the cores see.
+/// The driver's clock: the `now` the cores see is the time since it started.
 #[derive(Debug, Clone, Copy)]
 pub struct Clock(Instant);
 
@@ -98,11 +98,11 @@ impl Clock {
     pub fn start() -> Clock {
         Clock(Instant::now())
     }
-    pub fn now_us(&self) -> u64 {
-        self.0.elapsed().as_micros() as u64
+    pub fn now(&self) -> Micros {
+        Micros(self.0.elapsed().as_micros() as u64)
     }
-    pub fn at(&self, us: u64) -> tokio::time::Instant {
-        tokio::time::Instant::from_std(self.0 + Duration::from_micros(us))
+    pub fn at(&self, t: Micros) -> tokio::time::Instant {
+        tokio::time::Instant::from_std(self.0 + Duration::from_micros(t.as_us()))
     }
 }
 
@@ -210,10 +210,10 @@ pub async fn drive(
     loop {
         while let Ok(msg) = links.incoming.try_recv() {
             if let Some(input) = msg.input() {
-                c.timed(life, |l| l.handle(clock.now_us(), input));
+                c.timed(life, |l| l.handle(clock.now(), input));
             }
         }
-        while let Some(body) = c.timed(life, |l| l.poll_transmit(clock.now_us())) {
+        while let Some(body) = c.timed(life, |l| l.poll_transmit(clock.now())) {
             let bytes = protocol::encode(mission, id, &body);
             c.bytes += bytes.len() as u64;
             session
@@ -264,12 +264,12 @@ pub async fn drive(
                     continue;
                 }
                 let bytes = sample.payload().to_bytes();
-                c.timed(life, |l| l.handle(clock.now_us(), Input::Frame(&bytes)));
+                c.timed(life, |l| l.handle(clock.now(), Input::Frame(&bytes)));
             }
             _ = links.wake.notified() => {}
             _ = tokio::time::sleep_until(at) => {
                 if timer.is_some_and(|t| t <= tokio::time::Instant::now()) {
-                    c.timed(life, |l| l.handle(clock.now_us(), Input::Timeout));
+                    c.timed(life, |l| l.handle(clock.now(), Input::Timeout));
                 }
             }
         }

@@ -138,7 +138,7 @@ impl CoalitionAgent {
     }
 
     /// Runs the decision logic until the state needs input from others or a timer.
-    pub(super) fn process(&mut self, now: u64) {
+    pub(super) fn process(&mut self, now: Micros) {
         if !self.dirty && !self.changed && self.fire.is_none() {
             return;
         }

@@ -50,6 +50,7 @@ use protocol::{
 
 use crate::mission::costs::AgentState;
 use crate::mission::Instance;
+use crate::node::Micros;
 use crate::partition::{Partition, Slot, VOID};
 
 /// Default budget of the wide improvement stage, evolutions. On the quality suite (30–60
@@ -193,21 +194,21 @@ pub struct CoalitionAgent {
     all_direct: bool,
     /// The evaluation waiting for this agent's slot: (key of the state, when, when the state
     /// arrived).
-    pending_eval: Option<(mutex::Key, u64)>,
+    pending_eval: Option<(mutex::Key, Micros)>,
     /// The key whose evaluation slot has come.
     fire: Option<mutex::Key>,
     /// This agent's move on the state of this key, waiting for its turn (see `my_turn`),
     /// with the members before it in that state's turn order.
     waiting: Option<(mutex::Key, Partition, bool, Vec<usize>)>,
     /// When the held-back broadcast of the current state goes out.
-    pending_send: Option<u64>,
+    pending_send: Option<Micros>,
     evaluator: Option<game::Evaluator>,
     improver: improve::Improver,
     started: bool,
     /// A profile request was relayed in the current retransmission period.
     request_relayed: bool,
     decision: Option<Decision>,
-    next_retransmit: Option<u64>,
+    next_retransmit: Option<Micros>,
     stats: Stats,
 }
 
@@ -346,7 +347,7 @@ impl CoalitionAgent {
 
     /// Decodes a frame and handles it; undecodable frames and frames of another mission or
     /// version are counted and dropped.
-    pub fn handle_bytes(&mut self, now: u64, bytes: &[u8]) {
+    pub fn handle_bytes(&mut self, now: Micros, bytes: &[u8]) {
         match protocol::decode(bytes, self.mission) {
             Ok(f) => self.handle_message(now, f.from, &f.body),
             Err(_) => self.stats.dropped += 1,
@@ -365,7 +366,7 @@ impl CoalitionAgent {
     }
 
     /// Handles a message received from `from`.
-    pub fn handle_message(&mut self, _now: u64, from: AgentId, body: &Body) {
+    pub fn handle_message(&mut self, _now: Micros, from: AgentId, body: &Body) {
         if self.member_index(from).is_none() {
             self.stats.dropped += 1;
             return;
@@ -380,7 +381,7 @@ impl CoalitionAgent {
     }
 
     /// Advances the timers: proposal back-off, held-back broadcasts, retransmission.
-    pub fn handle_timeout(&mut self, now: u64) {
+    pub fn handle_timeout(&mut self, now: Micros) {
         if let Some((key, at)) = self.pending_eval {
             if now >= at {
                 self.fire = Some(key);
@@ -416,7 +417,7 @@ impl CoalitionAgent {
     }
 
     /// When [`handle_timeout`](Self::handle_timeout) next wants to run.
-    pub fn poll_timeout(&self) -> Option<u64> {
+    pub fn poll_timeout(&self) -> Option<Micros> {
         [
             self.next_retransmit,
             self.pending_send,
@@ -430,7 +431,7 @@ impl CoalitionAgent {
     }
 
     /// Runs pending work and returns the next message to broadcast to the neighbours.
-    pub fn poll_transmit(&mut self, now: u64) -> Option<Body> {
+    pub fn poll_transmit(&mut self, now: Micros) -> Option<Body> {
         if !self.started {
             self.started = true;
             self.out.push_front(Body::Profile(self.own.clone()));

@@ -13,6 +13,7 @@ use protocol::AgentId;
 use super::{Decider, Decisions, MissionError, Options, RoundCall};
 use crate::geometry::{ObstacleMap, Vec2};
 use crate::mission::Scenario;
+use crate::node::Micros;
 use crate::round::{self, AgentLife, Event, Input};
 use crate::sim;
 
@@ -92,7 +93,7 @@ impl Decider for InProcess {
             life.reaches_all = topo.out_degree(n, k) + 1 == n;
             life.table_cache = Some(cache.clone());
             let t0 = Instant::now();
-            life.handle(0, Input::Control(order.clone()));
+            life.handle(Micros::ZERO, Input::Control(order.clone()));
             costs_ns.push(t0.elapsed().as_nanos() as u64);
             if let Some(Event::Failed { reason, .. }) = life.poll_event() {
                 return Err(agent_error(id, reason));
@@ -151,7 +152,7 @@ impl Decider for InProcess {
         }
         for life in self.lives.values_mut() {
             for &id in agents {
-                life.handle(0, Input::TokenGone(id));
+                life.handle(Micros::ZERO, Input::TokenGone(id));
             }
         }
         Ok(())

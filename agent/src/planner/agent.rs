@@ -26,6 +26,7 @@ use super::corridor::Peer;
 use super::grid::Grid;
 use super::swarm::{self, AgentInput, AgentOutcome, Settings};
 use crate::geometry::{ObstacleMap, Vec2};
+use crate::node::Micros;
 
 /// A live member as every agent sees it at the round's start.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -81,7 +82,7 @@ pub struct PlannerAgent {
     done: bool,
     outbox: VecDeque<Body>,
     retransmit_us: Option<u64>,
-    next_retransmit: Option<u64>,
+    next_retransmit: Option<Micros>,
     stats: Stats,
 }
 
@@ -226,7 +227,7 @@ impl PlannerAgent {
     }
 
     /// Handles a message received from `from`.
-    pub fn handle_message(&mut self, _now: u64, from: AgentId, body: &Body) {
+    pub fn handle_message(&mut self, _now: Micros, from: AgentId, body: &Body) {
         let Body::Nominal(n) = body else {
             self.stats.dropped += 1;
             return;
@@ -265,14 +266,14 @@ impl PlannerAgent {
     }
 
     /// Decodes and handles a frame; anything that is not one of ours is counted and dropped.
-    pub fn handle_bytes(&mut self, now: u64, bytes: &[u8]) {
+    pub fn handle_bytes(&mut self, now: Micros, bytes: &[u8]) {
         match protocol::decode(bytes, self.mission) {
             Ok(f) => self.handle_message(now, f.from, &f.body),
             Err(_) => self.stats.dropped += 1,
         }
     }
 
-    pub fn handle_timeout(&mut self, now: u64) {
+    pub fn handle_timeout(&mut self, now: Micros) {
         if let (Some(at), Some(every)) = (self.next_retransmit, self.retransmit_us) {
             if now >= at {
                 if let Some(m) = self.history.last() {
@@ -302,7 +303,7 @@ impl PlannerAgent {
         }
     }
 
-    pub fn poll_transmit(&mut self, now: u64) -> Option<Body> {
+    pub fn poll_transmit(&mut self, now: Micros) -> Option<Body> {
         let m = self.outbox.pop_front()?;
         self.stats.sent += 1;
         if let Some(every) = self.retransmit_us {
@@ -311,7 +312,7 @@ impl PlannerAgent {
         Some(m)
     }
 
-    pub fn poll_timeout(&self) -> Option<u64> {
+    pub fn poll_timeout(&self) -> Option<Micros> {
         self.next_retransmit
     }
 }
@@ -320,19 +321,19 @@ impl crate::node::Node for PlannerAgent {
     fn id(&self) -> AgentId {
         self.id
     }
-    fn handle_message(&mut self, now: u64, from: AgentId, msg: &Body) {
+    fn handle_message(&mut self, now: Micros, from: AgentId, msg: &Body) {
         PlannerAgent::handle_message(self, now, from, msg)
     }
-    fn handle_bytes(&mut self, now: u64, bytes: &[u8]) {
+    fn handle_bytes(&mut self, now: Micros, bytes: &[u8]) {
         PlannerAgent::handle_bytes(self, now, bytes)
     }
-    fn handle_timeout(&mut self, now: u64) {
+    fn handle_timeout(&mut self, now: Micros) {
         PlannerAgent::handle_timeout(self, now)
     }
-    fn poll_transmit(&mut self, now: u64) -> Option<Body> {
+    fn poll_transmit(&mut self, now: Micros) -> Option<Body> {
         PlannerAgent::poll_transmit(self, now)
     }
-    fn poll_timeout(&self) -> Option<u64> {
+    fn poll_timeout(&self) -> Option<Micros> {
         PlannerAgent::poll_timeout(self)
     }
     fn is_done(&self) -> bool {

@@ -326,7 +326,12 @@ impl Frame {
     /// The whole constraint matrix A: the frame's zero-cone rows, one row per half-plane
     /// (−n·point, and −σ for the last `n_soft`, which have a slack each), one row −σ per
     /// slack, then the frame's cone rows; the slacks' columns after the frame's.
-    pub(super) fn merge(&self, grid: &Grid, half_planes: &[HalfPlane], n_soft: usize) -> CscMatrix<f64> {
+    pub(super) fn merge(
+        &self,
+        grid: &Grid,
+        half_planes: &[HalfPlane],
+        n_soft: usize,
+    ) -> CscMatrix<f64> {
         let cols = self.layout.len();
         let n_hp = half_planes.len();
         let n_nonneg = n_hp + n_soft;
@@ -407,4 +412,3 @@ pub fn point_value(grid: &Grid, plan: &Plan, pt: Point) -> Vec2 {
         p
     }
 }
-

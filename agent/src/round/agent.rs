@@ -10,6 +10,7 @@ use super::rules::{self, Facts, Settled};
 use super::{Context, Memory, Own, STAGE_COALITION, STAGE_PLANNING, STAGE_POSITION};
 use crate::coalition::{self, CoalitionAgent};
 use crate::mission::costs::{abstract_row, centers, AgentState};
+use crate::node::Micros;
 use crate::partition::slot_task;
 use crate::planner::agent::{Member, PlannerAgent, PlanningRound};
 use crate::planner::plan::Plan;
@@ -36,8 +37,8 @@ pub struct RoundAgent {
     planner: Option<PlannerAgent>,
     early: Vec<(AgentId, Body)>,
     /// A stage change waits for a timer at this time.
-    wake: Option<u64>,
-    last_now: u64,
+    wake: Option<Micros>,
+    last_now: Micros,
     error: Option<String>,
     stats: Stats,
 }
@@ -93,7 +94,7 @@ impl RoundAgent {
             planner: None,
             early: Vec::new(),
             wake: None,
-            last_now: 0,
+            last_now: Micros::ZERO,
             error: None,
             stats: Stats::default(),
         })
@@ -150,7 +151,7 @@ impl RoundAgent {
     }
 
     /// Moves through the stages as far as the state allows without waiting for a timer.
-    fn progress(&mut self, now: u64) {
+    fn progress(&mut self, now: Micros) {
         self.last_now = self.last_now.max(now);
         if self.stage == STAGE_COALITION && self.coalition.decision().is_some() {
             self.stage = STAGE_POSITION;
@@ -158,7 +159,7 @@ impl RoundAgent {
         }
     }
 
-    fn run_stage(&mut self, now: u64) {
+    fn run_stage(&mut self, now: Micros) {
         match self.stage {
             STAGE_POSITION if self.settled.is_none() => {
                 let ctx = self.ctx.clone();
@@ -238,7 +239,7 @@ impl RoundAgent {
         }
     }
 
-    pub fn handle_message(&mut self, now: u64, from: AgentId, body: &Body) {
+    pub fn handle_message(&mut self, now: Micros, from: AgentId, body: &Body) {
         match body {
             Body::Nominal(n) => match &mut self.planner {
                 Some(p) => p.handle_message(now, from, body),
@@ -252,14 +253,14 @@ impl RoundAgent {
         self.progress(now);
     }
 
-    pub fn handle_bytes(&mut self, now: u64, bytes: &[u8]) {
+    pub fn handle_bytes(&mut self, now: Micros, bytes: &[u8]) {
         match protocol::decode(bytes, self.ctx.mission) {
             Ok(f) => self.handle_message(now, f.from, &f.body),
             Err(_) => self.stats.undecodable += 1,
         }
     }
 
-    pub fn handle_timeout(&mut self, now: u64) {
+    pub fn handle_timeout(&mut self, now: Micros) {
         if self.wake.is_some_and(|w| now >= w) {
             self.wake = None;
             self.run_stage(now);
@@ -275,7 +276,7 @@ impl RoundAgent {
         self.progress(now);
     }
 
-    pub fn poll_transmit(&mut self, now: u64) -> Option<Body> {
+    pub fn poll_transmit(&mut self, now: Micros) -> Option<Body> {
         if let Some(b) = self.coalition.poll_transmit(now) {
             self.stats.coalition_sent += 1;
             self.progress(now);
@@ -287,7 +288,7 @@ impl RoundAgent {
         Some(b)
     }
 
-    pub fn poll_timeout(&self) -> Option<u64> {
+    pub fn poll_timeout(&self) -> Option<Micros> {
         [
             self.wake,
             self.coalition.poll_timeout(),
@@ -353,19 +354,19 @@ impl crate::node::Node for RoundAgent {
     fn id(&self) -> AgentId {
         self.own.id
     }
-    fn handle_message(&mut self, now: u64, from: AgentId, msg: &Body) {
+    fn handle_message(&mut self, now: Micros, from: AgentId, msg: &Body) {
         RoundAgent::handle_message(self, now, from, msg)
     }
-    fn handle_bytes(&mut self, now: u64, bytes: &[u8]) {
+    fn handle_bytes(&mut self, now: Micros, bytes: &[u8]) {
         RoundAgent::handle_bytes(self, now, bytes)
     }
-    fn handle_timeout(&mut self, now: u64) {
+    fn handle_timeout(&mut self, now: Micros) {
         RoundAgent::handle_timeout(self, now)
     }
-    fn poll_transmit(&mut self, now: u64) -> Option<Body> {
+    fn poll_transmit(&mut self, now: Micros) -> Option<Body> {
         RoundAgent::poll_transmit(self, now)
     }
-    fn poll_timeout(&self) -> Option<u64> {
+    fn poll_timeout(&self) -> Option<Micros> {
         RoundAgent::poll_timeout(self)
     }
     fn is_done(&self) -> bool {

@@ -41,6 +41,7 @@ use super::{agent_seed, Context, Memory, Own, RoundAgent, Settings, Settled};
 use crate::coalition::TableCache;
 use crate::geometry::{ObstacleMap, Vec2};
 use crate::mission::Scenario;
+use crate::node::Micros;
 use crate::planner::grid::Grid;
 use crate::planner::plan::{carry, fly_step, Plan};
 
@@ -300,7 +301,7 @@ impl AgentLife {
     }
 
     /// Feeds one input (see the module docs).
-    pub fn handle(&mut self, now: u64, input: Input) {
+    pub fn handle(&mut self, now: Micros, input: Input) {
         if self.ended {
             return;
         }
@@ -346,7 +347,7 @@ impl AgentLife {
     }
 
     /// Next frame to publish on the agent's own key.
-    pub fn poll_transmit(&mut self, now: u64) -> Option<Body> {
+    pub fn poll_transmit(&mut self, now: Micros) -> Option<Body> {
         if self.ended {
             return None;
         }
@@ -360,14 +361,14 @@ impl AgentLife {
     }
 
     /// When to call [`AgentLife::handle`] with [`Input::Timeout`] next.
-    pub fn poll_timeout(&self) -> Option<u64> {
+    pub fn poll_timeout(&self) -> Option<Micros> {
         if self.ended {
             return None;
         }
         self.current.as_ref()?.node.poll_timeout()
     }
 
-    fn handle_control(&mut self, now: u64, c: Control) {
+    fn handle_control(&mut self, now: Micros, c: Control) {
         if c.mission() != self.mission {
             return;
         }
@@ -401,7 +402,7 @@ impl AgentLife {
     }
 
     /// Starts the round `order` names (without members already known to have failed).
-    fn begin(&mut self, now: u64, order: Order) {
+    fn begin(&mut self, now: Micros, order: Order) {
         let o = order.clone().without(&self.gone);
         if o.tag != order.tag {
             tracing::warn!(
@@ -454,7 +455,7 @@ impl AgentLife {
     }
 
     /// A decoded frame: to the round it belongs to, or kept for a later one.
-    fn deliver(&mut self, now: u64, from: AgentId, body: &Body) {
+    fn deliver(&mut self, now: Micros, from: AgentId, body: &Body) {
         let tag = body.tag();
         match &mut self.current {
             Some(c) if tag <= c.order.tag => c.node.handle_message(now, from, body),
@@ -500,22 +501,22 @@ impl crate::node::Node for AgentLife {
     fn id(&self) -> AgentId {
         self.me
     }
-    fn handle_message(&mut self, now: u64, from: AgentId, msg: &Body) {
+    fn handle_message(&mut self, now: Micros, from: AgentId, msg: &Body) {
         if !self.ended {
             self.deliver(now, from, msg);
             self.check_decided();
         }
     }
-    fn handle_bytes(&mut self, now: u64, bytes: &[u8]) {
+    fn handle_bytes(&mut self, now: Micros, bytes: &[u8]) {
         self.handle(now, Input::Frame(bytes))
     }
-    fn handle_timeout(&mut self, now: u64) {
+    fn handle_timeout(&mut self, now: Micros) {
         self.handle(now, Input::Timeout)
     }
-    fn poll_transmit(&mut self, now: u64) -> Option<Body> {
+    fn poll_transmit(&mut self, now: Micros) -> Option<Body> {
         AgentLife::poll_transmit(self, now)
     }
-    fn poll_timeout(&self) -> Option<u64> {
+    fn poll_timeout(&self) -> Option<Micros> {
         AgentLife::poll_timeout(self)
     }
     fn is_done(&self) -> bool {
@@ -530,6 +531,8 @@ impl crate::node::Node for AgentLife {
 mod tests {
     use super::*;
     use crate::sim::{self, Network, Topology};
+
+    const T0: Micros = Micros::ZERO;
 
     fn scenario() -> Arc<Scenario> {
         let text = include_str!("../../../scenarios/small-4.toml");
@@ -594,13 +597,13 @@ mod tests {
         if let Input::Control(Control::Round { mission, .. }) = &mut other {
             *mission ^= 1;
         }
-        l.handle(0, other);
+        l.handle(T0, other);
         assert_eq!(l.round(), None, "another mission's order");
-        l.handle(0, order(&s, 0, 0, &all[1..]));
+        l.handle(T0, order(&s, 0, 0, &all[1..]));
         assert_eq!(l.round(), None, "an order without this agent");
-        l.handle(0, order(&s, 0, 1, &all));
+        l.handle(T0, order(&s, 0, 1, &all));
         assert_eq!(l.round(), Some(RoundTag { round: 0, epoch: 1 }));
-        l.handle(0, order(&s, 0, 0, &all));
+        l.handle(T0, order(&s, 0, 0, &all));
         assert_eq!(
             l.round(),
             Some(RoundTag { round: 0, epoch: 1 }),
@@ -614,21 +617,21 @@ mod tests {
         let s = scenario();
         let mut l = lives(&s).remove(0);
         let all = ids(&s);
-        l.handle(0, order(&s, 0, 0, &all));
-        l.handle(0, Input::TokenGone(all[2]));
+        l.handle(T0, order(&s, 0, 0, &all));
+        l.handle(T0, Input::TokenGone(all[2]));
         assert_eq!(l.round(), Some(RoundTag { round: 0, epoch: 1 }));
         // The same token again, and the clock's own restart of the round: no change.
-        l.handle(0, Input::TokenGone(all[2]));
+        l.handle(T0, Input::TokenGone(all[2]));
         let rest: Vec<AgentId> = all.iter().copied().filter(|&i| i != all[2]).collect();
-        l.handle(0, order(&s, 0, 1, &rest));
+        l.handle(T0, order(&s, 0, 1, &rest));
         assert_eq!(l.round(), Some(RoundTag { round: 0, epoch: 1 }));
         let report = l.report(StageTimes::default(), 0);
         assert!(report.is_none(), "not decided yet");
         // An order that still names the lost agent is taken without it.
-        l.handle(0, order(&s, 0, 2, &all));
+        l.handle(T0, order(&s, 0, 2, &all));
         assert_eq!(l.round(), Some(RoundTag { round: 0, epoch: 3 }));
         // A later window with no plan decided to fly there: the agent cannot go on.
-        l.handle(0, order(&s, 1, 0, &rest));
+        l.handle(T0, order(&s, 1, 0, &rest));
         match l.poll_event() {
             Some(Event::Failed { reason, .. }) => assert!(reason.contains("no plan"), "{reason}"),
             e => panic!("expected a failure, got {e:?}"),
@@ -659,23 +662,23 @@ mod tests {
         ];
         for (input, why) in cases {
             let mut l = lives(&s).remove(0);
-            l.handle(0, order(&s, 0, 0, &all));
+            l.handle(T0, order(&s, 0, 0, &all));
             l.handle(
-                0,
+                T0,
                 Input::Control(Control::Fail {
                     mission: s.mission_id(),
                     agents: vec![all[1]],
                 }),
             );
             assert_eq!(l.poll_event(), None, "another agent's failure command");
-            l.handle(0, input);
+            l.handle(T0, input);
             match l.poll_event() {
                 Some(Event::Exit(e)) => assert!(e.contains(why), "{e}"),
                 e => panic!("expected an exit ({why}), got {e:?}"),
             }
-            l.handle(0, order(&s, 1, 0, &all));
+            l.handle(T0, order(&s, 1, 0, &all));
             assert_eq!(l.poll_event(), None);
-            assert_eq!(l.poll_transmit(0), None);
+            assert_eq!(l.poll_transmit(T0), None);
             assert_eq!(l.poll_timeout(), None);
         }
     }
@@ -688,7 +691,7 @@ mod tests {
         let mut together = lives(&s);
         for r in 0..2 {
             for l in &mut together {
-                l.handle(0, order(&s, r, 0, &all));
+                l.handle(T0, order(&s, r, 0, &all));
             }
             decide(&mut together, &s);
         }
@@ -699,15 +702,15 @@ mod tests {
         // Apart: agent 0 hears round 1's first frames before its own order of round 1.
         let mut apart = lives(&s);
         for l in &mut apart {
-            l.handle(0, order(&s, 0, 0, &all));
+            l.handle(T0, order(&s, 0, 0, &all));
         }
         decide(&mut apart, &s);
         for l in &mut apart[1..] {
-            l.handle(0, order(&s, 1, 0, &all));
+            l.handle(T0, order(&s, 1, 0, &all));
         }
         let mut early = Vec::new();
         for k in 1..apart.len() {
-            while let Some(b) = apart[k].poll_transmit(0) {
+            while let Some(b) = apart[k].poll_transmit(T0) {
                 early.push((k, protocol::encode(s.mission_id(), all[k], &b)));
             }
         }
@@ -715,12 +718,12 @@ mod tests {
         for (k, bytes) in &early {
             for (q, l) in apart.iter_mut().enumerate() {
                 if q != *k {
-                    l.handle(0, Input::Frame(bytes));
+                    l.handle(T0, Input::Frame(bytes));
                 }
             }
         }
         assert_eq!(apart[0].round(), Some(RoundTag { round: 0, epoch: 0 }));
-        apart[0].handle(0, order(&s, 1, 0, &all));
+        apart[0].handle(T0, order(&s, 1, 0, &all));
         let reports = decide(&mut apart, &s);
         for (a, b) in reports.iter().zip(&reference) {
             assert_eq!((a.round, a.agent), (b.round, b.agent));

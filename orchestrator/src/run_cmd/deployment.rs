@@ -336,4 +336,3 @@ impl Decider for Deployment<'_> {
         })
     }
 }
-

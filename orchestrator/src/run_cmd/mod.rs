@@ -139,7 +139,6 @@ fn parse_kill(v: &str) -> Result<(usize, f64), String> {
     Ok((k, t))
 }
 
-
 /// `--kill-random K@T` as a scheduled failure: K agents drawn with the scenario's seed
 /// (those already failed by then are skipped).
 fn random_failure(s: &Scenario, k: usize, t: f64) -> FailureSpec {
@@ -339,4 +338,3 @@ pub fn run(a: Args) -> Result<(), String> {
     }
     Ok(())
 }
-
