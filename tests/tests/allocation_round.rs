@@ -123,6 +123,7 @@ fn every_jamming50_agent_can_fly_alone_to_its_position() {
     use agent::planner::check::{check, Sampled};
     use agent::planner::grid::Grid;
     use agent::planner::plan::Plan;
+    use agent::planner::reference;
     use agent::planner::swarm::{self, AgentInput};
     let s = load("jamming-50.toml");
     let r = run_start(&s, &Options::for_scenario(&s)).unwrap();
@@ -133,7 +134,7 @@ fn every_jamming50_agent_can_fly_alone_to_its_position() {
         let a = s.agents.iter().find(|a| a.id == *id).unwrap();
         let goal = r.placements[k].as_ref().unwrap().position;
         let input = AgentInput::new(&grid, &map, *id, Plan::hover(&grid, a.position), goal);
-        let out = swarm::plan_swarm(&grid, &map, &[input], settings, &mut |_, _| {});
+        let out = reference::plan_swarm(&grid, &map, &[input], settings, &mut |_, _| {});
         let o = &out.agents[0];
         assert!(o.converged, "agent {id}: {} iterations", o.iters);
         let p = &o.plan;

@@ -271,7 +271,7 @@ fn state_machines_match_the_reference_under_any_delivery() {
         net
     });
     let s = settings();
-    let reference = swarm::plan_swarm(&grid, &map, &agents, s, &mut |_, _| {});
+    let reference = agent::planner::reference::plan_swarm(&grid, &map, &agents, s, &mut |_, _| {});
     let want: Vec<Plan> = reference.agents.iter().map(|o| o.plan.clone()).collect();
     assert!(reference.rounds > 2, "{} iterations", reference.rounds);
     assert_eq!(want[6], agents[6].start, "the parked agent moved");

@@ -7,7 +7,7 @@
 //! ([`super::swarm`] explains the iteration and the stopping test); each iteration's safe
 //! part is broadcast as a [`Nominal`] message tagged with the round. An iteration depends
 //! only on the iteration-(k − 1) plans, so the outcome does not depend on the delivery
-//! order and equals the sequential reference [`super::swarm::plan_swarm`].
+//! order and equals the sequential reference [`super::reference::plan_swarm`].
 //!
 //! Messages of another round, from agents that are not neighbours, of the wrong length or
 //! with values that are not finite are counted and dropped; iterations already consumed

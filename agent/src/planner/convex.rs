@@ -252,17 +252,7 @@ pub fn integrate(
             u: bu.clone(),
         }
     });
-    let length = p.windows(2).map(|w| dist(w[0], w[1])).sum();
-    Plan {
-        t: grid.times(),
-        p,
-        v,
-        u,
-        stop,
-        length,
-        iterations: 0,
-        reduced_accuracy: false,
-    }
+    Plan::new(grid.times(), p, v, u, stop, false)
 }
 
 #[cfg(test)]

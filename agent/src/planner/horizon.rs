@@ -1,12 +1,13 @@
 //! The moving horizon of Algorithm 4 with fixed goals and no allocation: every
-//! `replan_every` seconds the swarm runs Algorithm 3 ([`super::swarm::plan_swarm`]) from
+//! `replan_every` seconds the swarm runs Algorithm 3 ([`super::reference::plan_swarm`]) from
 //! where its plans took it, then flies the window. For the planner's own tests and
 //! benchmarks (crossings, swaps); the mission loop runs the same planner with allocation.
 
 use super::check::{self, Sampled};
 use super::grid::Grid;
 use super::plan::Plan;
-use super::swarm::{self, AgentInput, Settings};
+use super::reference;
+use super::swarm::{AgentInput, Settings};
 use crate::geometry::{dist, norm, Circle, ObstacleMap, Vec2};
 
 /// Time settings of a flight.
@@ -74,7 +75,7 @@ pub fn fly(
         let inputs: Vec<AgentInput> = (0..n)
             .map(|i| AgentInput::new(&grid, &map, i as u32, plans[i].clone(), goals[i]))
             .collect();
-        let out = swarm::plan_swarm(&grid, &map, &inputs, s, &mut |k, p| {
+        let out = reference::plan_swarm(&grid, &map, &inputs, s, &mut |k, p| {
             observe(round, &grid, k, p)
         });
         fl.rounds
@@ -127,6 +128,7 @@ pub fn fly(
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use crate::planner::swarm;
 
     /// The paper's numbers, with a pace: 0 (arrive together just before t_f, the paper's)
     /// or [`ASAP`].
@@ -243,7 +245,7 @@ pub(crate) mod tests {
         starts: Vec<Plan>,
         goals: &[Vec2],
         s: &Settings,
-    ) -> (Grid, Vec<Plan>, swarm::Outcome) {
+    ) -> (Grid, Vec<Plan>, reference::Outcome) {
         let grid = grid_at(t0);
         let map = ObstacleMap::new(&[]);
         let inputs: Vec<AgentInput> = starts
@@ -252,7 +254,7 @@ pub(crate) mod tests {
             .enumerate()
             .map(|(i, (st, &g))| AgentInput::new(&grid, &map, i as u32, st, g))
             .collect();
-        let out = swarm::plan_swarm(&grid, &map, &inputs, *s, &mut |_, _| {});
+        let out = reference::plan_swarm(&grid, &map, &inputs, *s, &mut |_, _| {});
         let plans = out.agents.iter().map(|a| a.plan.clone()).collect();
         (grid, plans, out)
     }
@@ -262,7 +264,7 @@ pub(crate) mod tests {
         starts: &[Vec2],
         goals: &[Vec2],
         s: &Settings,
-    ) -> (Grid, Vec<Plan>, swarm::Outcome) {
+    ) -> (Grid, Vec<Plan>, reference::Outcome) {
         let g0 = grid_at(0.0);
         round(
             0.0,

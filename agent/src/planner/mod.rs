@@ -182,4 +182,5 @@ pub mod guide;
 pub mod horizon;
 pub mod hull;
 pub mod plan;
+pub mod reference;
 pub mod swarm;

@@ -153,16 +153,29 @@ impl Plan {
             v: v[b + 1..=grid.inner].to_vec(),
             u: u[b..grid.inner].to_vec(),
         });
+        Plan::new(grid.times(), p, v, u, stop, false)
+    }
+
+    /// A plan of these states and controls (its length measured along `p`), not yet
+    /// iterated on.
+    pub fn new(
+        t: Vec<f64>,
+        p: Vec<Vec2>,
+        v: Vec<Vec2>,
+        u: Vec<Vec2>,
+        stop: Option<Stop>,
+        reduced_accuracy: bool,
+    ) -> Plan {
         let length = p.windows(2).map(|w| dist(w[0], w[1])).sum();
         Plan {
-            t: grid.times(),
+            t,
             p,
             v,
             u,
             stop,
             length,
             iterations: 0,
-            reduced_accuracy: false,
+            reduced_accuracy,
         }
     }
 
@@ -296,16 +309,14 @@ impl Plan {
                 })
             }
         };
-        Some(Plan {
-            t: w.t.clone(),
-            p: w.p.clone(),
-            v: w.v.clone(),
-            u: w.u.clone(),
+        Some(Plan::new(
+            w.t.clone(),
+            w.p.clone(),
+            w.v.clone(),
+            w.u.clone(),
             stop,
-            length: w.p.windows(2).map(|x| dist(x[0], x[1])).sum(),
-            iterations: 0,
-            reduced_accuracy: w.reduced_accuracy,
-        })
+            w.reduced_accuracy,
+        ))
     }
 }
 
