@@ -1,5 +1,7 @@
 //! swarm-decide's agent cores: deterministic, sans-IO implementations of the paper's
-//! algorithms, plus the in-process driver that runs them as one distributed system.
+//! algorithms, plus the in-process drivers that run them as one distributed system. No
+//! socket, clock or global randomness inside; the Zenoh process driver is the separate
+//! crate `swarm-agent-net` (`agent/net/`).
 //!
 //! | module | what it implements |
 //! |---|---|
@@ -11,9 +13,9 @@
 //! | [`planner`] | path planning: the time grid (Eq. 46, 51), one convexified Problem 6 as an SOCP (Clarabel), Algorithm 3 per agent as a state machine, the hard check (Eq. 54–57) |
 //! | [`round`] | one agent's whole round (Alg. 4, lines 3–12) as one state machine (coalition formation, keep-or-adopt, position allocation, Algorithm 3), its pure rules, and the agent's life from round to round |
 //! | [`node`] | the sans-IO interface every core implements, with its call order |
-//! | [`sim`] | the in-process driver with seeded message delivery |
-//! | [`allocate`] | one decision round (Alg. 4, lines 3–11) over the whole swarm |
-//! | [`mission_loop`] | Algorithm 4 over the moving horizon: rounds, pipelining, failures, flight, results |
+//! | [`sim`] | driver: in process, with seeded message delivery (delay, order, loss, garbage) |
+//! | [`allocate`] | driver: one round of coalition formation and position allocation over the whole swarm (the `allocate` command, benchmarks) |
+//! | [`mission_loop`] | driver: Algorithm 4 over the moving horizon (rounds, pipelining, failures, flight, results and their assessment), its rounds decided in process or by agent processes |
 //! | `exact`, `milp` (features) | exact reference solvers for tests and benchmarks |
 
 pub mod allocate;
