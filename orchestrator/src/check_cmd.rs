@@ -15,8 +15,9 @@ pub fn run(a: Args) -> Result<(), String> {
     let inst = agent::mission::costs::abstract_instance_at_start(&s).map_err(|e| e.to_string())?;
     let need = s.memory_estimate();
     println!(
-        "{}: valid. {} agents, {} tasks, {} obstacles, {} failure(s); J_LHR = {:.4}; about {:.2} GiB of memory to fly{}",
+        "{}: valid. Mission {:016x}: {} agents, {} tasks, {} obstacles, {} failure(s); J_LHR = {:.4}; about {:.2} GiB of memory to fly{}",
         path.display(),
+        s.mission_id(),
         s.agents.len(),
         s.tasks.len(),
         s.obstacles.len(),

@@ -236,6 +236,11 @@ fn twelve_agent_processes_fly_the_mission_like_the_simulator() {
     let cmp = &f.run["in_process"];
     assert_eq!(cmp["same"], true, "{cmp}");
     assert_eq!(cmp["max_position_difference_m"], 0.0);
+    // An honest mission refuses nothing.
+    let refused = &f.run["refused"];
+    for (kind, count) in refused.as_object().unwrap() {
+        assert_eq!(count, 0, "{kind} in an honest mission: {refused}");
+    }
     // Every round was decided by the processes, and the scheduled failure happened.
     assert_eq!(
         f.run["rounds"].as_array().unwrap().len(),
@@ -273,20 +278,39 @@ fn missing_agents_are_named_on_timeout() {
     assert!(err.contains("0, 1, 2, 3"), "{err}");
 }
 
+/// Peak resident memory (VmHWM) of a process, bytes (0 once it is gone).
+fn vm_hwm(pid: u32) -> u64 {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .unwrap_or_default()
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+        .map_or(0, |kb| kb * 1024)
+}
+
+/// The most an agent process of `small-8` may hold at its peak while a rogue floods it.
+const FLOOD_PEAK_BYTES: u64 = 400 << 20;
+
+/// A rogue process without credentials, on a deployment without `--secure`: it floods the
+/// frame keys with garbage, frames of another mission, oversized frames, frames whose header
+/// names another sender than their key, copies of the agents' real plans with NaN in them
+/// or with a position moved (contradicting the real one), and the control key with round
+/// orders that do not fit the mission. Every kind is refused and counted by the agents
+/// (run.json's `refused`), the outcome is the simulator's, and no agent's peak memory passes
+/// [`FLOOD_PEAK_BYTES`].
 #[test]
-fn garbage_on_the_mission_keys_does_not_change_the_outcome() {
+fn forged_and_garbage_input_is_refused_counted_and_changes_nothing() {
+    use protocol::{Body, RoundTag};
     let scenario = repo("scenarios/small-8.toml");
     let s = agent::mission::Scenario::load(&scenario).unwrap();
     let mission = s.mission_id();
-    let d = deploy("scenarios/small-8.toml", "deploy-garbage", &["--compare"]);
+    let n = s.agents.len() as u32;
+    let d = deploy("scenarios/small-8.toml", "deploy-rogue", &["--compare"]);
     let port = d.port;
-    // A foreign process floods the mission's frame keys: random bytes, a frame of another
-    // mission, and well-formed frames of rounds 0 to 9 from an agent that is not in the
-    // mission, until the orchestrator is done.
     let rt = agent_net::async_runtime().unwrap();
     let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let stop = done.clone();
-    let flood = std::thread::spawn(move || {
+    let rogue = std::thread::spawn(move || {
         rt.block_on(async {
             let cfg = agent_net::config(
                 agent_net::Mode::Client,
@@ -305,49 +329,138 @@ fn garbage_on_the_mission_keys_does_not_change_the_outcome() {
                     Err(e) => panic!("cannot reach the router: {e}"),
                 }
             };
-            let mut sent = 0u32;
+            // The agents' real plans, as they go by.
+            let (tx, plans) = std::sync::mpsc::channel::<(u32, protocol::Nominal)>();
+            let _watch = session
+                .declare_subscriber(protocol::keys::all_agent_frames(mission))
+                .callback(move |sample| {
+                    let key = sample.key_expr().as_str();
+                    let (Some(k), Ok(f)) = (
+                        protocol::keys::agent_of_frames_key(key),
+                        protocol::decode(&sample.payload().to_bytes(), mission),
+                    ) else {
+                        return;
+                    };
+                    if let (true, Body::Nominal(nom)) = (f.from == k, f.body) {
+                        let _ = tx.send((k, (*nom).clone()));
+                    }
+                })
+                .await
+                .unwrap();
+            let put = |key: String, bytes: Vec<u8>| {
+                let session = session.clone();
+                async move { session.put(key, bytes).await.is_ok() }
+            };
+            let mut rounds = 0u32;
+            let mut replayed = 0u32;
+            let mut big = 0u32;
             while !stop.load(std::sync::atomic::Ordering::Relaxed)
                 && t0.elapsed() < Duration::from_secs(120)
             {
-                let body = protocol::Body::ProfileRequest(protocol::ProfileRequest {
-                    tag: protocol::RoundTag {
-                        round: sent % 10,
+                let body = Body::ProfileRequest(protocol::ProfileRequest {
+                    tag: RoundTag {
+                        round: rounds % 10,
                         epoch: 0,
                     },
                     missing: vec![u64::MAX],
                 });
-                let frames = [
-                    vec![0xde, 0xad, 0xbe, 0xef, 1, 2, 3],
-                    protocol::encode(mission ^ 1, 0, &body),
-                    protocol::encode(mission, 999, &body),
-                ];
-                for (k, f) in frames.iter().enumerate() {
-                    let key = protocol::keys::agent_frames(mission, [3, 999, 5][k]);
-                    if session.put(key, f.clone()).await.is_err() {
-                        break;
-                    }
+                let key = |k: u32| protocol::keys::agent_frames(mission, k);
+                // Garbage, another mission's frame, a stranger's frame on an agent's key.
+                put(key(3), vec![0xde, 0xad, 0xbe, 0xef, 1, 2, 3]).await;
+                put(key(999), protocol::encode(mission ^ 1, 0, &body)).await;
+                put(key(5), protocol::encode(mission, 999, &body)).await;
+                // Oversized frames, once the agents are listening (they have planned).
+                if replayed > 0 && big < 3 {
+                    let mut frame = protocol::encode(mission, 3, &body);
+                    frame.resize(protocol::MAX_FRAME_LEN + 1000, 0);
+                    put(key(3), frame).await;
+                    big += 1;
                 }
-                sent += 1;
-                tokio::time::sleep(Duration::from_millis(5)).await;
+                // Round orders that do not fit the mission.
+                let order = |round, t: f64, members: Vec<u32>| {
+                    protocol::control::Control::Round {
+                        mission,
+                        round,
+                        epoch: 0,
+                        t,
+                        members,
+                        late: Vec::new(),
+                    }
+                    .to_json()
+                };
+                let control = protocol::keys::control(mission);
+                put(control.clone(), order(1, 1e300, (0..n).collect())).await;
+                put(control.clone(), order(u32::MAX, 0.0, (0..n).collect())).await;
+                put(control, order(0, 0.0, vec![0, 999_999])).await;
+                // The real plans again: on another agent's key, with NaN, contradicting.
+                while let Ok((k, nom)) = plans.try_recv() {
+                    replayed += 1;
+                    if replayed % 3 != 0 {
+                        continue;
+                    }
+                    let real = Body::Nominal(std::sync::Arc::new(nom.clone()));
+                    put(key((k + 1) % n), protocol::encode(mission, k, &real)).await;
+                    let mut nan = nom.clone();
+                    nan.goal[0] = f64::NAN;
+                    let nan = Body::Nominal(std::sync::Arc::new(nan));
+                    put(key(k), protocol::encode(mission, k, &nan)).await;
+                    let mut moved = nom;
+                    if let Some(p) = moved.p.get_mut(1) {
+                        p[0] += 5.0;
+                    }
+                    let moved = Body::Nominal(std::sync::Arc::new(moved));
+                    put(key(k), protocol::encode(mission, k, &moved)).await;
+                }
+                rounds += 1;
+                tokio::time::sleep(Duration::from_millis(20)).await;
             }
             let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
-            sent
+            (rounds, replayed)
         })
+    });
+    // The agents' peak memory while the rogue is at it.
+    let (peak_done, peak_stop) = (done.clone(), done.clone());
+    let peaks = std::thread::spawn(move || {
+        let mut peak = 0u64;
+        let t0 = Instant::now();
+        while !peak_stop.load(std::sync::atomic::Ordering::Relaxed)
+            && t0.elapsed() < Duration::from_secs(150)
+        {
+            for (pid, _) in agent_pids(port) {
+                peak = peak.max(vm_hwm(pid));
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        peak
     });
     let f = d.finish();
     done.store(true, std::sync::atomic::Ordering::Relaxed);
-    let sent = flood.join().unwrap();
-    assert!(sent > 100, "the flood sent only {sent} rounds of garbage");
-    // The garbage reached the agents during the rounds and was counted and dropped, and the
-    // outcome is the simulator's.
-    let dropped: f64 = f.run["rounds"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|r| r["dropped_per_agent"].as_f64().unwrap())
-        .sum();
-    assert!(dropped > 0.0, "no garbage frame reached an agent");
+    let _ = peak_done;
+    let (rounds, replayed) = rogue.join().unwrap();
+    let peak = peaks.join().unwrap();
+    assert!(rounds > 50, "the rogue sent only {rounds} rounds of input");
+    assert!(replayed > 10, "the rogue saw only {replayed} real plans");
+    let refused = &f.run["refused"];
+    for kind in [
+        "undecodable",
+        "forged_sender",
+        "non_finite",
+        "conflicting",
+        "invalid_control",
+    ] {
+        assert!(
+            refused[kind].as_u64().unwrap() > 0,
+            "no {kind} input was counted: {refused}"
+        );
+    }
     assert_eq!(f.run["in_process"]["same"], true, "{}", f.run["in_process"]);
+    assert!(peak > 0, "no agent's memory was read");
+    assert!(
+        peak < FLOOD_PEAK_BYTES,
+        "an agent peaked at {} MiB",
+        peak >> 20
+    );
+    eprintln!("refused: {refused}; agents' peak memory {} MiB", peak >> 20);
 }
 
 /// The smoke test of the issue: an agent SIGKILLed mid-mission is noticed, the survivors

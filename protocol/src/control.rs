@@ -154,7 +154,43 @@ pub struct RoundReport {
     pub planning_frames: u64,
     pub bytes: u64,
     pub dropped: u64,
+    /// What this agent refused from the network so far (over its whole life).
+    #[serde(default)]
+    pub refused: Refused,
     pub times: StageTimes,
+}
+
+/// Inputs an agent refused, by reason (counted over its life).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Refused {
+    /// Frames that did not decode: garbage, another mission or protocol version, too large.
+    pub undecodable: u64,
+    /// Frames carrying a number that is not finite.
+    pub non_finite: u64,
+    /// Frames whose header names another sender than the key they came on.
+    pub forged_sender: u64,
+    /// Plans that contradict one already received from the same neighbour for the same
+    /// iteration.
+    pub conflicting: u64,
+    /// Control messages that do not fit the mission (times off the grid, unknown members,
+    /// absurd rounds or epochs).
+    pub invalid_control: u64,
+    /// Frames of later rounds dropped because the stash was full (count or bytes).
+    pub stash_overflow: u64,
+    /// Frames dropped on arrival because the process's queue was full (count or bytes).
+    pub queue_overflow: u64,
+}
+
+impl Refused {
+    pub fn total(&self) -> u64 {
+        self.undecodable
+            + self.non_finite
+            + self.forged_sender
+            + self.conflicting
+            + self.invalid_control
+            + self.stash_overflow
+            + self.queue_overflow
+    }
 }
 
 /// Telemetry of one agent.

@@ -20,6 +20,11 @@ pub const HEADER_LEN: usize = 2 + 8 + 4;
 /// Upper bound on a frame we accept (guards allocation on garbage input).
 pub const MAX_FRAME_LEN: usize = 16 * 1024 * 1024;
 
+/// Upper bound on any message on the network (a frame, a control or telemetry message, the
+/// scenario, whose file is capped at the same 16 MiB), with room for the transport's own
+/// headers: what every session is configured to reassemble at most.
+pub const MAX_MESSAGE_LEN: usize = MAX_FRAME_LEN + (1 << 20);
+
 /// Identifier of an agent, as given by the scenario (`agents[i].id`).
 pub type AgentId = u32;
 
@@ -148,6 +153,22 @@ pub enum Body {
 }
 
 impl Body {
+    /// Whether every number the body carries is finite (NaN and ±∞ never reach a core).
+    pub fn is_finite(&self) -> bool {
+        let all = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        let points = |v: &[[f64; 2]]| v.iter().flatten().all(|x| x.is_finite());
+        match self {
+            Body::Profile(p) => all(&p.w) && all(&p.c) && all(&p.position) && p.k_a.is_finite(),
+            Body::ProfileRequest(_) => true,
+            Body::Coalition(c) => {
+                c.search.nominal.is_finite()
+                    && c.search.beta.is_finite()
+                    && c.search.best.as_ref().is_none_or(|b| b.min_rsi.is_finite())
+            }
+            Body::Nominal(n) => all(&n.goal) && points(&n.p) && points(&n.v),
+        }
+    }
+
     /// The round the message belongs to.
     pub fn tag(&self) -> RoundTag {
         match self {
@@ -180,6 +201,8 @@ pub enum DecodeError {
     Mission { got: MissionId, want: MissionId },
     #[error("malformed body: {0}")]
     Malformed(String),
+    #[error("the body carries a number that is not finite")]
+    NonFinite,
 }
 
 /// Encodes a frame. Fails only if serialisation itself fails (it does not for these types).
@@ -231,6 +254,9 @@ pub fn decode_any_mission(bytes: &[u8]) -> Result<Frame, DecodeError> {
             "{} trailing bytes after the body",
             rest.len()
         )));
+    }
+    if !body.is_finite() {
+        return Err(DecodeError::NonFinite);
     }
     Ok(Frame {
         mission,
@@ -300,6 +326,35 @@ mod tests {
         let frame = decode(&bytes, 42).unwrap();
         assert_eq!(frame.from, 7);
         assert_eq!(frame.body, sample());
+    }
+
+    #[test]
+    fn non_finite_numbers_are_refused() {
+        let nominal = |x: f64| {
+            Body::Nominal(std::sync::Arc::new(Nominal {
+                tag: RoundTag { round: 0, epoch: 0 },
+                iter: 1,
+                last: false,
+                quiet: false,
+                goal: [0.0, 0.0],
+                p: vec![[0.0, 0.0], [x, 1.0]],
+                v: vec![[0.0, 0.0], [0.0, 0.0]],
+            }))
+        };
+        assert!(decode(&encode(1, 2, &nominal(3.0)), 1).is_ok());
+        for x in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            assert_eq!(
+                decode(&encode(1, 2, &nominal(x)), 1),
+                Err(DecodeError::NonFinite)
+            );
+        }
+        let mut c = match sample() {
+            Body::Coalition(c) => (*c).clone(),
+            _ => unreachable!(),
+        };
+        c.search.nominal = f64::NAN;
+        let bytes = encode(1, 2, &Body::Coalition(std::sync::Arc::new(c)));
+        assert_eq!(decode(&bytes, 1), Err(DecodeError::NonFinite));
     }
 
     #[test]

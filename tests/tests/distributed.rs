@@ -285,3 +285,78 @@ fn other_rounds_and_strangers_are_ignored() {
     a.handle_message(Micros::ZERO, 1, &msg);
     assert!(a.instance().is_none(), "still missing agents 2 and 3");
 }
+
+/// A coalition state with an absurd evolution counter (which would win every D-MUTEX merge,
+/// and overflow when counted on from) is refused and counted; one just within the bound is
+/// taken.
+#[test]
+fn a_state_with_an_absurd_evolution_counter_is_refused() {
+    use agent::coalition::{CoalitionAgent, MAX_EVOLUTIONS};
+    use protocol::{bits, Body, Coalition, RoundTag, SearchState, Stage};
+    let mut r = rng(16);
+    let inst = random_instance(&mut r, 3, 2);
+    let ids = [0u32, 1, 2];
+    let tag = RoundTag { round: 0, epoch: 0 };
+    let make = |me: u32| {
+        let i = me as usize;
+        CoalitionAgent::new(
+            agent::coalition::RoundSetup {
+                cfg: config(true),
+                mission: MISSION,
+                tag,
+                members: &ids,
+                requirements: inst.r.clone(),
+                initial: None,
+            },
+            agent::coalition::Joining {
+                me,
+                reaches_all: true,
+                w: (0..2).map(|j| inst.w(i, j)).collect(),
+                c: (0..2).map(|j| inst.c(i, j)).collect(),
+                state: agent::mission::costs::AgentState {
+                    position: [0.0, 0.0],
+                    k_a: 0.0,
+                },
+                seed: 7,
+            },
+        )
+        .unwrap()
+    };
+    let forged = |r: u32| {
+        let mut satisfied = vec![0u64; bits::words(3)];
+        for k in 0..3 {
+            bits::set(&mut satisfied, k);
+        }
+        Body::Coalition(std::sync::Arc::new(Coalition {
+            tag,
+            r,
+            s: u64::MAX,
+            proposer: 1,
+            stage: Stage::Game { iter: 0 },
+            search: SearchState {
+                nominal: 1.0,
+                beta: 0.5,
+                best: None,
+            },
+            partition: std::sync::Arc::new(vec![1, 1, 1]),
+            satisfied,
+        }))
+    };
+    let mut a = make(0);
+    for me in [1, 2] {
+        let msg = make(me).poll_transmit(Micros::ZERO).expect("profile");
+        a.handle_message(Micros::ZERO, me, &msg);
+    }
+    assert!(a.instance().is_some());
+    let before = a.stats().dropped;
+    a.handle_message(Micros::ZERO, 1, &forged(u32::MAX));
+    a.handle_message(Micros::ZERO, 1, &forged(MAX_EVOLUTIONS + 1));
+    assert_eq!(a.stats().dropped, before + 2);
+    assert_ne!(a.state().map(|s| s.r), Some(u32::MAX));
+    a.handle_message(Micros::ZERO, 1, &forged(MAX_EVOLUTIONS));
+    assert_eq!(
+        a.state().map(|s| s.r),
+        Some(MAX_EVOLUTIONS),
+        "within the bound it is a state like any other"
+    );
+}

@@ -335,3 +335,51 @@ fn jamming_50_seed_2_meets_every_acceptance_goal() {
     let r = fly(&s);
     assert_acceptance(&s, &r, 0.97);
 }
+
+/// A plan that contradicts the one already received from the same neighbour for the same
+/// iteration is refused and counted (the first stays), and one claiming an iteration beyond
+/// the bound is dropped, before and after the first is consumed.
+#[test]
+fn a_contradicting_or_absurd_plan_is_refused() {
+    use agent::node::Micros;
+    use protocol::Body;
+    let grid = Grid::new(0.0, 60.0, 30.0, 1.0, 10.0).with_stop(4);
+    let map = ObstacleMap::new(&[]);
+    let agents = ring(&grid, &map, 2, 60.0);
+    let members: Vec<Member> = agents
+        .iter()
+        .map(|a| Member { id: a.id, p0: a.p0 })
+        .collect();
+    let s = settings();
+    let make = |a: &AgentInput| {
+        let round = agent::planner::agent::PlanningRound {
+            tag: RoundTag { round: 0, epoch: 0 },
+            mission: 1,
+            grid: Arc::new(grid.clone()),
+            map: Arc::new(map.clone()),
+            settings: s,
+            retransmit_us: None,
+        };
+        PlannerAgent::new(round, a.clone(), &members)
+    };
+    let (mut a, mut b) = (make(&agents[0]), make(&agents[1]));
+    let Some(Body::Nominal(n)) = b.poll_transmit(Micros::ZERO) else {
+        panic!("a first nominal")
+    };
+    let from = agents[1].id;
+    a.handle_message(Micros::ZERO, from, &Body::Nominal(n.clone()));
+    let received = a.stats().received;
+    let mut other = (*n).clone();
+    other.p[1][0] += 5.0;
+    a.handle_message(Micros::ZERO, from, &Body::Nominal(Arc::new(other)));
+    assert_eq!(a.stats().conflicts, 1);
+    // The same plan again (a retransmission) is no conflict.
+    a.handle_message(Micros::ZERO, from, &Body::Nominal(n.clone()));
+    assert_eq!(a.stats().conflicts, 1);
+    let dropped = a.stats().dropped;
+    let mut far = (*n).clone();
+    far.iter = s.max_iters + 1;
+    a.handle_message(Micros::ZERO, from, &Body::Nominal(Arc::new(far)));
+    assert_eq!(a.stats().dropped, dropped + 1);
+    assert!(a.stats().received >= received);
+}

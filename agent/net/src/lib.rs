@@ -21,7 +21,7 @@ use std::time::{Duration, Instant};
 use agent::node::{Micros, STAGES};
 use agent::round::{self, AgentLife, Event, Input};
 use protocol::control::{Control, StageTimes, Telemetry};
-use protocol::{keys, MissionId, RoundTag};
+use protocol::{keys, AgentId, MissionId, RoundTag};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::{Sample, SampleKind};
 
@@ -87,6 +87,12 @@ pub fn config(
         set(&mut c, "connect/endpoints", list(connect))?;
     }
     set(&mut c, "scouting/multicast/enabled", "false".into())?;
+    // Nothing larger than the protocol's cap is reassembled (Zenoh's default is 1 GiB).
+    set(
+        &mut c,
+        "transport/link/rx/max_message_size",
+        protocol::MAX_MESSAGE_LEN.to_string(),
+    )?;
     Ok(c)
 }
 
@@ -135,11 +141,65 @@ impl Incoming {
     }
 }
 
-/// The subscriptions an agent process reads: every agent's frames (a deep queue, so that a
-/// process busy in a solve does not stall the router's link to it), and the control key
-/// and liveliness tokens through one channel whose callbacks also `wake` the driver.
+/// The most frames, and bytes of frames, waiting for the driver.
+pub const FRAME_QUEUE: usize = 65_536;
+pub const FRAME_QUEUE_BYTES: usize = 512 << 20;
+
+/// Frames from the other agents, queued by the subscription's callback for the driver: a
+/// deep queue, so that a process busy in a solve does not stall the router's link to it,
+/// bounded in count and in bytes. Beyond either bound a frame is dropped and counted (an
+/// honest one is covered by its sender's re-broadcast).
+#[derive(Default)]
+pub struct FrameQueue {
+    inner: std::sync::Mutex<Queued>,
+    ready: tokio::sync::Notify,
+}
+
+#[derive(Default)]
+struct Queued {
+    /// The agent whose key each frame came on, and the frame.
+    frames: std::collections::VecDeque<(Option<AgentId>, Vec<u8>)>,
+    bytes: usize,
+    dropped: u64,
+}
+
+impl FrameQueue {
+    /// Queues a frame from the subscription (not this agent's own, on key `own`).
+    pub fn push(&self, sample: &Sample, own: &str) {
+        let key = sample.key_expr().as_str();
+        if key == own {
+            return;
+        }
+        let bytes = sample.payload().to_bytes().into_owned();
+        let mut q = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+        if q.frames.len() >= FRAME_QUEUE || q.bytes + bytes.len() > FRAME_QUEUE_BYTES {
+            q.dropped += 1;
+            return;
+        }
+        q.bytes += bytes.len();
+        q.frames.push_back((keys::agent_of_frames_key(key), bytes));
+        drop(q);
+        self.ready.notify_one();
+    }
+
+    fn pop(&self) -> Option<(Option<AgentId>, Vec<u8>)> {
+        let mut q = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+        let f = q.frames.pop_front()?;
+        q.bytes -= f.1.len();
+        Some(f)
+    }
+
+    /// Frames dropped because the queue was full.
+    pub fn dropped(&self) -> u64 {
+        self.inner.lock().unwrap_or_else(|e| e.into_inner()).dropped
+    }
+}
+
+/// The subscriptions an agent process reads: every agent's frames through a
+/// [`FrameQueue`], and the control key and liveliness tokens through one bounded channel
+/// whose callbacks also `wake` the driver.
 pub struct Links {
-    pub frames: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<Sample>>,
+    pub frames: std::sync::Arc<FrameQueue>,
     pub incoming: mpsc::Receiver<Incoming>,
     pub wake: std::sync::Arc<tokio::sync::Notify>,
 }
@@ -225,9 +285,10 @@ pub async fn drive(
         while let Some(event) = life.poll_event() {
             match event {
                 Event::Decided(tag) => {
-                    let report = life
+                    let mut report = life
                         .report(c.times(), c.bytes)
                         .ok_or("the round ended without a report")?;
+                    report.refused.queue_overflow = links.frames.dropped();
                     tracing::info!(
                         round = tag.round,
                         epoch = tag.epoch,
@@ -252,20 +313,24 @@ pub async fn drive(
         if life.round().is_none() && !life.has_decided() && Instant::now() > first_round_by {
             return Err("no round from the orchestrator in time".into());
         }
-        let latest = tokio::time::Instant::now() + Duration::from_millis(100);
         let timer = life.poll_timeout().map(|t| clock.at(t));
+        let due = || timer.is_some_and(|t| t <= tokio::time::Instant::now());
+        // One queued frame per pass, so that control, output and the timer keep their turn.
+        if !due() {
+            if let Some((sender, bytes)) = links.frames.pop() {
+                // A frame on a key of no agent is refused as forged (no agent has that id).
+                let input = Input::Frame {
+                    sender: Some(sender.unwrap_or(AgentId::MAX)),
+                    bytes: &bytes,
+                };
+                c.timed(life, |l| l.handle(clock.now(), input));
+                continue;
+            }
+        }
+        let latest = tokio::time::Instant::now() + Duration::from_millis(100);
         let at = timer.map_or(latest, |t| t.min(latest));
         tokio::select! {
-            s = links.frames.recv_async() => {
-                let Ok(sample) = s else {
-                    return Err("the frame subscription closed".into());
-                };
-                if sample.key_expr().as_str() == own {
-                    continue;
-                }
-                let bytes = sample.payload().to_bytes();
-                c.timed(life, |l| l.handle(clock.now(), Input::Frame(&bytes)));
-            }
+            _ = links.frames.ready.notified() => {}
             _ = links.wake.notified() => {}
             _ = tokio::time::sleep_until(at) => {
                 if timer.is_some_and(|t| t <= tokio::time::Instant::now()) {
@@ -279,7 +344,7 @@ pub async fn drive(
 async fn report_error(
     session: &zenoh::Session,
     mission: MissionId,
-    agent: protocol::AgentId,
+    agent: AgentId,
     tag: RoundTag,
     reason: &str,
 ) {

@@ -56,9 +56,10 @@ impl CoalitionAgent {
             self.out.push_back(Body::ProfileRequest(r.clone()));
         }
         for k in 0..self.members.len() {
-            if !bits::get(&r.missing, k) {
+            if !bits::get(&r.missing, k) || bits::get(&self.answered, k) {
                 continue;
             }
+            bits::set(&mut self.answered, k);
             let row = match (&self.tables, self.profiles.get(k)) {
                 (Some(t), _) => Some((
                     (0..self.n_tasks).map(|j| t.inst.w(k, j)).collect(),
@@ -88,7 +89,15 @@ impl CoalitionAgent {
         let ok_part = |p: &[Slot]| {
             p.len() == n && p.iter().fold(0, |m, &s| m.max(s)) as usize <= self.n_tasks
         };
-        ok_part(&c.partition)
+        let counters_ok = match c.stage {
+            Stage::Game { iter } => iter <= MAX_EVOLUTIONS,
+            Stage::Improve {
+                iterations, wide, ..
+            } => iterations <= MAX_EVOLUTIONS && wide.is_none_or(|w| w <= c.r),
+        };
+        c.r <= MAX_EVOLUTIONS
+            && counters_ok
+            && ok_part(&c.partition)
             && c.satisfied.len() == bits::words(n)
             && c.search.nominal.is_finite()
             && c.search.beta.is_finite()

@@ -159,6 +159,12 @@ pub struct Joining {
     pub seed: u64,
 }
 
+/// The largest evolution counter r (and Algorithm 1 iteration count) a state may carry. A
+/// round's honest agents stay far below it (hundreds to thousands of evolutions); a state
+/// from the network beyond it is refused, so that counting on from it cannot overflow and a
+/// forged state cannot win the merge by an absurd r.
+pub const MAX_EVOLUTIONS: u32 = 1 << 20;
+
 /// One agent's coalition-formation state machine for one decision round.
 pub struct CoalitionAgent {
     cfg: Config,
@@ -208,6 +214,9 @@ pub struct CoalitionAgent {
     started: bool,
     /// A profile request was relayed in the current retransmission period.
     request_relayed: bool,
+    /// Members whose profile this agent re-sent in the current retransmission period: each
+    /// is answered once per period however many requests come (no amplification).
+    answered: Vec<u64>,
     decision: Option<Decision>,
     next_retransmit: Option<Micros>,
     stats: Stats,
@@ -263,6 +272,7 @@ impl CoalitionAgent {
         profiles[my] = Some((own_w, own_c));
         let mut states = vec![None; members.len()];
         states[my] = Some(own_state);
+        let answered = vec![0; bits::words(members.len())];
         let mut direct = vec![false; members.len()];
         direct[my] = reaches_all;
         let mut agent = CoalitionAgent {
@@ -299,6 +309,7 @@ impl CoalitionAgent {
             improver: improve::Improver::default(),
             started: false,
             request_relayed: false,
+            answered,
             decision: None,
             next_retransmit: None,
             stats: Stats::default(),
@@ -413,6 +424,7 @@ impl CoalitionAgent {
                 self.out.push_back(Body::Profile(self.own.clone()));
             }
             self.request_relayed = false;
+            self.answered.fill(0);
             self.next_retransmit = Some(now + period);
         }
     }

@@ -44,6 +44,25 @@ struct Neighbour {
     last: Option<Arc<Nominal>>,
     /// The latest iteration it published (for re-sending what it needs).
     progress: Option<(u32, bool)>,
+    /// A digest of every plan taken from it, by (iteration, last): a later one that differs
+    /// contradicts it (at most `max_iters` + 2 entries).
+    seen: BTreeMap<(u32, bool), u64>,
+}
+
+/// A digest of a plan's contents (for telling a retransmission from a contradiction).
+fn digest(n: &Nominal) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    (n.iter, n.last, n.quiet).hash(&mut h);
+    for x in n
+        .goal
+        .iter()
+        .chain(n.p.iter().flatten())
+        .chain(n.v.iter().flatten())
+    {
+        x.to_bits().hash(&mut h);
+    }
+    h.finish()
 }
 
 impl Neighbour {
@@ -64,6 +83,9 @@ pub struct Stats {
     pub received: u64,
     /// Messages of another round, from non-neighbours, malformed, or stale.
     pub dropped: u64,
+    /// Nominals that contradict one already received from the same neighbour for the same
+    /// iteration (a forgery or a fault): the first is kept.
+    pub conflicts: u64,
 }
 
 pub struct PlannerAgent {
@@ -239,6 +261,7 @@ impl PlannerAgent {
             return;
         };
         if n.tag != self.tag
+            || n.iter > self.settings.max_iters
             || n.p.len() != states
             || n.v.len() != states
             || !finite(&n.p)
@@ -249,6 +272,12 @@ impl PlannerAgent {
             return;
         }
         self.stats.received += 1;
+        // One plan per neighbour and iteration: a different one for the same is refused.
+        let d = digest(n);
+        if *peer.seen.entry((n.iter, n.last)).or_insert(d) != d {
+            self.stats.conflicts += 1;
+            return;
+        }
         let p = peer.progress.get_or_insert((n.iter, n.last));
         if (n.iter, n.last) > *p {
             *p = (n.iter, n.last);

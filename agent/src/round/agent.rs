@@ -133,6 +133,10 @@ impl RoundAgent {
         }
         st
     }
+    /// Plans refused for contradicting one already received (see the planner's stats).
+    pub fn conflicts(&self) -> u64 {
+        self.planner.as_ref().map_or(0, |p| p.stats().conflicts)
+    }
     /// |K_i| once the planner exists.
     pub fn neighbours(&self) -> usize {
         self.planner.as_ref().map_or(0, |p| p.neighbours().count())
@@ -345,6 +349,10 @@ impl RoundAgent {
             planning_frames: stats.planning_sent,
             bytes,
             dropped: stats.dropped + stats.undecodable,
+            refused: protocol::control::Refused {
+                conflicting: self.conflicts(),
+                ..Default::default()
+            },
             times,
         })
     }

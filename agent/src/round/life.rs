@@ -34,8 +34,8 @@
 use std::collections::{BTreeSet, VecDeque};
 use std::sync::Arc;
 
-use protocol::control::{Control, RoundReport, StageTimes};
-use protocol::{AgentId, Body, MissionId, RoundTag};
+use protocol::control::{Control, Refused, RoundReport, StageTimes};
+use protocol::{AgentId, Body, DecodeError, MissionId, RoundTag};
 
 use super::{agent_seed, Context, Memory, Own, RoundAgent, Settings, Settled};
 use crate::coalition::TableCache;
@@ -78,8 +78,13 @@ pub enum Input<'a> {
     TokenGone(AgentId),
     /// The orchestrator's liveliness token went.
     OrchestratorGone,
-    /// A frame on the agents' frame keys, as it came off the wire.
-    Frame(&'a [u8]),
+    /// A frame on the agents' frame keys, as it came off the wire, with the agent whose key
+    /// it came on (`None` where frames have no keys, as in the simulator): a frame whose
+    /// header names another sender is refused.
+    Frame {
+        sender: Option<AgentId>,
+        bytes: &'a [u8],
+    },
     /// The time [`AgentLife::poll_timeout`] named has come.
     Timeout,
 }
@@ -165,30 +170,45 @@ impl Flight {
     }
 }
 
+/// The most bytes (as encoded on the wire) the stash of frames of later rounds holds.
+pub const STASH_BYTES: usize = 64 << 20;
+
 /// Decoded frames of rounds the agent has not reached yet, for the round they belong to.
-/// Bounded: beyond its capacity the oldest are dropped.
+/// Bounded in count and in bytes (as they came on the wire): beyond either the oldest are
+/// dropped.
 #[derive(Debug, Default)]
 struct Stash {
-    frames: VecDeque<(RoundTag, AgentId, Body)>,
+    frames: VecDeque<(RoundTag, AgentId, Body, usize)>,
     cap: usize,
+    bytes: usize,
 }
 
 impl Stash {
-    fn keep(&mut self, tag: RoundTag, from: AgentId, body: Body) {
-        if self.frames.len() >= self.cap.max(1) {
-            self.frames.pop_front();
+    /// Keeps a frame of `size` wire bytes; returns how many older ones it dropped.
+    fn keep(&mut self, tag: RoundTag, from: AgentId, body: Body, size: usize) -> u64 {
+        let mut dropped = 0;
+        while !self.frames.is_empty()
+            && (self.frames.len() >= self.cap.max(1) || self.bytes + size > STASH_BYTES)
+        {
+            if let Some((_, _, _, s)) = self.frames.pop_front() {
+                self.bytes -= s;
+                dropped += 1;
+            }
         }
-        self.frames.push_back((tag, from, body));
+        self.bytes += size;
+        self.frames.push_back((tag, from, body, size));
+        dropped
     }
 
     /// Takes the frames of round `tag` and forgets those of earlier rounds.
     fn take(&mut self, tag: RoundTag) -> Vec<(AgentId, Body)> {
         let (now, later): (Vec<_>, Vec<_>) = std::mem::take(&mut self.frames)
             .into_iter()
-            .filter(|(t, _, _)| *t >= tag)
-            .partition(|(t, _, _)| *t == tag);
+            .filter(|(t, _, _, _)| *t >= tag)
+            .partition(|(t, _, _, _)| *t == tag);
         self.frames = later.into();
-        now.into_iter().map(|(_, from, b)| (from, b)).collect()
+        self.bytes = self.frames.iter().map(|f| f.3).sum();
+        now.into_iter().map(|(_, from, b, _)| (from, b)).collect()
     }
 }
 
@@ -215,6 +235,9 @@ pub struct AgentLife {
     stash: Stash,
     events: VecDeque<Event>,
     ended: bool,
+    /// What it refused from the network so far (the current round's conflicting plans are
+    /// added when it ends).
+    refused: Refused,
     /// Whether this agent's broadcasts reach every member directly (a complete graph, as
     /// over a router): coalition formation then needs no relaying.
     pub reaches_all: bool,
@@ -257,11 +280,12 @@ impl AgentLife {
             gone: BTreeSet::new(),
             current: None,
             stash: Stash {
-                frames: VecDeque::new(),
                 cap: stash_cap,
+                ..Stash::default()
             },
             events: VecDeque::new(),
             ended: false,
+            refused: Refused::default(),
             reaches_all: true,
             table_cache: None,
         })
@@ -297,7 +321,18 @@ impl AgentLife {
     /// The current round's decision as published: `times` and `bytes` are what the driver
     /// measured.
     pub fn report(&self, times: StageTimes, bytes: u64) -> Option<RoundReport> {
-        self.current.as_ref()?.node.report(times, bytes)
+        let mut r = self.current.as_ref()?.node.report(times, bytes)?;
+        r.refused = self.refused();
+        Some(r)
+    }
+
+    /// What it refused from the network so far.
+    pub fn refused(&self) -> Refused {
+        let mut r = self.refused;
+        if let Some(c) = &self.current {
+            r.conflicting += c.node.conflicts();
+        }
+        r
     }
 
     /// Feeds one input (see the module docs).
@@ -328,14 +363,11 @@ impl AgentLife {
                 }
             }
             Input::OrchestratorGone => self.end(Event::Exit("the orchestrator is gone".into())),
-            Input::Frame(bytes) => match protocol::decode(bytes, self.mission) {
-                Ok(f) => self.deliver(now, f.from, &f.body),
-                // Counted (and dropped) by the round.
-                Err(_) => {
-                    if let Some(c) = &mut self.current {
-                        c.node.handle_bytes(now, bytes);
-                    }
-                }
+            Input::Frame { sender, bytes } => match protocol::decode(bytes, self.mission) {
+                Ok(f) if sender.is_some_and(|s| s != f.from) => self.refused.forged_sender += 1,
+                Ok(f) => self.deliver(now, f.from, &f.body, bytes.len()),
+                Err(DecodeError::NonFinite) => self.refused.non_finite += 1,
+                Err(_) => self.refused.undecodable += 1,
             },
             Input::Timeout => {
                 if let Some(c) = &mut self.current {
@@ -381,6 +413,11 @@ impl AgentLife {
                 late,
                 ..
             } => {
+                if let Err(why) = valid_round(&self.scenario, round, epoch, t, &members) {
+                    self.refused.invalid_control += 1;
+                    tracing::warn!(round, epoch, t, "refused a round order: {why}");
+                    return;
+                }
                 let tag = RoundTag { round, epoch };
                 if self.latest.is_none_or(|l| tag > l) && members.contains(&self.me) {
                     self.latest = Some(tag);
@@ -412,7 +449,9 @@ impl AgentLife {
             );
         }
         self.latest = Some(o.tag);
-        self.current = None;
+        if let Some(c) = self.current.take() {
+            self.refused.conflicting += c.node.conflicts();
+        }
         let s = self.scenario.clone();
         if let Err(reason) = self.flight.advance(&s, &o) {
             return self.end(Event::Failed { tag: o.tag, reason });
@@ -454,12 +493,13 @@ impl AgentLife {
         });
     }
 
-    /// A decoded frame: to the round it belongs to, or kept for a later one.
-    fn deliver(&mut self, now: Micros, from: AgentId, body: &Body) {
+    /// A decoded frame of `size` wire bytes: to the round it belongs to, or kept for a later
+    /// one.
+    fn deliver(&mut self, now: Micros, from: AgentId, body: &Body, size: usize) {
         let tag = body.tag();
         match &mut self.current {
             Some(c) if tag <= c.order.tag => c.node.handle_message(now, from, body),
-            _ => self.stash.keep(tag, from, body.clone()),
+            _ => self.refused.stash_overflow += self.stash.keep(tag, from, body.clone(), size),
         }
     }
 
@@ -496,6 +536,45 @@ impl AgentLife {
     }
 }
 
+/// Whether a round order fits the mission: its window starts on the replanning grid
+/// before t_f, its round and epoch are within what the mission can reach (an epoch grows by
+/// one per restart, and every restart removes a member or follows a scheduled failure),
+/// and its members are distinct agents of the scenario.
+pub fn valid_round(
+    s: &Scenario,
+    round: u32,
+    epoch: u32,
+    t: f64,
+    members: &[AgentId],
+) -> Result<(), String> {
+    let h = &s.horizon;
+    let rounds = (h.t_f / h.replan_every).ceil();
+    if f64::from(round) >= rounds.max(1.0) {
+        return Err(format!("round {round} of a mission of {rounds} rounds"));
+    }
+    let start = f64::from(round) * h.replan_every;
+    if !t.is_finite() || (t - start).abs() > 1e-6 * h.t_f.max(1.0) {
+        return Err(format!("round {round} starts at t = {start} s, not {t} s"));
+    }
+    if epoch as usize > s.agents.len() + s.failures.len() {
+        return Err(format!(
+            "epoch {epoch} beyond what {} agents can reach",
+            s.agents.len()
+        ));
+    }
+    if members.is_empty() || members.len() > s.agents.len() {
+        return Err(format!("{} members", members.len()));
+    }
+    let known: BTreeSet<AgentId> = s.agents.iter().map(|a| a.id).collect();
+    let mut seen = BTreeSet::new();
+    for &m in members {
+        if !known.contains(&m) || !seen.insert(m) {
+            return Err(format!("member {m} is unknown or named twice"));
+        }
+    }
+    Ok(())
+}
+
 /// An [`AgentLife`] in the simulator: frames in, frames out, done once its round is decided.
 impl crate::node::Node for AgentLife {
     fn id(&self) -> AgentId {
@@ -503,12 +582,18 @@ impl crate::node::Node for AgentLife {
     }
     fn handle_message(&mut self, now: Micros, from: AgentId, msg: &Body) {
         if !self.ended {
-            self.deliver(now, from, msg);
+            self.deliver(now, from, msg, 0);
             self.check_decided();
         }
     }
     fn handle_bytes(&mut self, now: Micros, bytes: &[u8]) {
-        self.handle(now, Input::Frame(bytes))
+        self.handle(
+            now,
+            Input::Frame {
+                sender: None,
+                bytes,
+            },
+        )
     }
     fn handle_timeout(&mut self, now: Micros) {
         self.handle(now, Input::Timeout)
@@ -639,6 +724,122 @@ mod tests {
     }
 
     #[test]
+    fn orders_that_do_not_fit_the_mission_are_refused_and_counted() {
+        let s = scenario();
+        let mut l = lives(&s).remove(0);
+        let all = ids(&s);
+        let me = all[0];
+        let bad = |round, epoch, t: f64, members: Vec<AgentId>| {
+            Input::Control(Control::Round {
+                mission: s.mission_id(),
+                round,
+                epoch,
+                t,
+                members,
+                late: Vec::new(),
+            })
+        };
+        let dt = s.horizon.replan_every;
+        let cases = [
+            bad(0, 0, dt * 2f64.powi(900), all.clone()),
+            bad(1, 0, 0.5 * dt, all.clone()),
+            bad(0, 0, f64::NAN, all.clone()),
+            bad(u32::MAX, 0, 0.0, all.clone()),
+            bad(0, u32::MAX, 0.0, all.clone()),
+            bad(0, 0, 0.0, vec![me, 999_999]),
+            bad(0, 0, 0.0, vec![me, me]),
+            bad(0, 0, 0.0, (0..10_000_000).collect()),
+        ];
+        let n = cases.len() as u64;
+        for c in cases {
+            l.handle(T0, c);
+            assert_eq!(l.round(), None);
+        }
+        assert_eq!(l.refused().invalid_control, n);
+        assert_eq!(l.poll_event(), None);
+        // A fitting order is still taken.
+        l.handle(T0, order(&s, 0, 0, &all));
+        assert_eq!(l.round(), Some(RoundTag { round: 0, epoch: 0 }));
+    }
+
+    #[test]
+    fn forged_and_non_finite_frames_are_refused_and_counted() {
+        let s = scenario();
+        let all = ids(&s);
+        let mut ls = lives(&s);
+        for l in &mut ls {
+            l.handle(T0, order(&s, 0, 0, &all));
+        }
+        let (first, rest) = ls.split_at_mut(1);
+        let b = rest[0].poll_transmit(T0).expect("a first frame");
+        let honest = protocol::encode(s.mission_id(), all[1], &b);
+        // Agent 1's frame on agent 2's key; on a key of no agent; garbage.
+        let l = &mut first[0];
+        for sender in [all[2], AgentId::MAX] {
+            l.handle(
+                T0,
+                Input::Frame {
+                    sender: Some(sender),
+                    bytes: &honest,
+                },
+            );
+        }
+        l.handle(
+            T0,
+            Input::Frame {
+                sender: Some(all[1]),
+                bytes: &[1, 2, 3],
+            },
+        );
+        let nominal = Body::Nominal(Arc::new(protocol::Nominal {
+            tag: RoundTag { round: 0, epoch: 0 },
+            iter: 1,
+            last: false,
+            quiet: false,
+            goal: [f64::NAN, 0.0],
+            p: Vec::new(),
+            v: Vec::new(),
+        }));
+        let nan = protocol::encode(s.mission_id(), all[1], &nominal);
+        l.handle(
+            T0,
+            Input::Frame {
+                sender: Some(all[1]),
+                bytes: &nan,
+            },
+        );
+        let r = l.refused();
+        assert_eq!((r.forged_sender, r.undecodable, r.non_finite), (2, 1, 1));
+        // The honest frame on its own key is taken (not counted).
+        l.handle(
+            T0,
+            Input::Frame {
+                sender: Some(all[1]),
+                bytes: &honest,
+            },
+        );
+        assert_eq!(l.refused().total(), 4);
+    }
+
+    #[test]
+    fn the_stash_is_bounded_in_bytes() {
+        let s = scenario();
+        let mut l = lives(&s).remove(0);
+        let all = ids(&s);
+        let body = Body::ProfileRequest(protocol::ProfileRequest {
+            tag: RoundTag { round: 5, epoch: 0 },
+            missing: vec![u64::MAX],
+        });
+        // Claimed sizes: as if each frame were 1 MiB on the wire.
+        let n = STASH_BYTES / (1 << 20) + 10;
+        for _ in 0..n {
+            l.deliver(T0, all[1], &body, 1 << 20);
+        }
+        assert!(l.stash.bytes <= STASH_BYTES);
+        assert_eq!(l.refused().stash_overflow, 10);
+    }
+
+    #[test]
     fn stop_failure_and_lost_tokens_end_the_life() {
         let s = scenario();
         let all = ids(&s);
@@ -718,7 +919,8 @@ mod tests {
         for (k, bytes) in &early {
             for (q, l) in apart.iter_mut().enumerate() {
                 if q != *k {
-                    l.handle(T0, Input::Frame(bytes));
+                    let sender = Some(all[*k]);
+                    l.handle(T0, Input::Frame { sender, bytes });
                 }
             }
         }

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use agent::mission::Scenario;
 use agent::mission_loop::{Decider, Decisions, MissionError, RoundCall};
-use protocol::control::{Control, RoundReport, Telemetry};
+use protocol::control::{Control, Refused, RoundReport, Telemetry};
 use protocol::{keys, AgentId, MissionId};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::{Sample, SampleKind};
@@ -36,6 +36,8 @@ pub struct Deployment<'r> {
     pub realtime: Option<(f64, Option<Instant>)>,
     /// The agents late in the last round decided (told with the next round).
     pub late: Vec<AgentId>,
+    /// What each agent said it refused from the network, as of its latest report.
+    pub refused: std::collections::BTreeMap<AgentId, Refused>,
     /// Reports of a later epoch of the round being decided, kept for it with the mission
     /// time they came in at.
     pub early: Vec<(RoundReport, Option<f64>)>,
@@ -132,7 +134,21 @@ impl Decider for Deployment<'_> {
                         let Ok(sample) = r else {
                             return Err(driver("the telemetry subscription closed"));
                         };
-                        match Telemetry::from_json(&sample.payload().to_bytes()) {
+                        // Telemetry counts only on its own agent's key.
+                        let on_key = keys::agent_of_frames_key(sample.key_expr().as_str());
+                        let parsed = Telemetry::from_json(&sample.payload().to_bytes());
+                        let of = |t: &Telemetry| match t {
+                            Telemetry::Round(r) => r.agent,
+                            Telemetry::Error { agent, .. } => *agent,
+                        };
+                        match parsed.as_ref().map(of) {
+                            Ok(a) if on_key != Some(a) => {
+                                tracing::warn!(agent = a, key = %sample.key_expr(), "ignored telemetry on another agent's key");
+                                continue;
+                            }
+                            _ => {}
+                        }
+                        match parsed {
                             Ok(Telemetry::Round(r))
                                 if r.mission == mission
                                     && r.round == call.index
@@ -227,6 +243,9 @@ impl Decider for Deployment<'_> {
             .map(|at| at - call.t)
             .filter(|&l| l > 0.0);
         let reports: Vec<RoundReport> = got.into_values().map(|(r, _)| r).collect();
+        for r in &reports {
+            self.refused.insert(r.agent, r.refused);
+        }
         let n = reports.len().max(1) as f64;
         let mean = |f: &dyn Fn(&RoundReport) -> f64| reports.iter().map(f).sum::<f64>() / n;
         let compute = mean(&|r| {

@@ -222,6 +222,7 @@ pub fn run(a: Args) -> Result<(), String> {
         realtime: (a.clock == ClockMode::Realtime).then_some((a.time_scale, None)),
         late: Vec::new(),
         early: Vec::new(),
+        refused: Default::default(),
     };
     let t_mission = Instant::now();
     let bar = crate::progress::Rounds::new();
@@ -254,6 +255,7 @@ pub fn run(a: Args) -> Result<(), String> {
         fleet,
         rounds,
         killed,
+        refused,
         ..
     } = dep;
     drop(fleet);
@@ -293,6 +295,7 @@ pub fn run(a: Args) -> Result<(), String> {
             .map(|&(t, agent)| record::Killed { t, agent })
             .collect(),
         per_agent_per_round: record::PerAgent::mean(&rounds),
+        refused: record::total_refused(refused.values()),
         rounds,
         in_process: comparison.clone(),
     };

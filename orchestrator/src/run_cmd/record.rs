@@ -2,6 +2,7 @@
 //! deployment with the in-process simulator (`--compare`).
 
 use agent::mission_loop::Results;
+use protocol::control::Refused;
 use protocol::AgentId;
 use serde::Serialize;
 
@@ -30,6 +31,9 @@ pub struct RunRecord {
     /// Means over the rounds of [`RoundNet`]'s per-agent numbers.
     pub per_agent_per_round: PerAgent,
     pub rounds: Vec<RoundNet>,
+    /// What the agents refused from the network, summed over them (as of each one's latest
+    /// report).
+    pub refused: Refused,
     /// `--compare`: the deployment against the in-process simulator.
     pub in_process: Option<Comparison>,
 }
@@ -70,6 +74,19 @@ impl PerAgent {
             dropped: mean(|r| r.dropped_per_agent),
         }
     }
+}
+
+/// The sum of every agent's counts.
+pub fn total_refused<'a>(each: impl Iterator<Item = &'a Refused>) -> Refused {
+    each.fold(Refused::default(), |a, r| Refused {
+        undecodable: a.undecodable + r.undecodable,
+        non_finite: a.non_finite + r.non_finite,
+        forged_sender: a.forged_sender + r.forged_sender,
+        conflicting: a.conflicting + r.conflicting,
+        invalid_control: a.invalid_control + r.invalid_control,
+        stash_overflow: a.stash_overflow + r.stash_overflow,
+        queue_overflow: a.queue_overflow + r.queue_overflow,
+    })
 }
 
 /// Measured per round of the deployment.

@@ -22,10 +22,10 @@ use agent::mission::Scenario;
 use agent::round::{AgentLife, Settings};
 use clap::Parser;
 use protocol::{keys, AgentId};
-use swarm_agent_net::{self as runtime, Incoming, Links, Mode};
+use swarm_agent_net::{self as runtime, FrameQueue, Incoming, Links, Mode, FRAME_QUEUE};
 
-/// Frames the subscription queues (and the stash keeps) at most.
-const FRAME_QUEUE: usize = 65_536;
+/// Control and liveliness messages queued at most.
+const CONTROL_QUEUE: usize = 4_096;
 /// Re-broadcast period of the latest coalition state and nominal, µs.
 const RETRANSMIT_US: u64 = 2_000_000;
 
@@ -42,6 +42,10 @@ struct Args {
     /// A Zenoh configuration file (JSON5) for anything else; --connect still applies.
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Take only this mission (its id, 16 hex digits, as `orchestrator check` prints it):
+    /// replies to the mission query that hold another are ignored.
+    #[arg(long, value_parser = parse_mission)]
+    mission: Option<u64>,
     /// How long to wait for the mission and for the first round, s.
     #[arg(long, default_value_t = 60.0)]
     timeout: f64,
@@ -66,7 +70,30 @@ fn main() -> ExitCode {
     }
 }
 
-async fn fetch_scenario(session: &zenoh::Session, deadline: Instant) -> Result<Scenario, String> {
+/// A reply to the mission query, if it is a valid scenario (and the pinned one, if any).
+fn mission_of(bytes: Vec<u8>, pinned: Option<u64>) -> Result<Scenario, String> {
+    let text = String::from_utf8(bytes).map_err(|_| "not UTF-8 text".to_string())?;
+    let s: Scenario = toml::from_str(&text).map_err(|e| format!("does not parse: {e}"))?;
+    let errors = s.validate();
+    if let Some(e) = errors.first() {
+        return Err(format!("not a valid mission: {e}"));
+    }
+    match pinned {
+        Some(id) if s.mission_id() != id => Err(format!(
+            "mission {:016x}, not the pinned {id:016x}",
+            s.mission_id()
+        )),
+        _ => Ok(s),
+    }
+}
+
+/// Asks for the mission until a reply is one (anything else is logged and skipped: a
+/// stranger answering the query must not end the agent).
+async fn fetch_scenario(
+    session: &zenoh::Session,
+    deadline: Instant,
+    pinned: Option<u64>,
+) -> Result<Scenario, String> {
     loop {
         let replies = session
             .get(keys::scenario())
@@ -75,25 +102,26 @@ async fn fetch_scenario(session: &zenoh::Session, deadline: Instant) -> Result<S
             .map_err(|e| format!("asking for the mission: {e}"))?;
         while let Ok(reply) = replies.recv_async().await {
             if let Ok(sample) = reply.result() {
-                let text = String::from_utf8(sample.payload().to_bytes().into_owned())
-                    .map_err(|_| "the mission is not UTF-8 text".to_string())?;
-                let s: Scenario = toml::from_str(&text)
-                    .map_err(|e| format!("the mission does not parse: {e}"))?;
-                let errors = s.validate();
-                if !errors.is_empty() {
-                    return Err(format!("the mission is not valid: {}", errors[0]));
+                match mission_of(sample.payload().to_bytes().into_owned(), pinned) {
+                    Ok(s) => return Ok(s),
+                    Err(e) => tracing::warn!("ignored a reply to the mission query: {e}"),
                 }
-                return Ok(s);
             }
         }
         if Instant::now() > deadline {
             return Err(format!(
-                "no orchestrator answered on {} in time",
+                "no orchestrator answered on {} with the mission in time",
                 keys::scenario()
             ));
         }
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
+}
+
+fn parse_mission(v: &str) -> Result<u64, String> {
+    u64::from_str_radix(v.trim_start_matches("0x"), 16).map_err(|_| {
+        format!("`{v}` is not a mission id (16 hex digits, as `orchestrator check` prints)")
+    })
 }
 
 async fn run(args: Args) -> Result<(), String> {
@@ -110,7 +138,7 @@ async fn run(args: Args) -> Result<(), String> {
             Err(e) => return Err(format!("cannot open a Zenoh session: {e}")),
         }
     };
-    let s = fetch_scenario(&session, deadline).await?;
+    let s = fetch_scenario(&session, deadline, args.mission).await?;
     let mission = s.mission_id();
     if !s.agents.iter().any(|a| a.id == args.id) {
         return Err(format!("agent {} is not in mission {}", args.id, s.name));
@@ -118,21 +146,27 @@ async fn run(args: Args) -> Result<(), String> {
     tracing::info!(agent = args.id, mission = %format!("{mission:016x}"), "joined {}", s.name);
 
     // Subscribers first, then the token (Zenoh keeps no publication for a subscriber declared after it).
-    // A deep queue: a process busy in a solve must not stall the router's link to it.
-    let frames = session
+    let frames = Arc::new(FrameQueue::default());
+    let own = keys::agent_frames(mission, args.id);
+    let queue = frames.clone();
+    let _frames = session
         .declare_subscriber(keys::all_agent_frames(mission))
-        .with(zenoh::handlers::FifoChannel::new(FRAME_QUEUE))
+        .callback(move |sample| queue.push(&sample, &own))
         .await
         .map_err(|e| e.to_string())?;
-    // The control key and every liveliness token feed one queue, in arrival order (a
-    // member's token that went before the clock's reaction is seen first), and wake the
-    // driver at once.
-    let (tx, incoming) = std::sync::mpsc::channel::<Incoming>();
+    // The control key and every liveliness token feed one bounded queue, in arrival order
+    // (a member's token that went before the clock's reaction is seen first), and wake the
+    // driver at once. A flood beyond the bound is dropped, not buffered.
+    let (tx, incoming) = std::sync::mpsc::sync_channel::<Incoming>(CONTROL_QUEUE);
     let wake = Arc::new(tokio::sync::Notify::new());
     let feed = |kind: fn(zenoh::sample::Sample) -> Incoming| {
         let (tx, wake) = (tx.clone(), wake.clone());
         move |sample: zenoh::sample::Sample| {
-            let _ = tx.send(kind(sample));
+            if tx.try_send(kind(sample)).is_err() {
+                tracing::warn!(
+                    "the control queue is full: a control or liveliness message was dropped"
+                );
+            }
             wake.notify_one();
         }
     };
