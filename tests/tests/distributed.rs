@@ -228,39 +228,46 @@ fn codec_and_garbage_do_not_change_the_outcome() {
     }
 }
 
+/// Member `me` of `ids` in round `tag` of a two-task instance, with seed 7.
+fn member(
+    inst: &agent::mission::Instance,
+    ids: &[u32],
+    me: u32,
+    tag: protocol::RoundTag,
+) -> agent::coalition::CoalitionAgent {
+    let i = me as usize;
+    agent::coalition::CoalitionAgent::new(
+        agent::coalition::RoundSetup {
+            cfg: config(true),
+            mission: MISSION,
+            tag,
+            members: ids,
+            requirements: inst.r.clone(),
+            initial: None,
+        },
+        agent::coalition::Joining {
+            me,
+            reaches_all: true,
+            w: (0..2).map(|j| inst.w(i, j)).collect(),
+            c: (0..2).map(|j| inst.c(i, j)).collect(),
+            state: agent::mission::costs::AgentState {
+                position: [0.0, 0.0],
+                k_a: 0.0,
+            },
+            seed: 7,
+        },
+    )
+    .unwrap()
+}
+
 /// Messages of another round (stale or early) and of non-members are counted and ignored.
 #[test]
 fn other_rounds_and_strangers_are_ignored() {
-    use agent::coalition::CoalitionAgent;
     use protocol::{Body, RoundTag};
     let mut r = rng(15);
     let inst = random_instance(&mut r, 4, 2);
     let ids = [0u32, 1, 2, 3];
-    let make = |me: u32, tag: RoundTag| {
-        let i = me as usize;
-        CoalitionAgent::new(
-            agent::coalition::RoundSetup {
-                cfg: config(true),
-                mission: MISSION,
-                tag,
-                members: &ids,
-                requirements: inst.r.clone(),
-                initial: None,
-            },
-            agent::coalition::Joining {
-                me,
-                reaches_all: true,
-                w: (0..2).map(|j| inst.w(i, j)).collect(),
-                c: (0..2).map(|j| inst.c(i, j)).collect(),
-                state: agent::mission::costs::AgentState {
-                    position: [0.0, 0.0],
-                    k_a: 0.0,
-                },
-                seed: 7,
-            },
-        )
-        .unwrap()
-    };
+    let make = |me: u32, tag: RoundTag| member(&inst, &ids, me, tag);
     let now = RoundTag { round: 2, epoch: 0 };
     let mut a = make(0, now);
     // A profile of agent 1 from round 1 and from another epoch of round 2.
@@ -291,37 +298,13 @@ fn other_rounds_and_strangers_are_ignored() {
 /// taken.
 #[test]
 fn a_state_with_an_absurd_evolution_counter_is_refused() {
-    use agent::coalition::{CoalitionAgent, MAX_EVOLUTIONS};
+    use agent::coalition::MAX_EVOLUTIONS;
     use protocol::{bits, Body, Coalition, RoundTag, SearchState, Stage};
     let mut r = rng(16);
     let inst = random_instance(&mut r, 3, 2);
     let ids = [0u32, 1, 2];
     let tag = RoundTag { round: 0, epoch: 0 };
-    let make = |me: u32| {
-        let i = me as usize;
-        CoalitionAgent::new(
-            agent::coalition::RoundSetup {
-                cfg: config(true),
-                mission: MISSION,
-                tag,
-                members: &ids,
-                requirements: inst.r.clone(),
-                initial: None,
-            },
-            agent::coalition::Joining {
-                me,
-                reaches_all: true,
-                w: (0..2).map(|j| inst.w(i, j)).collect(),
-                c: (0..2).map(|j| inst.c(i, j)).collect(),
-                state: agent::mission::costs::AgentState {
-                    position: [0.0, 0.0],
-                    k_a: 0.0,
-                },
-                seed: 7,
-            },
-        )
-        .unwrap()
-    };
+    let make = |me: u32| member(&inst, &ids, me, tag);
     let forged = |r: u32| {
         let mut satisfied = vec![0u64; bits::words(3)];
         for k in 0..3 {
