@@ -293,3 +293,18 @@ fn oversized_scenarios_are_refused_before_allocating() {
     let out = run_ok(&["check", repo("scenarios/jamming-50.toml").to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&out.stdout).contains("GiB of memory"));
 }
+
+/// Killing every agent is refused at the command line, before anything starts.
+#[test]
+fn kill_random_of_every_agent_is_refused() {
+    let scenario = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../scenarios/small-4.toml");
+    let out = bin()
+        .args(["run", scenario.to_str().unwrap(), "--kill-random", "4@10"])
+        .args(["--listen", "tcp/127.0.0.1:1", "--timeout", "1"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("would kill every agent"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}

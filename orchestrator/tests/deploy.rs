@@ -820,3 +820,133 @@ fn agents_in_another_network_namespace_fly_the_mission() {
         }
     }
 }
+
+/// A rogue client that publishes one control message on the mission's key once the
+/// mission's first round is decided (agent 0 logged it), then closes.
+fn control_once(
+    port: u16,
+    mission: u64,
+    control: protocol::control::Control,
+    dir: &std::path::Path,
+) {
+    wait_for_log(dir, 0, "decided", Duration::from_secs(60));
+    let rt = agent_net::async_runtime().unwrap();
+    rt.block_on(async {
+        let cfg = agent_net::config(
+            agent_net::Mode::Client,
+            &[],
+            &[format!("tcp/127.0.0.1:{port}")],
+            None,
+        )
+        .unwrap();
+        let session = zenoh::open(cfg).await.expect("the router is up");
+        session
+            .put(protocol::keys::control(mission), control.to_json())
+            .await
+            .unwrap();
+        let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
+    });
+}
+
+/// Waits (at most `limit`) until no agent process connected to `port` is left.
+fn wait_no_agents(port: u16, limit: Duration) -> Duration {
+    let t0 = Instant::now();
+    loop {
+        let left = agents_on(port);
+        if left.is_empty() {
+            return t0.elapsed();
+        }
+        assert!(
+            t0.elapsed() < limit,
+            "agent processes still there after {limit:?}: {left:?}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Every agent lost mid-mission (a failure command naming them all): the orchestrator ends
+/// with a clear error, no panic, and no agent process is left.
+#[test]
+fn losing_every_agent_ends_with_a_clear_error() {
+    let s = agent::mission::Scenario::load(&repo("scenarios/small-4.toml")).unwrap();
+    let mut d = deploy("scenarios/small-4.toml", "deploy-all-lost", &[]);
+    let all = s.agents.iter().map(|a| a.id).collect();
+    let fail = protocol::control::Control::Fail {
+        mission: s.mission_id(),
+        agents: all,
+    };
+    control_once(d.port, s.mission_id(), fail, &d.dir);
+    let child = d.guard.0.take().unwrap();
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("every agent was lost"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    wait_no_agents(d.port, Duration::from_secs(2));
+}
+
+/// However the orchestrator stops — SIGINT or SIGTERM at start-up or mid-round, or SIGKILL
+/// — no agent process it spawned is left 2 s later; interrupted, it says so.
+#[test]
+fn no_agent_outlives_its_orchestrator() {
+    for (signal_name, when) in [
+        ("-INT", "start-up"),
+        ("-TERM", "start-up"),
+        ("-INT", "mid-round"),
+        ("-TERM", "mid-round"),
+        ("-KILL", "mid-round"),
+    ] {
+        let name = format!("deploy-stop{signal_name}-{when}");
+        let mut d = deploy("scenarios/small-12.toml", &name, &[]);
+        if when == "start-up" {
+            // Some agents are up, not all have their tokens yet (or just so).
+            let t0 = Instant::now();
+            while agents_on(d.port).len() < 3 {
+                assert!(t0.elapsed() < Duration::from_secs(30), "no agents started");
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        } else {
+            wait_for_log(&d.dir, 0, "decided round=1", Duration::from_secs(90));
+        }
+        let mut child = d.guard.0.take().unwrap();
+        signal(child.id(), signal_name);
+        let status = child.wait().unwrap();
+        let took = wait_no_agents(d.port, Duration::from_secs(2));
+        let mut err = String::new();
+        if let Some(mut e) = child.stderr.take() {
+            let _ = std::io::Read::read_to_string(&mut e, &mut err);
+        }
+        assert!(!status.success(), "{signal_name} at {when}: {err}");
+        if signal_name != "-KILL" {
+            assert!(
+                err.contains("interrupted"),
+                "{signal_name} at {when}: {err}"
+            );
+        }
+        assert!(!err.contains("panicked"), "{signal_name} at {when}: {err}");
+        eprintln!("{signal_name} at {when}: no agent left after {took:?}");
+    }
+}
+
+/// A frozen orchestrator (SIGSTOP: its router and clock stop, its token stays until the
+/// link's lease runs out) is a lost ground station in lockstep: every agent leaves with an
+/// error within the lease plus 2 s.
+#[test]
+fn agents_leave_with_an_error_when_the_orchestrator_freezes() {
+    let d = deploy("scenarios/small-4.toml", "deploy-freeze", &[]);
+    wait_for_log(&d.dir, 0, "decided", Duration::from_secs(60));
+    let pid = d.guard.0.as_ref().unwrap().id();
+    // The guard SIGKILLs it at the end (a stopped process too).
+    signal(pid, "-STOP");
+    // Zenoh's default lease is 10 s.
+    let took = wait_no_agents(d.port, Duration::from_secs(12));
+    for id in 0..4 {
+        let log = agent_log(&d.dir, id);
+        assert!(
+            log.contains("error: "),
+            "agent {id} did not leave with an error:\n{log}"
+        );
+    }
+    eprintln!("agents left {took:?} after the orchestrator froze");
+    drop(d);
+}

@@ -252,21 +252,33 @@ pub async fn publish(session: &zenoh::Session, t: &Telemetry) -> Result<(), Stri
         .map_err(|e| e.to_string())
 }
 
+/// How long an agent process waits for the mission's clock.
+#[derive(Debug, Clone, Copy)]
+pub struct Patience {
+    /// For the first round.
+    pub first_round_by: Instant,
+    /// For the next round once it decided one: beyond this the clock is stalled and the
+    /// agent gives up (the round watchdog).
+    pub next_round_within: Duration,
+}
+
 /// Runs `life` on the session until it exits (`Ok`) or fails (`Err`, after publishing
 /// why): control and liveliness inputs first, in arrival order, then frames from the other
 /// agents and its timer; its frames are published as they come, a decided round's report
-/// as telemetry. Without a first round by `first_round_by` it gives up.
+/// as telemetry. It gives up when the clock keeps it waiting beyond `patience`.
 pub async fn drive(
     session: &zenoh::Session,
     mission: MissionId,
     life: &mut AgentLife,
     links: &Links,
-    first_round_by: Instant,
+    patience: Patience,
 ) -> Result<(), String> {
     let id = life.id();
     let own = keys::agent_frames(mission, id);
     let clock = Clock::start();
     let mut c = Counters::default();
+    // When it decided the round it is in (the watchdog's start).
+    let mut decided: Option<(RoundTag, Instant)> = None;
     loop {
         while let Ok(msg) = links.incoming.try_recv() {
             if let Some(input) = msg.input() {
@@ -285,6 +297,7 @@ pub async fn drive(
         while let Some(event) = life.poll_event() {
             match event {
                 Event::Decided(tag) => {
+                    decided = Some((tag, Instant::now()));
                     let mut report = life
                         .report(c.times(), c.bytes)
                         .ok_or("the round ended without a report")?;
@@ -308,10 +321,30 @@ pub async fn drive(
                     let _ = session.close().await;
                     return Ok(());
                 }
+                Event::Stranded(why) => {
+                    tracing::error!("exiting: {why}");
+                    let _ = session.close().await;
+                    return Err(why);
+                }
             }
         }
-        if life.round().is_none() && !life.has_decided() && Instant::now() > first_round_by {
+        if life.round().is_none() && !life.has_decided() && Instant::now() > patience.first_round_by
+        {
             return Err("no round from the orchestrator in time".into());
+        }
+        if let Some((tag, at)) = decided {
+            if life.round() != Some(tag) {
+                decided = None;
+            } else if at.elapsed() > patience.next_round_within {
+                let why = format!(
+                    "round {} was decided {:.0} s ago and the clock announced nothing since: it is stalled",
+                    tag.round,
+                    at.elapsed().as_secs_f64()
+                );
+                tracing::error!("exiting: {why}");
+                let _ = session.close().await;
+                return Err(why);
+            }
         }
         let timer = life.poll_timeout().map(|t| clock.at(t));
         let due = || timer.is_some_and(|t| t <= tokio::time::Instant::now());

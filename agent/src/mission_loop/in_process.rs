@@ -115,7 +115,7 @@ impl Decider for InProcess {
             match life.poll_event() {
                 Some(Event::Decided(_)) => {}
                 Some(Event::Failed { reason, .. }) => return Err(agent_error(id, reason)),
-                Some(Event::Exit(why)) => return Err(agent_error(id, why)),
+                Some(Event::Exit(why) | Event::Stranded(why)) => return Err(agent_error(id, why)),
                 None => {
                     let stage = match life.settled() {
                         None => "coalition formation",

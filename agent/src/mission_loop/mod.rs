@@ -114,6 +114,10 @@ pub enum MissionError {
     },
     #[error("horizon.replan_every = {0} s is not a whole number of dt_inner steps")]
     Grid(f64),
+    #[error(
+        "every agent was lost by round {round} (t = {t} s): nobody is left to fly the mission"
+    )]
+    AllLost { round: u32, t: f64 },
     /// The driver of the rounds failed (processes, network).
     #[error("{0}")]
     Driver(String),
@@ -237,6 +241,9 @@ pub fn run_with(
         // window's start and the round restarts (epoch + 1) without it.
         let (live, decisions) = loop {
             let live = live_agents(&fl);
+            if live.is_empty() {
+                return Err(MissionError::AllLost { round: index, t });
+            }
             let call = RoundCall {
                 index,
                 epoch,

@@ -22,7 +22,9 @@
 //!   reliable transport nothing then needs re-sending when agents start a round at different
 //!   moments. Every frame is decoded once.
 //! - **Leaving.** A stop or failure command, or the orchestrator's or its own token gone,
-//!   ends the life ([`Event::Exit`]); so does a round it cannot decide ([`Event::Failed`]).
+//!   ends the life: a stop or failure command as asked ([`Event::Exit`]); the orchestrator's
+//!   or its own token gone as an error ([`Event::Stranded`]: the mission clock, or the
+//!   agent's membership, is gone); so does a round it cannot decide ([`Event::Failed`]).
 //!
 //! Call order: [`AgentLife::handle`] for every input as it arrives, then
 //! [`AgentLife::poll_transmit`] until `None` (frames to publish on the agent's key), then
@@ -97,9 +99,11 @@ pub enum Event {
     Decided(RoundTag),
     /// The agent cannot go on in round `tag`: publish the reason and exit with an error.
     Failed { tag: RoundTag, reason: String },
-    /// The agent leaves (stopped, failed by the orchestrator, the orchestrator or its own
-    /// token gone).
+    /// The agent leaves as told (stopped, or failed by the orchestrator).
     Exit(String),
+    /// The agent cannot go on: the orchestrator (the mission's clock) or its own token is
+    /// gone. It leaves with an error.
+    Stranded(String),
 }
 
 /// The agent's own flight: its state at `t`, the plan in force (on the grid from `t`), and
@@ -342,7 +346,7 @@ impl AgentLife {
         }
         match input {
             Input::Control(c) => self.handle_control(now, c),
-            Input::TokenGone(id) if id == self.me => self.end(Event::Exit(LOST_MYSELF.into())),
+            Input::TokenGone(id) if id == self.me => self.end(Event::Stranded(LOST_MYSELF.into())),
             Input::TokenGone(id) => {
                 let deciding = self
                     .current
@@ -362,7 +366,7 @@ impl AgentLife {
                     }
                 }
             }
-            Input::OrchestratorGone => self.end(Event::Exit("the orchestrator is gone".into())),
+            Input::OrchestratorGone => self.end(Event::Stranded("the orchestrator is gone".into())),
             Input::Frame { sender, bytes } => match protocol::decode(bytes, self.mission) {
                 Ok(f) if sender.is_some_and(|s| s != f.from) => self.refused.forged_sender += 1,
                 Ok(f) => self.deliver(now, f.from, &f.body, bytes.len()),
@@ -844,12 +848,14 @@ mod tests {
         let s = scenario();
         let all = ids(&s);
         let me = all[0];
-        let cases: Vec<(Input, &str)> = vec![
+        // (input, why, whether it is an error)
+        let cases: Vec<(Input, &str, bool)> = vec![
             (
                 Input::Control(Control::Stop {
                     mission: s.mission_id(),
                 }),
                 "stopped",
+                false,
             ),
             (
                 Input::Control(Control::Fail {
@@ -857,11 +863,12 @@ mod tests {
                     agents: vec![me],
                 }),
                 "failed",
+                false,
             ),
-            (Input::TokenGone(me), "own liveliness token"),
-            (Input::OrchestratorGone, "orchestrator is gone"),
+            (Input::TokenGone(me), "own liveliness token", true),
+            (Input::OrchestratorGone, "orchestrator is gone", true),
         ];
-        for (input, why) in cases {
+        for (input, why, error) in cases {
             let mut l = lives(&s).remove(0);
             l.handle(T0, order(&s, 0, 0, &all));
             l.handle(
@@ -874,7 +881,8 @@ mod tests {
             assert_eq!(l.poll_event(), None, "another agent's failure command");
             l.handle(T0, input);
             match l.poll_event() {
-                Some(Event::Exit(e)) => assert!(e.contains(why), "{e}"),
+                Some(Event::Exit(e)) if !error => assert!(e.contains(why), "{e}"),
+                Some(Event::Stranded(e)) if error => assert!(e.contains(why), "{e}"),
                 e => panic!("expected an exit ({why}), got {e:?}"),
             }
             l.handle(T0, order(&s, 1, 0, &all));

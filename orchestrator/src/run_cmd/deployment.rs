@@ -11,6 +11,7 @@ use protocol::{keys, AgentId, MissionId};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::{Sample, SampleKind};
 
+use super::interrupt::{Interrupt, INTERRUPTED};
 use super::record::RoundNet;
 use super::start::{Fleet, Sub};
 
@@ -36,6 +37,8 @@ pub struct Deployment<'r> {
     pub realtime: Option<(f64, Option<Instant>)>,
     /// The agents late in the last round decided (told with the next round).
     pub late: Vec<AgentId>,
+    /// SIGINT or SIGTERM: every wait gives up.
+    pub interrupt: Interrupt,
     /// What each agent said it refused from the network, as of its latest report.
     pub refused: std::collections::BTreeMap<AgentId, Refused>,
     /// Reports of a later epoch of the round being decided, kept for it with the mission
@@ -48,15 +51,22 @@ fn driver(m: impl Into<String>) -> MissionError {
 }
 
 impl Deployment<'_> {
-    /// With the real-time clock, waits until mission time `t` (once the clock runs).
-    pub fn wait_for(&self, t: f64) {
+    /// With the real-time clock, waits until mission time `t` (once the clock runs), or
+    /// until interrupted (then an error).
+    pub fn wait_for(&self, t: f64) -> Result<(), MissionError> {
         if let Some((scale, Some(t0))) = self.realtime {
             let at = t0 + Duration::from_secs_f64((t / scale).max(0.0));
-            let now = Instant::now();
-            if at > now {
-                std::thread::sleep(at - now);
-            }
+            self.rt.block_on(async {
+                tokio::select! {
+                    _ = tokio::time::sleep_until(tokio::time::Instant::from_std(at)) => Ok(()),
+                    _ = self.interrupt.wait() => Err(driver(INTERRUPTED)),
+                }
+            })?;
         }
+        if self.interrupt.is_set() {
+            return Err(driver(INTERRUPTED));
+        }
+        Ok(())
     }
 
     /// Mission time now (real-time clock running), s.
@@ -91,7 +101,7 @@ impl Decider for Deployment<'_> {
             late: self.late.clone(),
         };
         // Real time: the round is computed while the window before it is flown.
-        self.wait_for(call.computed_at);
+        self.wait_for(call.computed_at)?;
         let t0 = Instant::now();
         let rt = self.rt;
         // Reports by agent, with the mission time they came in at (real-time clock).
@@ -211,9 +221,7 @@ impl Decider for Deployment<'_> {
                             missing.join(", ")
                         )));
                     }
-                    _ = tokio::signal::ctrl_c() => {
-                        return Err(driver("interrupted (Ctrl-C): every agent process was stopped"));
-                    }
+                    _ = self.interrupt.wait() => return Err(driver(INTERRUPTED)),
                 }
             }
             Ok(Vec::new())
@@ -295,7 +303,7 @@ impl Decider for Deployment<'_> {
     }
 
     fn fail(&mut self, agents: &[AgentId], t: f64) -> Result<(), MissionError> {
-        self.wait_for(t);
+        self.wait_for(t)?;
         let mission = self.mission;
         let mut by_command = Vec::new();
         for &id in agents {
@@ -346,9 +354,7 @@ impl Decider for Deployment<'_> {
                             self.timeout.as_secs_f64()
                         )));
                     }
-                    _ = tokio::signal::ctrl_c() => {
-                        return Err(driver("interrupted (Ctrl-C): every agent process was stopped"));
-                    }
+                    _ = self.interrupt.wait() => return Err(driver(INTERRUPTED)),
                 }
             }
             Ok(())

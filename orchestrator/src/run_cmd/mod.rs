@@ -35,6 +35,7 @@
 //! real, but never its safety.
 
 mod deployment;
+mod interrupt;
 mod record;
 mod start;
 
@@ -50,6 +51,7 @@ use protocol::{keys, AgentId};
 use zenoh::qos::CongestionControl;
 
 use deployment::Deployment;
+use interrupt::{Interrupt, INTERRUPTED};
 use record::RunRecord;
 use start::{start, Fleet, Started};
 
@@ -139,6 +141,10 @@ fn parse_kill(v: &str) -> Result<(usize, f64), String> {
     Ok((k, t))
 }
 
+/// How long the agents get to exit after the stop command before the fleet guard kills
+/// what is left.
+const STOP_GRACE: Duration = Duration::from_millis(1500);
+
 /// `--kill-random K@T` as a scheduled failure: K agents drawn with the scenario's seed
 /// (those already failed by then are skipped).
 fn random_failure(s: &Scenario, k: usize, t: f64) -> FailureSpec {
@@ -156,9 +162,16 @@ fn random_failure(s: &Scenario, k: usize, t: f64) -> FailureSpec {
 
 pub fn run(a: Args) -> Result<(), String> {
     let rt = runtime::async_runtime()?;
+    let interrupt = Interrupt::install(&rt);
     let mut s = Scenario::load(&a.scenario).map_err(|e| e.to_string())?;
     s.check_memory(crate::gib_bytes(a.memory_limit_gib))?;
     if let Some((k, t)) = a.kill_random {
+        if k >= s.agents.len() {
+            return Err(format!(
+                "--kill-random {k}@{t} would kill every agent of the mission ({}): nobody would be left to fly it",
+                s.agents.len()
+            ));
+        }
         if t > s.horizon.t_f {
             return Err(format!(
                 "--kill-random at {t} s is after the mission's end (t_f = {} s)",
@@ -193,7 +206,7 @@ pub fn run(a: Args) -> Result<(), String> {
     let setup = rt.block_on(async {
         tokio::select! {
             r = start(&a, &s, &text, cfg, &endpoint, &mut fleet) => r,
-            _ = tokio::signal::ctrl_c() => Err("interrupted (Ctrl-C): every agent process was stopped".into()),
+            _ = interrupt.wait() => Err(INTERRUPTED.into()),
         }
     });
     let Started {
@@ -223,6 +236,7 @@ pub fn run(a: Args) -> Result<(), String> {
         late: Vec::new(),
         early: Vec::new(),
         refused: Default::default(),
+        interrupt,
     };
     let t_mission = Instant::now();
     let bar = crate::progress::Rounds::new();
@@ -230,9 +244,7 @@ pub fn run(a: Args) -> Result<(), String> {
     let flown = mission_loop::run_with(&s, &mut dep, mission_loop::TOLERANCE, &mut show);
     drop(bar);
     // Real time: the mission ends at t_f, not when its last round is in.
-    if flown.is_ok() {
-        dep.wait_for(s.horizon.t_f);
-    }
+    let flown = flown.and_then(|r| dep.wait_for(s.horizon.t_f).map(|()| r));
     let mission_s = t_mission.elapsed().as_secs_f64();
     // Stop the agents whatever happened, give them a moment, then the fleet guard kills
     // the rest.
@@ -241,7 +253,7 @@ pub fn run(a: Args) -> Result<(), String> {
             .put(keys::control(mission), Control::Stop { mission }.to_json())
             .congestion_control(CongestionControl::Block)
             .await;
-        let wait_until = Instant::now() + Duration::from_secs(5);
+        let wait_until = Instant::now() + STOP_GRACE;
         for (_, c) in &mut dep.fleet.0 {
             while Instant::now() < wait_until {
                 if let Ok(Some(_)) = c.try_wait() {

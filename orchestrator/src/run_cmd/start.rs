@@ -29,6 +29,28 @@ impl Drop for Fleet {
 
 pub type Sub = Subscriber<FifoChannelHandler<Sample>>;
 
+/// The spawned process gets SIGKILL when this process dies, however it dies (Linux
+/// `PR_SET_PDEATHSIG`): no agent outlives its orchestrator. (The spawning thread is the
+/// main one, whose end is the process's.)
+fn die_with_parent(cmd: &mut Command) {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: between fork and exec the closure calls only async-signal-safe functions
+    // (prctl, getppid) and allocates nothing.
+    let parent = std::process::id() as libc::pid_t;
+    unsafe {
+        cmd.pre_exec(move || {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL, 0, 0, 0) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            // The parent may have died before the call: then nobody would send the signal.
+            if libc::getppid() != parent {
+                return Err(std::io::Error::other("the orchestrator is gone"));
+            }
+            Ok(())
+        });
+    }
+}
+
 /// Opens the session, serves the mission, spawns the agents (with `--spawn`) and waits for
 /// every expected token.
 pub async fn start(
@@ -75,6 +97,12 @@ pub async fn start(
         }
     });
     let expected: Vec<AgentId> = s.agents.iter().map(|a| a.id).collect();
+    // An agent waits for the clock this long (plus a replanning interval) before it gives
+    // up; on a slow real-time clock a window lasts longer.
+    let agent_timeout = match a.clock {
+        super::ClockMode::Lockstep => a.timeout,
+        super::ClockMode::Realtime => a.timeout + s.horizon.replan_every / a.time_scale,
+    };
     if a.spawn {
         let bin = match &a.agent_bin {
             Some(b) => b.clone(),
@@ -85,9 +113,12 @@ pub async fn start(
         for &id in &expected {
             let log = std::fs::File::create(a.out.join("logs").join(format!("agent-{id}.log")))
                 .map_err(|e| format!("cannot create the log of agent {id}: {e}"))?;
-            let child = Command::new(&bin)
+            let mut cmd = Command::new(&bin);
+            die_with_parent(&mut cmd);
+            let child = cmd
                 .args(["--id", &id.to_string(), "--connect", endpoint])
-                .args(["--timeout", &a.timeout.to_string()])
+                .args(["--mission", &format!("{:016x}", s.mission_id())])
+                .args(["--timeout", &agent_timeout.to_string()])
                 .stdin(Stdio::null())
                 .stdout(log.try_clone().map_err(|e| e.to_string())?)
                 .stderr(log)

@@ -22,7 +22,7 @@ use agent::mission::Scenario;
 use agent::round::{AgentLife, Settings};
 use clap::Parser;
 use protocol::{keys, AgentId};
-use swarm_agent_net::{self as runtime, FrameQueue, Incoming, Links, Mode, FRAME_QUEUE};
+use swarm_agent_net::{self as runtime, FrameQueue, Incoming, Links, Mode, Patience, FRAME_QUEUE};
 
 /// Control and liveliness messages queued at most.
 const CONTROL_QUEUE: usize = 4_096;
@@ -46,7 +46,9 @@ struct Args {
     /// replies to the mission query that hold another are ignored.
     #[arg(long, value_parser = parse_mission)]
     mission: Option<u64>,
-    /// How long to wait for the mission and for the first round, s.
+    /// How long to wait for the mission and for the first round, s; once a round is
+    /// decided, how long beyond the replanning interval to wait for the next one before
+    /// leaving with an error (a stalled clock).
     #[arg(long, default_value_t = 60.0)]
     timeout: f64,
 }
@@ -202,11 +204,16 @@ async fn run(args: Args) -> Result<(), String> {
     settings.coalition.retransmit_us = Some(RETRANSMIT_US);
     settings.plan_retransmit_us = Some(RETRANSMIT_US);
     let map = Arc::new(ObstacleMap::new(&s.circles()));
+    let replan_every = s.horizon.replan_every;
     let mut life = AgentLife::new(Arc::new(s), map, settings, args.id, FRAME_QUEUE)?;
     let links = Links {
         frames,
         incoming,
         wake,
     };
-    swarm_agent_net::drive(&session, mission, &mut life, &links, deadline).await
+    let patience = Patience {
+        first_round_by: deadline,
+        next_round_within: Duration::from_secs_f64(args.timeout + replan_every),
+    };
+    swarm_agent_net::drive(&session, mission, &mut life, &links, patience).await
 }
