@@ -9,6 +9,7 @@ mod allocate_cmd;
 mod bench;
 mod check_cmd;
 mod generate_cmd;
+mod keys_cmd;
 mod progress;
 mod report;
 mod report_json;
@@ -54,6 +55,10 @@ enum Cmd {
     /// Writes a valid random scenario of the jamming-50 family (agents in a block in the
     /// west, radars in the east, obstacles between) to stdout or --out.
     Generate(generate_cmd::Args),
+    /// Writes the credentials of a secure deployment (`run --secure DIR`): a mission
+    /// certificate authority and a certificate and key for every agent, the orchestrator
+    /// and a read-only observer.
+    Keys(keys_cmd::Args),
     /// Prints benchmark tables: answer quality against the exact optimum, and the speed
     /// of coalition formation + position allocation at growing sizes.
     Bench(bench::Args),
@@ -69,6 +74,7 @@ fn main() -> ExitCode {
         Cmd::Report { dir } => report::draw(&dir),
         Cmd::Check(a) => check_cmd::run(a),
         Cmd::Generate(a) => generate_cmd::run(a),
+        Cmd::Keys(a) => keys_cmd::run(a),
         Cmd::Bench(a) => bench::run(a),
     };
     match r {

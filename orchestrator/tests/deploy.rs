@@ -22,6 +22,14 @@ fn agent_bin() -> PathBuf {
             let release = bin.to_string_lossy().contains("/release/");
             let mut c = Command::new(env!("CARGO"));
             c.args(["build", "-p", "swarm-agent-net", "--bin", "agent"]);
+            // Without the variables cargo set for this test (the package's name and the
+            // like): build scripts that watch them would otherwise rebuild every time.
+            for (k, _) in std::env::vars() {
+                let keep = ["CARGO_HOME", "CARGO_TARGET_DIR", "CARGO_BUILD_JOBS"];
+                if k.starts_with("CARGO_") && !keep.contains(&k.as_str()) {
+                    c.env_remove(k);
+                }
+            }
             // The profile the tests were built with, so the dependencies are shared.
             if release {
                 c.arg("--release");
@@ -54,14 +62,15 @@ impl Drop for Guard {
     }
 }
 
-/// Live processes whose command line connects to this port (read from /proc, Linux).
+/// Live processes whose command line connects to this port over any link (read from /proc,
+/// Linux).
 fn agents_on(port: u16) -> Vec<String> {
     agent_pids(port).into_iter().map(|(_, c)| c).collect()
 }
 
 /// The same with their process ids.
 fn agent_pids(port: u16) -> Vec<(u32, String)> {
-    let needle = format!("tcp/127.0.0.1:{port}");
+    let needle = format!("127.0.0.1:{port}");
     let mut out = Vec::new();
     for e in std::fs::read_dir("/proc")
         .expect("/proc is readable")
@@ -76,7 +85,7 @@ fn agent_pids(port: u16) -> Vec<(u32, String)> {
             .collect();
         // A zombie has an empty command line; only live agent processes count.
         let is_agent = cmd.first().is_some_and(|c| c.ends_with("/agent"));
-        if is_agent && cmd.iter().any(|a| a == &needle) {
+        if is_agent && cmd.iter().any(|a| a.ends_with(&needle)) {
             if let Some(pid) = e.file_name().to_str().and_then(|p| p.parse().ok()) {
                 out.push((pid, cmd.join(" ")));
             }
@@ -949,4 +958,126 @@ fn agents_leave_with_an_error_when_the_orchestrator_freezes() {
     }
     eprintln!("agents left {took:?} after the orchestrator froze");
     drop(d);
+}
+
+/// Writes a mission's credentials with `orchestrator keys` into a scratch directory.
+fn keys(scenario: &str, name: &str) -> PathBuf {
+    let dir = scratch(name);
+    let out = Command::new(env!("CARGO_BIN_EXE_orchestrator"))
+        .args(["keys", repo(scenario).to_str().unwrap()])
+        .args(["--out", dir.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    dir
+}
+
+/// A secure deployment (`--secure`): a client without a certificate of the mission's
+/// authority cannot connect; the observer's certificate can watch the telemetry, but its
+/// stop command and frames are denied by the router; agent 0's certificate cannot publish
+/// on agent 1's key or on the control key (denied), and a frame on its own key that claims
+/// to come from agent 1 is refused by the receivers. The mission equals the simulator's.
+#[test]
+fn a_secure_mission_admits_only_its_credentials_and_each_speaks_for_itself() {
+    use protocol::control::Control;
+    let s = agent::mission::Scenario::load(&repo("scenarios/small-8.toml")).unwrap();
+    let mission = s.mission_id();
+    let creds = keys("scenarios/small-8.toml", "keys-8");
+    let stranger = keys("scenarios/small-8.toml", "keys-8-other");
+    let dir = creds.to_str().unwrap().to_string();
+    let d = deploy(
+        "scenarios/small-8.toml",
+        "deploy-secure",
+        &["--secure", &dir, "--compare"],
+    );
+    let (port, run_dir) = (d.port, d.dir.clone());
+    let rogue = std::thread::spawn(move || {
+        wait_for_log(&run_dir, 0, "decided", Duration::from_secs(60));
+        let rt = agent_net::async_runtime().unwrap();
+        rt.block_on(async {
+            let endpoint = vec![agent_net::tls_endpoint(&format!("tcp/127.0.0.1:{port}"))];
+            let open = |certs: Option<(PathBuf, String)>| {
+                let endpoint = endpoint.clone();
+                async move {
+                    let mut cfg =
+                        agent_net::config(agent_net::Mode::Client, &[], &endpoint, None).unwrap();
+                    if let Some((dir, name)) = certs {
+                        cfg =
+                            agent_net::with_tls(cfg, agent_net::Mode::Client, &dir, &name).unwrap();
+                    }
+                    zenoh::open(cfg).await
+                }
+            };
+            // No certificate at all, and one of another authority.
+            let bare = open(None).await.is_err();
+            let foreign = open(Some((stranger.clone(), "observer".into())))
+                .await
+                .is_err();
+            // The observer: it hears the telemetry; its puts are denied.
+            let observer = open(Some((creds.clone(), "observer".into())))
+                .await
+                .unwrap();
+            let (tx, heard) = std::sync::mpsc::channel();
+            let _sub = observer
+                .declare_subscriber(protocol::keys::all_telemetry(mission))
+                .callback(move |_| {
+                    let _ = tx.send(());
+                })
+                .await
+                .unwrap();
+            let stop = Control::Stop { mission }.to_json();
+            let garbage = vec![0xde, 0xad, 0xbe, 0xef, 1, 2, 3];
+            // Agent 0's credentials in a second session.
+            let zero = open(Some((creds.clone(), agent_net::cert_name(0))))
+                .await
+                .unwrap();
+            let body = protocol::Body::ProfileRequest(protocol::ProfileRequest {
+                tag: protocol::RoundTag { round: 1, epoch: 0 },
+                missing: vec![u64::MAX],
+            });
+            let as_one = protocol::encode(mission, 1, &body);
+            let t0 = Instant::now();
+            while t0.elapsed() < Duration::from_secs(4) {
+                let _ = observer
+                    .put(protocol::keys::control(mission), stop.clone())
+                    .await;
+                let _ = observer
+                    .put(protocol::keys::agent_frames(mission, 3), garbage.clone())
+                    .await;
+                let _ = zero
+                    .put(protocol::keys::control(mission), stop.clone())
+                    .await;
+                let _ = zero
+                    .put(protocol::keys::agent_frames(mission, 1), garbage.clone())
+                    .await;
+                let _ = zero
+                    .put(protocol::keys::agent_frames(mission, 0), as_one.clone())
+                    .await;
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+            let heard = heard.try_iter().count();
+            let _ = tokio::time::timeout(Duration::from_secs(2), observer.close()).await;
+            let _ = tokio::time::timeout(Duration::from_secs(2), zero.close()).await;
+            (bare, foreign, heard)
+        })
+    });
+    let f = d.finish();
+    let (bare, foreign, heard) = rogue.join().unwrap();
+    assert!(bare, "a client without a certificate connected");
+    assert!(foreign, "a certificate of another authority was accepted");
+    assert!(heard > 0, "the observer heard no telemetry");
+    assert_eq!(f.run["in_process"]["same"], true, "{}", f.run["in_process"]);
+    let refused = &f.run["refused"];
+    assert_eq!(
+        refused["undecodable"], 0,
+        "a denied frame got through: {refused}"
+    );
+    assert!(
+        refused["forged_sender"].as_u64().unwrap() > 0,
+        "the forged sender on agent 0's own key was not refused: {refused}"
+    );
 }

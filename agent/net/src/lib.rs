@@ -96,6 +96,75 @@ pub fn config(
     Ok(c)
 }
 
+/// The common name (and file stem) of agent `id`'s certificate in a secure deployment.
+pub fn cert_name(id: AgentId) -> String {
+    format!("agent-{id}")
+}
+/// The orchestrator's certificate (also the router's server certificate).
+pub const ORCHESTRATOR_CERT: &str = "orchestrator";
+/// The read-only observer's certificate.
+pub const OBSERVER_CERT: &str = "observer";
+
+/// `tcp/ADDR` as `quic/ADDR` (other endpoints as they are): the endpoints of a secure
+/// deployment. QUIC carries TLS 1.3 with mutual authentication; Zenoh's TLS-over-TCP link
+/// was measured to close busy links (concurrent reads and writes on one TLS session), so
+/// it is not used.
+pub fn tls_endpoint(e: &str) -> String {
+    match e.strip_prefix("tcp/") {
+        Some(rest) => format!("quic/{rest}"),
+        None => e.to_string(),
+    }
+}
+
+/// Every link QUIC (TLS 1.3) with mutual authentication, from a directory written by
+/// `orchestrator keys`: the mission's authority `ca.pem`, and `name`.pem / `name`.key as
+/// this process's certificate (the router's server certificate in router mode, the
+/// client's own in client mode). Links of any other protocol are refused.
+pub fn with_tls(
+    mut c: zenoh::Config,
+    mode: Mode,
+    dir: &Path,
+    name: &str,
+) -> Result<zenoh::Config, String> {
+    let file = |f: String| -> Result<String, String> {
+        let p = dir.join(&f);
+        if !p.is_file() {
+            return Err(format!(
+                "{} is missing (write the credentials with `orchestrator keys`)",
+                p.display()
+            ));
+        }
+        serde_json::to_string(&p.to_string_lossy()).map_err(|e| e.to_string())
+    };
+    let mut set = |key: &str, value: String| {
+        c.insert_json5(key, &value)
+            .map_err(|e| format!("Zenoh config {key} = {value}: {e}"))
+    };
+    set("transport/link/protocols", "[\"quic\"]".into())?;
+    set(
+        "transport/link/tls/root_ca_certificate",
+        file("ca.pem".into())?,
+    )?;
+    let side = match mode {
+        Mode::Router => "listen",
+        Mode::Client => "connect",
+    };
+    for (what, ext) in [("certificate", "pem"), ("private_key", "key")] {
+        let key = format!("transport/link/tls/{side}_{what}");
+        set(&key, file(format!("{name}.{ext}"))?)?;
+    }
+    // Both ends: the server asks for the client's certificate, the client sends it.
+    set("transport/link/tls/enable_mtls", "true".into())?;
+    Ok(c)
+}
+
+/// The router's access-control policy (Zenoh's `access_control`, JSON).
+pub fn with_acl(mut c: zenoh::Config, policy: &str) -> Result<zenoh::Config, String> {
+    c.insert_json5("access_control", policy)
+        .map_err(|e| format!("the access-control policy: {e}"))?;
+    Ok(c)
+}
+
 /// The driver's clock: the `now` the cores see is the time since it started.
 #[derive(Debug, Clone, Copy)]
 pub struct Clock(Instant);

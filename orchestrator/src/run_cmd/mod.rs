@@ -34,6 +34,7 @@
 //! that round is checked like any other). Late plans change the mission, as they would for
 //! real, but never its safety.
 
+mod acl;
 mod deployment;
 mod interrupt;
 mod record;
@@ -74,6 +75,13 @@ pub struct Args {
     /// A Zenoh configuration file (JSON5) for anything else.
     #[arg(long)]
     pub zenoh_config: Option<PathBuf>,
+    /// A secure deployment with the credentials in DIR (`orchestrator keys`): every link
+    /// QUIC with mutual TLS authentication (tcp/ endpoints become quic/, UDP on the same
+    /// port), and the router's policy
+    /// lets each agent speak only for itself and the observer only listen. Spawned agents
+    /// get `--secure DIR` too.
+    #[arg(long, value_name = "DIR")]
+    pub secure: Option<PathBuf>,
     /// The agent binary to spawn (default: `agent` next to this binary).
     #[arg(long)]
     pub agent_bin: Option<PathBuf>,
@@ -185,21 +193,38 @@ pub fn run(a: Args) -> Result<(), String> {
     let mission = s.mission_id();
     std::fs::create_dir_all(a.out.join("logs"))
         .map_err(|e| format!("cannot create {}: {e}", a.out.display()))?;
-    let cfg = match &a.connect {
-        Some(c) => runtime::config(
+    let endpoint = a.connect.clone().unwrap_or_else(|| a.listen.clone());
+    let endpoint = match a.secure {
+        Some(_) => runtime::tls_endpoint(&endpoint),
+        None => endpoint,
+    };
+    let cfg = match (&a.connect, &a.secure) {
+        (Some(_), Some(_)) => {
+            return Err("--secure needs the orchestrator's own router (no --connect): its policy is the router's".into())
+        }
+        (Some(c), None) => runtime::config(
             Mode::Client,
             &[],
             std::slice::from_ref(c),
             a.zenoh_config.as_deref(),
         )?,
-        None => runtime::config(
-            Mode::Router,
-            std::slice::from_ref(&a.listen),
-            &[],
-            a.zenoh_config.as_deref(),
-        )?,
+        (None, secure) => {
+            let cfg = runtime::config(
+                Mode::Router,
+                std::slice::from_ref(&endpoint),
+                &[],
+                a.zenoh_config.as_deref(),
+            )?;
+            match secure {
+                Some(dir) => {
+                    let cfg = runtime::with_tls(cfg, Mode::Router, dir, runtime::ORCHESTRATOR_CERT)?;
+                    let ids: Vec<AgentId> = s.agents.iter().map(|a| a.id).collect();
+                    runtime::with_acl(cfg, &acl::policy(mission, &ids).to_string())?
+                }
+                None => cfg,
+            }
+        }
     };
-    let endpoint = a.connect.clone().unwrap_or_else(|| a.listen.clone());
     let timeout = Duration::from_secs_f64(a.timeout);
     let started = Instant::now();
     let mut fleet = Fleet(Vec::new());

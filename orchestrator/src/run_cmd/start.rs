@@ -115,6 +115,9 @@ pub async fn start(
                 .map_err(|e| format!("cannot create the log of agent {id}: {e}"))?;
             let mut cmd = Command::new(&bin);
             die_with_parent(&mut cmd);
+            if let Some(dir) = &a.secure {
+                cmd.arg("--secure").arg(dir);
+            }
             let child = cmd
                 .args(["--id", &id.to_string(), "--connect", endpoint])
                 .args(["--mission", &format!("{:016x}", s.mission_id())])

@@ -42,6 +42,10 @@ struct Args {
     /// A Zenoh configuration file (JSON5) for anything else; --connect still applies.
     #[arg(long)]
     config: Option<PathBuf>,
+    /// A secure deployment: QUIC with mutual TLS, this agent's certificate from DIR
+    /// (written by `orchestrator keys`); tcp/ endpoints become quic/.
+    #[arg(long, value_name = "DIR")]
+    secure: Option<PathBuf>,
     /// Take only this mission (its id, 16 hex digits, as `orchestrator check` prints it):
     /// replies to the mission query that hold another are ignored.
     #[arg(long, value_parser = parse_mission)]
@@ -128,7 +132,18 @@ fn parse_mission(v: &str) -> Result<u64, String> {
 
 async fn run(args: Args) -> Result<(), String> {
     let deadline = Instant::now() + Duration::from_secs_f64(args.timeout);
-    let cfg = runtime::config(Mode::Client, &[], &args.connect, args.config.as_deref())?;
+    let cfg = match &args.secure {
+        Some(dir) => {
+            let connect: Vec<String> = args
+                .connect
+                .iter()
+                .map(|e| runtime::tls_endpoint(e))
+                .collect();
+            let cfg = runtime::config(Mode::Client, &[], &connect, args.config.as_deref())?;
+            runtime::with_tls(cfg, Mode::Client, dir, &runtime::cert_name(args.id))?
+        }
+        None => runtime::config(Mode::Client, &[], &args.connect, args.config.as_deref())?,
+    };
     // The router may not listen yet (agents started together with the orchestrator): retry.
     let session = loop {
         match zenoh::open(cfg.clone()).await {
