@@ -39,6 +39,8 @@ use std::sync::Arc;
 use protocol::control::{Control, Refused, RoundReport, StageTimes};
 use protocol::{AgentId, Body, DecodeError, MissionId, RoundTag};
 
+use super::stash::Stash;
+pub use super::stash::STASH_BYTES;
 use super::{agent_seed, Context, Memory, Own, RoundAgent, Settings, Settled};
 use crate::coalition::TableCache;
 use crate::geometry::{ObstacleMap, Vec2};
@@ -174,48 +176,6 @@ impl Flight {
     }
 }
 
-/// The most bytes (as encoded on the wire) the stash of frames of later rounds holds.
-pub const STASH_BYTES: usize = 64 << 20;
-
-/// Decoded frames of rounds the agent has not reached yet, for the round they belong to.
-/// Bounded in count and in bytes (as they came on the wire): beyond either the oldest are
-/// dropped.
-#[derive(Debug, Default)]
-struct Stash {
-    frames: VecDeque<(RoundTag, AgentId, Body, usize)>,
-    cap: usize,
-    bytes: usize,
-}
-
-impl Stash {
-    /// Keeps a frame of `size` wire bytes; returns how many older ones it dropped.
-    fn keep(&mut self, tag: RoundTag, from: AgentId, body: Body, size: usize) -> u64 {
-        let mut dropped = 0;
-        while !self.frames.is_empty()
-            && (self.frames.len() >= self.cap.max(1) || self.bytes + size > STASH_BYTES)
-        {
-            if let Some((_, _, _, s)) = self.frames.pop_front() {
-                self.bytes -= s;
-                dropped += 1;
-            }
-        }
-        self.bytes += size;
-        self.frames.push_back((tag, from, body, size));
-        dropped
-    }
-
-    /// Takes the frames of round `tag` and forgets those of earlier rounds.
-    fn take(&mut self, tag: RoundTag) -> Vec<(AgentId, Body)> {
-        let (now, later): (Vec<_>, Vec<_>) = std::mem::take(&mut self.frames)
-            .into_iter()
-            .filter(|(t, _, _, _)| *t >= tag)
-            .partition(|(t, _, _, _)| *t == tag);
-        self.frames = later.into();
-        self.bytes = self.frames.iter().map(|f| f.3).sum();
-        now.into_iter().map(|(_, from, b, _)| (from, b)).collect()
-    }
-}
-
 /// The round being decided (or decided and still answering its neighbours).
 struct Current {
     order: Order,
@@ -283,10 +243,7 @@ impl AgentLife {
             latest: None,
             gone: BTreeSet::new(),
             current: None,
-            stash: Stash {
-                cap: stash_cap,
-                ..Stash::default()
-            },
+            stash: Stash::new(stash_cap),
             events: VecDeque::new(),
             ended: false,
             refused: Refused::default(),

@@ -30,6 +30,7 @@
 pub mod agent;
 pub mod life;
 pub mod rules;
+mod stash;
 
 use std::sync::Arc;
 
