@@ -13,6 +13,7 @@ mod keys_cmd;
 mod progress;
 mod report;
 mod report_json;
+mod router_cmd;
 mod run_cmd;
 mod sim_cmd;
 
@@ -59,6 +60,10 @@ enum Cmd {
     /// certificate authority and a certificate and key for every agent, the orchestrator
     /// and a read-only observer.
     Keys(keys_cmd::Args),
+    /// Runs a standalone Zenoh router (no mission of its own) for deployments whose
+    /// connectivity must outlive any one process: `run --connect` and `agent --connect`
+    /// to it; link two with --connect so that either may die.
+    Router(router_cmd::Args),
     /// Prints benchmark tables: answer quality against the exact optimum, and the speed
     /// of coalition formation + position allocation at growing sizes.
     Bench(bench::Args),
@@ -75,6 +80,7 @@ fn main() -> ExitCode {
         Cmd::Check(a) => check_cmd::run(a),
         Cmd::Generate(a) => generate_cmd::run(a),
         Cmd::Keys(a) => keys_cmd::run(a),
+        Cmd::Router(a) => router_cmd::run(a),
         Cmd::Bench(a) => bench::run(a),
     };
     match r {

@@ -108,12 +108,18 @@ struct Deployment {
 }
 
 fn deploy(scenario: &str, name: &str, extra: &[&str]) -> Deployment {
-    let agent = agent_bin();
     let port = free_port();
+    let listen = format!("tcp/127.0.0.1:{port}");
+    deploy_net(scenario, name, port, &["--listen", &listen], extra)
+}
+
+/// [`deploy`] with the given network arguments; `port` is the one its agents name first.
+fn deploy_net(scenario: &str, name: &str, port: u16, net: &[&str], extra: &[&str]) -> Deployment {
+    let agent = agent_bin();
     let dir = scratch(name);
     let child = Command::new(env!("CARGO_BIN_EXE_orchestrator"))
         .args(["run", repo(scenario).to_str().unwrap(), "--spawn"])
-        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
+        .args(net)
         .args(["--agent-bin", agent.to_str().unwrap()])
         .args(extra)
         .args(["--timeout", "60", "--out", dir.to_str().unwrap()])
@@ -1080,4 +1086,99 @@ fn a_secure_mission_admits_only_its_credentials_and_each_speaks_for_itself() {
         refused["forged_sender"].as_u64().unwrap() > 0,
         "the forged sender on agent 0's own key was not refused: {refused}"
     );
+}
+
+/// `orchestrator router` on `port` (linked to the router on `link`, if any), once it
+/// listens.
+fn router(port: u16, link: Option<u16>) -> Guard {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_orchestrator"));
+    c.args(["router", "--listen", &format!("tcp/127.0.0.1:{port}")]);
+    if let Some(l) = link {
+        c.args(["--connect", &format!("tcp/127.0.0.1:{l}")]);
+    }
+    let g = Guard(Some(
+        c.stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    ));
+    let t0 = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "the router never listened"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    g
+}
+
+/// What a mission whose routers failed under it must still be: the simulator's (lockstep,
+/// nobody lost), every agent having seen the blink: its link down and back, or tokens gone
+/// and back within the grace (a move to another router can be quicker than a look at the
+/// link).
+fn survived_the_routers(f: &Finished, agents: u64) {
+    let cmp = &f.run["in_process"];
+    assert_eq!(cmp["same"], true, "{cmp}");
+    let events = f.results["events"].as_array().unwrap();
+    assert!(
+        events.iter().all(|e| e["kind"] != "lost"),
+        "nobody may be lost: {events:?}"
+    );
+    for id in 0..agents {
+        let log = agent_log(&f.dir, id);
+        assert!(
+            log.contains("the link to the router is back")
+                || log.contains("came back within the grace"),
+            "agent {id} never saw its link blink:\n{log}"
+        );
+    }
+}
+
+/// The only router, SIGKILLed mid-mission and restarted a second later on the same port:
+/// every process reconnects, tokens that came back are no failures, whatever was said while
+/// the link was down is said again, and the mission is the simulator's.
+#[test]
+fn a_mission_goes_on_when_its_router_restarts() {
+    let port = free_port();
+    let mut r = router(port, None);
+    let at = format!("tcp/127.0.0.1:{port}");
+    let d = deploy_net(
+        "scenarios/small-12.toml",
+        "deploy-router-restart",
+        port,
+        &["--connect", &at],
+        &["--compare"],
+    );
+    wait_for_log(&d.dir, 0, "decided round=1", Duration::from_secs(90));
+    let mut old = r.0.take().unwrap();
+    signal(old.id(), "-9");
+    let _ = old.wait();
+    std::thread::sleep(Duration::from_secs(1));
+    let _r = router(port, None);
+    let f = d.finish();
+    survived_the_routers(&f, 12);
+}
+
+/// Two routers linked to each other; the one every process is on is SIGKILLed mid-mission:
+/// they all move to the other, and the mission is the simulator's.
+#[test]
+fn a_mission_goes_on_when_one_of_two_routers_dies() {
+    let (pa, pb) = (free_port(), free_port());
+    let mut a = router(pa, None);
+    let _b = router(pb, Some(pa));
+    let (ea, eb) = (format!("tcp/127.0.0.1:{pa}"), format!("tcp/127.0.0.1:{pb}"));
+    let d = deploy_net(
+        "scenarios/small-12.toml",
+        "deploy-two-routers",
+        pa,
+        &["--connect", &ea, "--connect", &eb],
+        &["--compare"],
+    );
+    wait_for_log(&d.dir, 0, "decided round=1", Duration::from_secs(90));
+    let mut first = a.0.take().unwrap();
+    signal(first.id(), "-9");
+    let _ = first.wait();
+    let f = d.finish();
+    survived_the_routers(&f, 12);
 }

@@ -87,6 +87,13 @@ pub fn config(
         set(&mut c, "connect/endpoints", list(connect))?;
     }
     set(&mut c, "scouting/multicast/enabled", "false".into())?;
+    // A lost router is dialled again after 0.25, 0.5, 1, 1, … s (Zenoh's default waits up
+    // to 4 s between tries): a router restarted within a few seconds is back in use at
+    // once, well inside the agents' grace for tokens that blink. A file's own setting wins.
+    if c.get_json("connect/retry").map_or(true, |v| v == "null") {
+        let retry = "{period_init_ms: 250, period_max_ms: 1000, period_increase_factor: 2}";
+        set(&mut c, "connect/retry", retry.into())?;
+    }
     // Nothing larger than the protocol's cap is reassembled (Zenoh's default is 1 GiB).
     set(
         &mut c,
@@ -199,13 +206,17 @@ impl Incoming {
                     None
                 }
             },
-            Incoming::Orchestrator(sample) if sample.kind() == SampleKind::Delete => {
-                Some(Input::OrchestratorGone)
+            Incoming::Orchestrator(sample) => Some(match sample.kind() {
+                SampleKind::Delete => Input::OrchestratorGone,
+                SampleKind::Put => Input::OrchestratorBack,
+            }),
+            Incoming::Agent(sample) => {
+                let id = keys::agent_of_frames_key(sample.key_expr().as_str())?;
+                Some(match sample.kind() {
+                    SampleKind::Delete => Input::TokenGone(id),
+                    SampleKind::Put => Input::TokenBack(id),
+                })
             }
-            Incoming::Agent(sample) if sample.kind() == SampleKind::Delete => {
-                keys::agent_of_frames_key(sample.key_expr().as_str()).map(Input::TokenGone)
-            }
-            Incoming::Orchestrator(_) | Incoming::Agent(_) => None,
         }
     }
 }
@@ -271,6 +282,18 @@ pub struct Links {
     pub frames: std::sync::Arc<FrameQueue>,
     pub incoming: mpsc::Receiver<Incoming>,
     pub wake: std::sync::Arc<tokio::sync::Notify>,
+    /// Whether the router is another process than the orchestrator: then the driver
+    /// watches the link to it ([`Input::Link`]). A router inside the orchestrator dies
+    /// with it, and its token going says so.
+    pub watch_link: bool,
+}
+
+/// How often the driver looks at its link to the router.
+const LINK_CHECK: Duration = Duration::from_millis(200);
+
+/// Whether the session has a router now.
+pub async fn has_router(session: &zenoh::Session) -> bool {
+    session.info().routers_zid().await.next().is_some()
 }
 
 /// What the driver measured of the round in progress.
@@ -348,7 +371,16 @@ pub async fn drive(
     let mut c = Counters::default();
     // When it decided the round it is in (the watchdog's start).
     let mut decided: Option<(RoundTag, Instant)> = None;
+    let (mut link_up, mut link_checked) = (true, Instant::now());
     loop {
+        if links.watch_link && link_checked.elapsed() >= LINK_CHECK {
+            link_checked = Instant::now();
+            let up = has_router(session).await;
+            if up != link_up {
+                link_up = up;
+                c.timed(life, |l| l.handle(clock.now(), Input::Link { up }));
+            }
+        }
         while let Ok(msg) = links.incoming.try_recv() {
             if let Some(input) = msg.input() {
                 c.timed(life, |l| l.handle(clock.now(), input));

@@ -25,6 +25,17 @@
 //!   ends the life: a stop or failure command as asked ([`Event::Exit`]); the orchestrator's
 //!   or its own token gone as an error ([`Event::Stranded`]: the mission clock, or the
 //!   agent's membership, is gone); so does a round it cannot decide ([`Event::Failed`]).
+//! - **Blips are not failures.** With a grace ([`Settings::token_grace_us`],
+//!   [`Settings::orchestrator_grace_us`]: the process driver's), a token that goes counts as gone only if it has not come back
+//!   ([`Input::TokenBack`], [`Input::OrchestratorBack`]) within the grace: a router that
+//!   restarts, or a client moving to another router, takes every token away for a moment.
+//!   When the orchestrator's token comes back after a round was decided, the decision is
+//!   announced again ([`Event::Decided`] once more): a report published while the link was
+//!   down reached nobody. Without a grace (the simulator) a token that goes is gone at once.
+//!   While the process's own link to its router is down ([`Input::Link`]), tokens that go
+//!   are its link's loss, not the others' failures: no grace runs until the link is back
+//!   (then every grace starts afresh); a link down for longer than
+//!   [`Settings::link_grace_us`] strands the agent.
 //!
 //! Call order: [`AgentLife::handle`] for every input as it arrives, then
 //! [`AgentLife::poll_transmit`] until `None` (frames to publish on the agent's key), then
@@ -51,6 +62,8 @@ use crate::planner::plan::{carry, fly_step, Plan};
 
 /// Why an agent whose own token went leaves: the others count it as failed.
 pub const LOST_MYSELF: &str = "my own liveliness token went: the swarm counts me as failed";
+/// Why an agent whose orchestrator's token went leaves: the mission's clock is gone.
+pub const ORCHESTRATOR_GONE: &str = "the orchestrator is gone";
 
 /// A round the clock announced.
 #[derive(Debug, Clone, PartialEq)]
@@ -78,10 +91,17 @@ impl Order {
 pub enum Input<'a> {
     /// A message on the mission's control key.
     Control(Control),
-    /// An agent's liveliness token went: it failed or left.
+    /// An agent's liveliness token went: it failed or left (or its link blinked).
     TokenGone(AgentId),
+    /// An agent's liveliness token is there (again).
+    TokenBack(AgentId),
     /// The orchestrator's liveliness token went.
     OrchestratorGone,
+    /// The orchestrator's liveliness token is there (again).
+    OrchestratorBack,
+    /// The process's link to its router (a router other than the orchestrator) went down
+    /// (`up: false`) or is back.
+    Link { up: bool },
     /// A frame on the agents' frame keys, as it came off the wire, with the agent whose key
     /// it came on (`None` where frames have no keys, as in the simulator): a frame whose
     /// header names another sender is refused.
@@ -97,7 +117,8 @@ pub enum Input<'a> {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Event {
     /// Round `tag` is decided: publish [`AgentLife::report`] (the agent keeps answering its
-    /// neighbours until the next round).
+    /// neighbours until the next round). It comes again for the same round when the
+    /// orchestrator's token comes back (the report may have been lost with the link).
     Decided(RoundTag),
     /// The agent cannot go on in round `tag`: publish the reason and exit with an error.
     Failed { tag: RoundTag, reason: String },
@@ -193,8 +214,13 @@ pub struct AgentLife {
     flight: Flight,
     /// The latest round announced (or restarted here).
     latest: Option<RoundTag>,
-    /// Agents whose tokens went.
+    /// Agents whose tokens went (and did not come back within the grace).
     gone: BTreeSet<AgentId>,
+    /// Tokens gone since, not yet counted (a grace is set): agents', and the orchestrator's.
+    missing: std::collections::BTreeMap<AgentId, Micros>,
+    orchestrator_missing: Option<Micros>,
+    /// Since when its link to the router is down.
+    link_down: Option<Micros>,
     current: Option<Current>,
     stash: Stash,
     events: VecDeque<Event>,
@@ -242,6 +268,9 @@ impl AgentLife {
             flight,
             latest: None,
             gone: BTreeSet::new(),
+            missing: Default::default(),
+            orchestrator_missing: None,
+            link_down: None,
             current: None,
             stash: Stash::new(stash_cap),
             events: VecDeque::new(),
@@ -301,29 +330,55 @@ impl AgentLife {
         if self.ended {
             return;
         }
+        self.count_missing(now);
+        if self.ended {
+            return;
+        }
+        let grace = self.settings.token_grace_us;
         match input {
             Input::Control(c) => self.handle_control(now, c),
-            Input::TokenGone(id) if id == self.me => self.end(Event::Stranded(LOST_MYSELF.into())),
-            Input::TokenGone(id) => {
-                let deciding = self
-                    .current
-                    .as_ref()
-                    .filter(|c| !c.decided && c.order.members.contains(&id))
-                    .map(|c| c.order.clone());
-                if self.gone.insert(id) {
-                    if let Some(order) = deciding {
-                        let o = order.without(&self.gone);
-                        tracing::warn!(
-                            lost = id,
-                            round = o.tag.round,
-                            epoch = o.tag.epoch,
-                            "a member's token went mid-round: restarting the round without it"
-                        );
-                        self.begin(now, o);
+            Input::TokenGone(id) if grace.is_some() => {
+                if !self.gone.contains(&id) {
+                    self.missing.entry(id).or_insert(now);
+                }
+            }
+            Input::TokenGone(id) => self.lose(now, id),
+            Input::TokenBack(id) => {
+                if self.missing.remove(&id).is_some() {
+                    tracing::info!(agent = id, "a token came back within the grace");
+                }
+            }
+            Input::OrchestratorGone if self.settings.orchestrator_grace_us.is_some() => {
+                self.orchestrator_missing.get_or_insert(now);
+            }
+            Input::OrchestratorGone => self.end(Event::Stranded(ORCHESTRATOR_GONE.into())),
+            Input::Link { up: false } => {
+                if self.link_down.is_none() {
+                    tracing::warn!("the link to the router is down");
+                    self.link_down = Some(now);
+                }
+            }
+            Input::Link { up: true } => {
+                if self.link_down.take().is_some() {
+                    tracing::info!("the link to the router is back");
+                    // Tokens that went with the link get their grace from now.
+                    for since in self
+                        .missing
+                        .values_mut()
+                        .chain(&mut self.orchestrator_missing)
+                    {
+                        *since = now;
                     }
                 }
             }
-            Input::OrchestratorGone => self.end(Event::Stranded("the orchestrator is gone".into())),
+            Input::OrchestratorBack => {
+                if self.orchestrator_missing.take().is_some() {
+                    tracing::info!("the orchestrator's token came back within the grace");
+                    if let Some(c) = self.current.as_ref().filter(|c| c.decided) {
+                        self.events.push_back(Event::Decided(c.order.tag));
+                    }
+                }
+            }
             Input::Frame { sender, bytes } => match protocol::decode(bytes, self.mission) {
                 Ok(f) if sender.is_some_and(|s| s != f.from) => self.refused.forged_sender += 1,
                 Ok(f) => self.deliver(now, f.from, &f.body, bytes.len()),
@@ -358,7 +413,76 @@ impl AgentLife {
         if self.ended {
             return None;
         }
-        self.current.as_ref()?.node.poll_timeout()
+        let node = self.current.as_ref().and_then(|c| c.node.poll_timeout());
+        let (s, link) = (&self.settings, self.link_down);
+        let link = link.map(|since| since + s.link_grace_us);
+        let (mut agents, mut orchestrator) = (None, None);
+        if link.is_none() {
+            let grace = s.token_grace_us.unwrap_or(0);
+            agents = self.missing.values().min().map(|&since| since + grace);
+            let grace = s.orchestrator_grace_us.unwrap_or(0);
+            orchestrator = self.orchestrator_missing.map(|since| since + grace);
+        }
+        [node, link, agents, orchestrator]
+            .into_iter()
+            .flatten()
+            .min()
+    }
+
+    /// Counts the tokens missing for longer than the grace as gone.
+    fn count_missing(&mut self, now: Micros) {
+        if let Some(since) = self.link_down {
+            if since + self.settings.link_grace_us <= now {
+                let s = self.settings.link_grace_us as f64 * 1e-6;
+                self.end(Event::Stranded(format!("no link to the router for {s} s")));
+            }
+            return;
+        }
+        let grace = self.settings.orchestrator_grace_us.unwrap_or(0);
+        if self
+            .orchestrator_missing
+            .is_some_and(|since| since + grace <= now)
+        {
+            return self.end(Event::Stranded(ORCHESTRATOR_GONE.into()));
+        }
+        let grace = self.settings.token_grace_us.unwrap_or(0);
+        let due: Vec<AgentId> = self
+            .missing
+            .iter()
+            .filter(|(_, &since)| since + grace <= now)
+            .map(|(&id, _)| id)
+            .collect();
+        for id in due {
+            self.missing.remove(&id);
+            self.lose(now, id);
+            if self.ended {
+                return;
+            }
+        }
+    }
+
+    /// Agent `id` has failed: a member of the round being decided restarts it without it.
+    fn lose(&mut self, now: Micros, id: AgentId) {
+        if id == self.me {
+            return self.end(Event::Stranded(LOST_MYSELF.into()));
+        }
+        let deciding = self
+            .current
+            .as_ref()
+            .filter(|c| !c.decided && c.order.members.contains(&id))
+            .map(|c| c.order.clone());
+        if self.gone.insert(id) {
+            if let Some(order) = deciding {
+                let o = order.without(&self.gone);
+                tracing::warn!(
+                    lost = id,
+                    round = o.tag.round,
+                    epoch = o.tag.epoch,
+                    "a member's token went mid-round: restarting the round without it"
+                );
+                self.begin(now, o);
+            }
+        }
     }
 
     fn handle_control(&mut self, now: Micros, c: Control) {
@@ -682,6 +806,123 @@ mod tests {
             Some(Event::Failed { reason, .. }) => assert!(reason.contains("no plan"), "{reason}"),
             e => panic!("expected a failure, got {e:?}"),
         }
+    }
+
+    const GRACE: u64 = 3_000_000;
+
+    fn with_grace(mut lives: Vec<AgentLife>) -> Vec<AgentLife> {
+        for l in &mut lives {
+            l.settings.token_grace_us = Some(GRACE);
+            l.settings.orchestrator_grace_us = Some(GRACE);
+        }
+        lives
+    }
+
+    #[test]
+    fn a_token_back_within_the_grace_is_no_loss_and_one_that_stays_away_is() {
+        let s = scenario();
+        let mut l = with_grace(lives(&s)).remove(0);
+        let all = ids(&s);
+        let t = |us: u64| Micros(us);
+        l.handle(T0, order(&s, 0, 0, &all));
+        let start = RoundTag { round: 0, epoch: 0 };
+        // A blink: gone and back within the grace, then the grace runs out.
+        l.handle(t(1_000), Input::TokenGone(all[2]));
+        assert_eq!(l.round(), Some(start), "not yet counted");
+        assert!(l.poll_timeout().is_some_and(|w| w <= t(1_000 + GRACE)));
+        l.handle(t(2_000_000), Input::TokenBack(all[2]));
+        l.handle(t(1_000 + GRACE), Input::Timeout);
+        l.handle(t(10 * GRACE), Input::Timeout);
+        assert_eq!(l.round(), Some(start), "a token back in time is no loss");
+        // Gone and not back: counted when the grace ends, whatever input comes then.
+        l.handle(t(20 * GRACE), Input::TokenGone(all[3]));
+        l.handle(t(21 * GRACE - 1), Input::Timeout);
+        assert_eq!(l.round(), Some(start));
+        assert!(l.poll_timeout().is_some_and(|w| w <= t(21 * GRACE)));
+        l.handle(t(21 * GRACE), Input::Timeout);
+        assert_eq!(l.round(), Some(RoundTag { round: 0, epoch: 1 }));
+        // Back after it was counted: still counted (the swarm went on without it).
+        l.handle(t(22 * GRACE), Input::TokenBack(all[3]));
+        assert_eq!(l.round(), Some(RoundTag { round: 0, epoch: 1 }));
+        // The orchestrator blinks: nothing; it stays away: stranded when the grace ends.
+        l.handle(t(30 * GRACE), Input::OrchestratorGone);
+        l.handle(t(30 * GRACE + 5), Input::OrchestratorBack);
+        l.handle(t(40 * GRACE), Input::OrchestratorGone);
+        l.handle(t(41 * GRACE - 1), Input::Timeout);
+        assert_eq!(l.poll_event(), None);
+        l.handle(t(41 * GRACE), Input::Timeout);
+        assert_eq!(
+            l.poll_event(),
+            Some(Event::Stranded(ORCHESTRATOR_GONE.into()))
+        );
+        // Its own token away beyond the grace: it counts as failed.
+        let mut l = with_grace(lives(&s)).remove(0);
+        l.handle(T0, Input::TokenGone(all[0]));
+        l.handle(t(GRACE), Input::Timeout);
+        assert_eq!(l.poll_event(), Some(Event::Stranded(LOST_MYSELF.into())));
+    }
+
+    #[test]
+    fn tokens_that_go_while_the_link_is_down_get_their_grace_once_it_is_back() {
+        let s = scenario();
+        let mut l = with_grace(lives(&s)).remove(0);
+        let all = ids(&s);
+        let start = RoundTag { round: 0, epoch: 0 };
+        l.handle(T0, order(&s, 0, 0, &all));
+        // The router restarts: every other token and the orchestrator's go with the link.
+        l.handle(Micros(10), Input::TokenGone(all[1]));
+        l.handle(Micros(20), Input::OrchestratorGone);
+        l.handle(Micros(30), Input::Link { up: false });
+        l.handle(Micros(4 * GRACE), Input::Timeout);
+        assert_eq!(
+            l.round(),
+            Some(start),
+            "no grace runs while the link is down"
+        );
+        assert_eq!(l.poll_event(), None);
+        // Back (within the link's grace): the orchestrator's token comes back, agent 1's
+        // does not.
+        let up = Micros(4 * GRACE + 1_000);
+        l.handle(up, Input::Link { up: true });
+        l.handle(up + 1, Input::OrchestratorBack);
+        l.handle(up + (GRACE - 1), Input::Timeout);
+        assert_eq!(l.round(), Some(start));
+        l.handle(up + GRACE, Input::Timeout);
+        assert_eq!(l.round(), Some(RoundTag { round: 0, epoch: 1 }));
+        assert_eq!(l.poll_event(), None);
+        // A link that stays down beyond its grace strands the agent.
+        let down = Micros(100 * GRACE);
+        l.handle(down, Input::Link { up: false });
+        let end = down + l.settings.link_grace_us;
+        assert!(l.poll_timeout().is_some_and(|w| w <= end));
+        l.handle(end, Input::Timeout);
+        match l.poll_event() {
+            Some(Event::Stranded(why)) => assert!(why.contains("no link"), "{why}"),
+            e => panic!("expected the agent stranded, got {e:?}"),
+        }
+    }
+
+    #[test]
+    fn a_decision_is_announced_again_when_the_orchestrator_comes_back() {
+        let s = scenario();
+        let mut all_lives = with_grace(lives(&s));
+        let all = ids(&s);
+        for l in &mut all_lives {
+            l.handle(T0, order(&s, 0, 0, &all));
+        }
+        let reports = decide(&mut all_lives, &s);
+        let l = &mut all_lives[0];
+        l.handle(Micros(1), Input::OrchestratorGone);
+        l.handle(Micros(2), Input::OrchestratorBack);
+        assert_eq!(
+            l.poll_event(),
+            Some(Event::Decided(RoundTag { round: 0, epoch: 0 }))
+        );
+        let again = l.report(StageTimes::default(), 0).expect("the same report");
+        assert_eq!(again.plan, reports[0].plan);
+        // A token that comes back without having gone announces nothing.
+        l.handle(Micros(3), Input::OrchestratorBack);
+        assert_eq!(l.poll_event(), None);
     }
 
     #[test]

@@ -56,6 +56,10 @@ pub use rules::{Facts, Settled};
 /// outcome does not depend on it; only how many states agents evaluate does.
 pub const BACKOFF_SLOT_US: u64 = 1_000;
 
+/// How long a process's link to its router may be down before the agent gives up, µs: a
+/// router restarted within a few seconds, and the clients' reconnection, fit well within.
+pub const LINK_GRACE_US: u64 = 15_000_000;
+
 /// Where an agent is sent in a round.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Assigned {
@@ -97,6 +101,15 @@ pub struct Settings {
     pub plan: swarm::Settings,
     /// Re-send the latest nominal on this period (lossy or late-joining links).
     pub plan_retransmit_us: Option<u64>,
+    /// A liveliness token that goes counts as gone only if it is not back within this
+    /// many µs (links that blink: a router restarting, a client moving to another
+    /// router); `None`: gone at once.
+    pub token_grace_us: Option<u64>,
+    /// The same for the orchestrator's token (`None` where its router is the
+    /// orchestrator itself: nothing else can take its token away).
+    pub orchestrator_grace_us: Option<u64>,
+    /// How long the process's link to its router may be down before it gives up, µs.
+    pub link_grace_us: u64,
 }
 
 impl Settings {
@@ -110,6 +123,9 @@ impl Settings {
             method: position::Method::Auto,
             plan: swarm::Settings::for_scenario(s),
             plan_retransmit_us: None,
+            token_grace_us: None,
+            orchestrator_grace_us: None,
+            link_grace_us: LINK_GRACE_US,
         }
     }
 }

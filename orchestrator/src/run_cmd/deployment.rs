@@ -30,6 +30,13 @@ pub struct Deployment<'r> {
     pub mission: MissionId,
     pub timeout: Duration,
     pub gone: std::collections::BTreeSet<AgentId>,
+    /// Agents whose tokens went, since when: gone once missing for longer than `grace`
+    /// (a token back within it was a blinking link, not a failure).
+    pub missing: std::collections::BTreeMap<AgentId, Instant>,
+    pub grace: Duration,
+    /// Its link to the router when the router is another process (`--connect`): `None`
+    /// with an embedded router.
+    pub link: Option<Link>,
     pub rounds: Vec<RoundNet>,
     pub killed: Vec<(f64, AgentId)>,
     /// `realtime`: mission seconds per wall second, and the wall time of t = 0 (set when
@@ -77,15 +84,113 @@ impl Deployment<'_> {
         }
     }
 
-    /// Notes an agent's lost token from a liveliness sample; returns the agent when it is
-    /// newly gone.
-    fn note_gone(&mut self, sample: &Sample) -> Option<AgentId> {
-        if sample.kind() != SampleKind::Delete {
-            return None;
+    /// Takes in a liveliness sample. A token that goes is missing (gone at once if this
+    /// orchestrator failed the agent itself); one that comes back while missing was a
+    /// blinking link: `Token::Back`, and whatever it missed meanwhile must be said again.
+    fn note_token(&mut self, sample: &Sample) -> Token {
+        let Some(id) = keys::agent_of_frames_key(sample.key_expr().as_str()) else {
+            return Token::Nothing;
+        };
+        match sample.kind() {
+            SampleKind::Delete if self.killed.iter().any(|&(_, k)| k == id) => {
+                self.gone.insert(id);
+                Token::Nothing
+            }
+            SampleKind::Delete if !self.gone.contains(&id) => {
+                self.missing.entry(id).or_insert_with(Instant::now);
+                Token::Nothing
+            }
+            SampleKind::Put if self.missing.remove(&id).is_some() => {
+                tracing::info!(agent = id, "an agent's token came back within the grace");
+                Token::Back
+            }
+            _ => Token::Nothing,
         }
-        let id = keys::agent_of_frames_key(sample.key_expr().as_str())?;
-        self.gone.insert(id).then_some(id)
     }
+
+    /// Looks at the link to the router (at most every [`LINK_CHECK`]): while it is down
+    /// no grace runs (tokens go with the link), once it is back every grace starts afresh;
+    /// down for longer than its grace, the mission ends with an error.
+    async fn check_link(&mut self) -> Result<(), MissionError> {
+        let Some(link) = self
+            .link
+            .as_mut()
+            .filter(|l| l.checked.elapsed() >= LINK_CHECK)
+        else {
+            return Ok(());
+        };
+        link.checked = Instant::now();
+        let up = agent_net::has_router(&self.session).await;
+        match (up, link.down) {
+            (false, None) => {
+                tracing::warn!("the link to the router is down");
+                link.down = Some(Instant::now());
+            }
+            (false, Some(since)) if since.elapsed() > link.grace => {
+                return Err(driver(format!(
+                    "no link to the router for {:.1} s",
+                    since.elapsed().as_secs_f64()
+                )));
+            }
+            (true, Some(_)) => {
+                tracing::info!("the link to the router is back");
+                link.down = None;
+                for since in self.missing.values_mut() {
+                    *since = Instant::now();
+                }
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// The agents missing for longer than the grace, now counted as gone (none while the
+    /// link to the router is down).
+    fn newly_gone(&mut self) -> Vec<AgentId> {
+        if self.link.as_ref().is_some_and(|l| l.down.is_some()) {
+            return Vec::new();
+        }
+        let due: Vec<AgentId> = self
+            .missing
+            .iter()
+            .filter(|(_, since)| since.elapsed() >= self.grace)
+            .map(|(&id, _)| id)
+            .collect();
+        for id in &due {
+            self.missing.remove(id);
+            self.gone.insert(*id);
+        }
+        due
+    }
+
+    /// When to look again: the next missing token's grace ends, or the link is due a look.
+    fn next_due(&self) -> tokio::time::Instant {
+        let far = Instant::now() + Duration::from_secs(3600);
+        let link = self.link.as_ref().map(|l| l.checked + LINK_CHECK);
+        let at = self.missing.values().map(|&since| since + self.grace);
+        let at = at.chain(link).min().unwrap_or(far);
+        tokio::time::Instant::from_std(at)
+    }
+}
+
+/// How often the orchestrator looks at its link to the router.
+const LINK_CHECK: Duration = Duration::from_millis(200);
+
+/// The orchestrator's link to a router of its own process.
+pub struct Link {
+    pub checked: Instant,
+    /// Since when it is down.
+    pub down: Option<Instant>,
+    /// How long it may be down.
+    pub grace: Duration,
+}
+
+/// What a liveliness sample meant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Token {
+    Nothing,
+    /// A missing token came back.
+    Back,
 }
 
 impl Decider for Deployment<'_> {
@@ -117,6 +222,7 @@ impl Decider for Deployment<'_> {
             }
         }
         // Members whose tokens were already gone (lost between rounds).
+        self.newly_gone();
         let gone: Vec<AgentId> = members
             .iter()
             .copied()
@@ -132,11 +238,15 @@ impl Decider for Deployment<'_> {
             });
         }
         let lost = rt.block_on(async {
-            self.session
-                .put(keys::control(mission), control.to_json())
-                .congestion_control(CongestionControl::Block)
-                .await
-                .map_err(|e| driver(format!("publishing round {}: {e}", call.index)))?;
+            let session = self.session.clone();
+            let announce = || async {
+                session
+                    .put(keys::control(mission), control.to_json())
+                    .congestion_control(CongestionControl::Block)
+                    .await
+                    .map_err(|e| driver(format!("publishing round {}: {e}", call.index)))
+            };
+            announce().await?;
             let deadline = tokio::time::Instant::now() + timeout;
             while got.len() < members.len() {
                 tokio::select! {
@@ -187,24 +297,36 @@ impl Decider for Deployment<'_> {
                         let Ok(sample) = r else {
                             return Err(driver("the liveliness subscription closed"));
                         };
-                        if let Some(id) = self.note_gone(&sample) {
-                            if members.contains(&id) {
-                                // The members still deciding the round restart it by
-                                // themselves; the announcement (for those already done)
-                                // waits a moment to take in other tokens going at the
-                                // same time, so that one restart covers them all.
-                                let mut lost = vec![id];
-                                let until = tokio::time::Instant::now() + LOSS_GRACE;
-                                while let Ok(Ok(s)) = tokio::time::timeout_at(until, self.alive.recv_async()).await {
-                                    if let Some(more) = self.note_gone(&s) {
-                                        if members.contains(&more) {
-                                            lost.push(more);
-                                        }
-                                    }
-                                }
-                                tracing::warn!(agents = ?lost, round = call.index, "lost agents' tokens during the round: restarting it without them");
-                                return Ok(lost);
+                        if self.note_token(&sample) == Token::Back {
+                            // It may have missed the round's order while its link was down.
+                            announce().await?;
+                        }
+                    }
+                    _ = tokio::time::sleep_until(self.next_due()) => {
+                        let was_down = self.link.as_ref().is_some_and(|l| l.down.is_some());
+                        self.check_link().await?;
+                        if was_down && self.link.as_ref().is_some_and(|l| l.down.is_none()) {
+                            // Back on a router: say the round again for whoever missed it.
+                            announce().await?;
+                        }
+                        let lost: Vec<AgentId> = self
+                            .newly_gone()
+                            .into_iter()
+                            .filter(|id| members.contains(id))
+                            .collect();
+                        if !lost.is_empty() {
+                            // The members still deciding the round restart it by
+                            // themselves; the announcement (for those already done)
+                            // waits a moment to take in other tokens going at the
+                            // same time, so that one restart covers them all.
+                            let mut lost = lost;
+                            let until = tokio::time::Instant::now() + LOSS_GRACE;
+                            while let Ok(Ok(s)) = tokio::time::timeout_at(until, self.alive.recv_async()).await {
+                                self.note_token(&s);
                             }
+                            lost.extend(self.newly_gone().into_iter().filter(|id| members.contains(id)));
+                            tracing::warn!(agents = ?lost, round = call.index, "lost agents' tokens during the round: restarting it without them");
+                            return Ok(lost);
                         }
                     }
                     _ = tokio::time::sleep_until(deadline) => {
@@ -340,8 +462,9 @@ impl Decider for Deployment<'_> {
                         let Ok(sample) = r else {
                             return Err(driver("the liveliness subscription closed"));
                         };
-                        self.note_gone(&sample);
+                        self.note_token(&sample);
                     }
+                    _ = tokio::time::sleep_until(self.next_due()) => self.check_link().await?,
                     _ = tokio::time::sleep_until(deadline) => {
                         let left: Vec<String> = agents
                             .iter()

@@ -19,7 +19,9 @@
 //! launches the agents itself (one log file each in `DIR/logs/`) and kills every one of them
 //! on exit, Ctrl-C and error.
 //!
-//! An agent lost without the orchestrator's doing (its liveliness token gone) is dropped
+//! An agent lost without the orchestrator's doing (its liveliness token gone, and not back
+//! within `--token-grace`: routers that restart or die under their clients take tokens
+//! away for a moment, and no grace runs while the orchestrator's own link is down) is dropped
 //! at the start of the window being decided, and that round restarts among the others
 //! (epoch + 1 per lost agent, event `lost`); the agents still deciding the round see the
 //! token go too and restart it by themselves under the same rule, without waiting for the
@@ -52,7 +54,8 @@ use protocol::{keys, AgentId};
 use zenoh::qos::CongestionControl;
 
 use deployment::Deployment;
-use interrupt::{Interrupt, INTERRUPTED};
+pub use interrupt::Interrupt;
+use interrupt::INTERRUPTED;
 use record::RunRecord;
 use start::{start, Fleet, Started};
 
@@ -68,10 +71,22 @@ pub struct Args {
     /// tcp/192.168.1.10:7447 (not 0.0.0.0).
     #[arg(long, default_value = "tcp/127.0.0.1:7447")]
     pub listen: String,
-    /// Connect to an existing router instead of embedding one (the orchestrator is then a
-    /// client).
+    /// Connect to existing routers instead of embedding one (e.g. ones started with
+    /// `orchestrator router`); the orchestrator is then a client of the first that
+    /// answers, and moves to another when it goes. Repeat for several; spawned agents get
+    /// the same list.
     #[arg(long)]
-    pub connect: Option<String>,
+    pub connect: Vec<String>,
+    /// A token that goes counts as a lost agent only if it is not back within this many
+    /// seconds (a router restarting or a client moving to another router takes tokens away
+    /// for a moment); agents the orchestrator failed itself count at once. Spawned agents
+    /// get the same grace.
+    #[arg(long, default_value_t = 1.5)]
+    pub token_grace: f64,
+    /// With --connect: how long the link to the router may be down before the mission
+    /// ends with an error, s (no grace runs meanwhile). Spawned agents get it too.
+    #[arg(long, default_value_t = agent::round::LINK_GRACE_US as f64 * 1e-6)]
+    pub link_grace: f64,
     /// A Zenoh configuration file (JSON5) for anything else.
     #[arg(long)]
     pub zenoh_config: Option<PathBuf>,
@@ -193,28 +208,27 @@ pub fn run(a: Args) -> Result<(), String> {
     let mission = s.mission_id();
     std::fs::create_dir_all(a.out.join("logs"))
         .map_err(|e| format!("cannot create {}: {e}", a.out.display()))?;
-    let endpoint = a.connect.clone().unwrap_or_else(|| a.listen.clone());
-    let endpoint = match a.secure {
-        Some(_) => runtime::tls_endpoint(&endpoint),
-        None => endpoint,
+    for (flag, v) in [
+        ("--token-grace", a.token_grace),
+        ("--link-grace", a.link_grace),
+    ] {
+        if !(v.is_finite() && (0.0..=86_400.0).contains(&v)) {
+            return Err(format!("{flag} {v}: expected seconds between 0 and 86400"));
+        }
+    }
+    let endpoints: Vec<String> = match (&a.connect[..], &a.secure) {
+        ([], Some(_)) => vec![runtime::tls_endpoint(&a.listen)],
+        ([], None) => vec![a.listen.clone()],
+        (c, _) => c.to_vec(),
     };
-    let cfg = match (&a.connect, &a.secure) {
-        (Some(_), Some(_)) => {
+    let endpoint = endpoints.join(",");
+    let cfg = match (a.connect.is_empty(), &a.secure) {
+        (false, Some(_)) => {
             return Err("--secure needs the orchestrator's own router (no --connect): its policy is the router's".into())
         }
-        (Some(c), None) => runtime::config(
-            Mode::Client,
-            &[],
-            std::slice::from_ref(c),
-            a.zenoh_config.as_deref(),
-        )?,
-        (None, secure) => {
-            let cfg = runtime::config(
-                Mode::Router,
-                std::slice::from_ref(&endpoint),
-                &[],
-                a.zenoh_config.as_deref(),
-            )?;
+        (false, None) => runtime::config(Mode::Client, &[], &endpoints, a.zenoh_config.as_deref())?,
+        (true, secure) => {
+            let cfg = runtime::config(Mode::Router, &endpoints, &[], a.zenoh_config.as_deref())?;
             match secure {
                 Some(dir) => {
                     let cfg = runtime::with_tls(cfg, Mode::Router, dir, runtime::ORCHESTRATOR_CERT)?;
@@ -230,7 +244,7 @@ pub fn run(a: Args) -> Result<(), String> {
     let mut fleet = Fleet(Vec::new());
     let setup = rt.block_on(async {
         tokio::select! {
-            r = start(&a, &s, &text, cfg, &endpoint, &mut fleet) => r,
+            r = start(&a, &s, &text, cfg, &endpoints, &mut fleet) => r,
             _ = interrupt.wait() => Err(INTERRUPTED.into()),
         }
     });
@@ -255,6 +269,13 @@ pub fn run(a: Args) -> Result<(), String> {
         mission,
         timeout,
         gone: Default::default(),
+        missing: Default::default(),
+        grace: Duration::from_secs_f64(a.token_grace),
+        link: (!a.connect.is_empty()).then(|| deployment::Link {
+            checked: Instant::now(),
+            down: None,
+            grace: Duration::from_secs_f64(a.link_grace),
+        }),
         rounds: Vec::new(),
         killed: Vec::new(),
         realtime: (a.clock == ClockMode::Realtime).then_some((a.time_scale, None)),

@@ -58,10 +58,11 @@ pub async fn start(
     s: &Scenario,
     text: &str,
     cfg: zenoh::Config,
-    endpoint: &str,
+    endpoints: &[String],
     fleet: &mut Fleet,
 ) -> Result<Started, String> {
     let mission = s.mission_id();
+    let endpoint = endpoints.join(", ");
     let session = zenoh::open(cfg)
         .await
         .map_err(|e| format!("cannot open the Zenoh session on {endpoint}: {e}"))?;
@@ -89,10 +90,14 @@ pub async fn start(
         .await
         .map_err(|e| e.to_string())?;
     let scenario_text = text.to_string();
+    // The reply names this session: an agent whose router it is knows that the router
+    // dies with the orchestrator.
+    let zid = session.zid().to_string();
     let serve = tokio::spawn(async move {
         while let Ok(q) = queryable.recv_async().await {
             let _ = q
                 .reply(keys::scenario(), scenario_text.clone().into_bytes())
+                .attachment(zid.clone())
                 .await;
         }
     });
@@ -118,9 +123,14 @@ pub async fn start(
             if let Some(dir) = &a.secure {
                 cmd.arg("--secure").arg(dir);
             }
+            for e in endpoints {
+                cmd.args(["--connect", e]);
+            }
             let child = cmd
-                .args(["--id", &id.to_string(), "--connect", endpoint])
+                .args(["--id", &id.to_string()])
                 .args(["--mission", &format!("{:016x}", s.mission_id())])
+                .args(["--token-grace", &a.token_grace.to_string()])
+                .args(["--link-grace", &a.link_grace.to_string()])
                 .args(["--timeout", &agent_timeout.to_string()])
                 .stdin(Stdio::null())
                 .stdout(log.try_clone().map_err(|e| e.to_string())?)

@@ -8,7 +8,8 @@
 //! Algorithm 3, lost members, late plans), driven by [`swarm_agent_net::drive`]: it
 //! publishes its frames and, per round, its report (state, decision, plan, counters, CPU
 //! time per stage) as telemetry. It exits on a stop or failure command, or when the
-//! orchestrator's token or its own is gone.
+//! orchestrator's token or its own is gone (and not back within `--token-grace`), or its
+//! link to a standalone router stays down beyond `--link-grace`.
 //!
 //! Logs go to stderr through `tracing` (`RUST_LOG`).
 
@@ -55,6 +56,26 @@ struct Args {
     /// leaving with an error (a stalled clock).
     #[arg(long, default_value_t = 60.0)]
     timeout: f64,
+    /// A token (another agent's, the orchestrator's) that goes counts as gone only if it is
+    /// not back within this many seconds: a client moving to another router, or a router
+    /// restarting, takes tokens away for a moment. While this agent's own link to its
+    /// router is down, no grace runs.
+    #[arg(long, default_value_t = 1.5, value_parser = parse_seconds)]
+    token_grace: f64,
+    /// How long this agent's link to its router (when that router is not the
+    /// orchestrator) may be down before it leaves with an error, s.
+    #[arg(long, default_value_t = agent::round::LINK_GRACE_US as f64 * 1e-6, value_parser = parse_seconds)]
+    link_grace: f64,
+}
+
+fn parse_seconds(v: &str) -> Result<f64, String> {
+    let x: f64 = v
+        .parse()
+        .map_err(|_| format!("`{v}` is not a number of seconds"))?;
+    if !(x.is_finite() && (0.0..=86_400.0).contains(&x)) {
+        return Err(format!("{v}: expected seconds between 0 and 86400"));
+    }
+    Ok(x)
 }
 
 fn main() -> ExitCode {
@@ -94,12 +115,13 @@ fn mission_of(bytes: Vec<u8>, pinned: Option<u64>) -> Result<Scenario, String> {
 }
 
 /// Asks for the mission until a reply is one (anything else is logged and skipped: a
-/// stranger answering the query must not end the agent).
+/// stranger answering the query must not end the agent). Returns it with the Zenoh id of
+/// the session that served it (the reply's attachment), if given.
 async fn fetch_scenario(
     session: &zenoh::Session,
     deadline: Instant,
     pinned: Option<u64>,
-) -> Result<Scenario, String> {
+) -> Result<(Scenario, Option<String>), String> {
     loop {
         let replies = session
             .get(keys::scenario())
@@ -109,7 +131,12 @@ async fn fetch_scenario(
         while let Ok(reply) = replies.recv_async().await {
             if let Ok(sample) = reply.result() {
                 match mission_of(sample.payload().to_bytes().into_owned(), pinned) {
-                    Ok(s) => return Ok(s),
+                    Ok(s) => {
+                        let server = sample
+                            .attachment()
+                            .map(|a| String::from_utf8_lossy(&a.to_bytes()).into_owned());
+                        return Ok((s, server));
+                    }
                     Err(e) => tracing::warn!("ignored a reply to the mission query: {e}"),
                 }
             }
@@ -155,7 +182,15 @@ async fn run(args: Args) -> Result<(), String> {
             Err(e) => return Err(format!("cannot open a Zenoh session: {e}")),
         }
     };
-    let s = fetch_scenario(&session, deadline, args.mission).await?;
+    let (s, server) = fetch_scenario(&session, deadline, args.mission).await?;
+    // Is the router the orchestrator itself (its embedded router)?
+    let routers: Vec<String> = session
+        .info()
+        .routers_zid()
+        .await
+        .map(|z| z.to_string())
+        .collect();
+    let watch_link = !server.is_some_and(|o| routers.contains(&o));
     let mission = s.mission_id();
     if !s.agents.iter().any(|a| a.id == args.id) {
         return Err(format!("agent {} is not in mission {}", args.id, s.name));
@@ -218,6 +253,10 @@ async fn run(args: Args) -> Result<(), String> {
     // missing profiles) only guards against the unforeseen.
     settings.coalition.retransmit_us = Some(RETRANSMIT_US);
     settings.plan_retransmit_us = Some(RETRANSMIT_US);
+    settings.token_grace_us = Some((args.token_grace * 1e6) as u64);
+    // A router inside the orchestrator dies with it: its token going is never a blink.
+    settings.orchestrator_grace_us = watch_link.then_some((args.token_grace * 1e6) as u64);
+    settings.link_grace_us = (args.link_grace * 1e6) as u64;
     let map = Arc::new(ObstacleMap::new(&s.circles()));
     let replan_every = s.horizon.replan_every;
     let mut life = AgentLife::new(Arc::new(s), map, settings, args.id, FRAME_QUEUE)?;
@@ -225,6 +264,7 @@ async fn run(args: Args) -> Result<(), String> {
         frames,
         incoming,
         wake,
+        watch_link,
     };
     let patience = Patience {
         first_round_by: deadline,
