@@ -309,8 +309,9 @@ const FLOOD_PEAK_BYTES: u64 = 400 << 20;
 /// A rogue process without credentials, on a deployment without `--secure`: it floods the
 /// frame keys with garbage, frames of another mission, oversized frames, frames whose header
 /// names another sender than their key, copies of the agents' real plans with NaN in them
-/// or with a position moved (contradicting the real one), and the control key with round
-/// orders that do not fit the mission. Every kind is refused and counted by the agents
+/// or with a position moved (contradicting the real one), real coalition states as their
+/// own agent but with an evolution counter that would win every merge (r = u32::MAX), and
+/// the control key with round orders that do not fit the mission. Every kind is refused and counted by the agents
 /// (run.json's `refused`), the outcome is the simulator's, and no agent's peak memory passes
 /// [`FLOOD_PEAK_BYTES`].
 #[test]
@@ -344,8 +345,9 @@ fn forged_and_garbage_input_is_refused_counted_and_changes_nothing() {
                     Err(e) => panic!("cannot reach the router: {e}"),
                 }
             };
-            // The agents' real plans, as they go by.
+            // The agents' real plans and coalition states, as they go by.
             let (tx, plans) = std::sync::mpsc::channel::<(u32, protocol::Nominal)>();
+            let (tx_state, states) = std::sync::mpsc::channel::<(u32, protocol::Coalition)>();
             let _watch = session
                 .declare_subscriber(protocol::keys::all_agent_frames(mission))
                 .callback(move |sample| {
@@ -356,8 +358,14 @@ fn forged_and_garbage_input_is_refused_counted_and_changes_nothing() {
                     ) else {
                         return;
                     };
-                    if let (true, Body::Nominal(nom)) = (f.from == k, f.body) {
-                        let _ = tx.send((k, (*nom).clone()));
+                    match (f.from == k, f.body) {
+                        (true, Body::Nominal(nom)) => {
+                            let _ = tx.send((k, (*nom).clone()));
+                        }
+                        (true, Body::Coalition(c)) => {
+                            let _ = tx_state.send((k, (*c).clone()));
+                        }
+                        _ => {}
                     }
                 })
                 .await
@@ -426,6 +434,17 @@ fn forged_and_garbage_input_is_refused_counted_and_changes_nothing() {
                     let moved = Body::Nominal(std::sync::Arc::new(moved));
                     put(key(k), protocol::encode(mission, k, &moved)).await;
                 }
+                // A real coalition state, as its own agent, with an evolution counter that
+                // would win every D-MUTEX merge (every tenth, to keep the flood bounded).
+                let mut seen = 0u32;
+                while let Ok((k, mut c)) = states.try_recv() {
+                    seen += 1;
+                    if seen % 10 == 0 {
+                        c.r = u32::MAX;
+                        let state = Body::Coalition(std::sync::Arc::new(c));
+                        put(key(k), protocol::encode(mission, k, &state)).await;
+                    }
+                }
                 rounds += 1;
                 tokio::time::sleep(Duration::from_millis(20)).await;
             }
@@ -462,6 +481,7 @@ fn forged_and_garbage_input_is_refused_counted_and_changes_nothing() {
         "non_finite",
         "conflicting",
         "invalid_control",
+        "invalid_state",
     ] {
         assert!(
             refused[kind].as_u64().unwrap() > 0,

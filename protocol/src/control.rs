@@ -179,9 +179,28 @@ pub struct Refused {
     pub stash_overflow: u64,
     /// Frames dropped on arrival because the process's queue was full (count or bytes).
     pub queue_overflow: u64,
+    /// Coalition states that do not fit the round (counters beyond any honest round's,
+    /// partitions of the wrong size or naming no task, numbers that are not finite): a
+    /// state that would win the D-MUTEX merge on an absurd evolution counter is one.
+    #[serde(default)]
+    pub invalid_state: u64,
 }
 
 impl Refused {
+    /// Both counts added.
+    pub fn plus(&self, o: &Refused) -> Refused {
+        Refused {
+            undecodable: self.undecodable + o.undecodable,
+            non_finite: self.non_finite + o.non_finite,
+            forged_sender: self.forged_sender + o.forged_sender,
+            conflicting: self.conflicting + o.conflicting,
+            invalid_control: self.invalid_control + o.invalid_control,
+            stash_overflow: self.stash_overflow + o.stash_overflow,
+            queue_overflow: self.queue_overflow + o.queue_overflow,
+            invalid_state: self.invalid_state + o.invalid_state,
+        }
+    }
+
     pub fn total(&self) -> u64 {
         self.undecodable
             + self.non_finite
@@ -190,6 +209,7 @@ impl Refused {
             + self.invalid_control
             + self.stash_overflow
             + self.queue_overflow
+            + self.invalid_state
     }
 }
 

@@ -130,6 +130,7 @@ impl CoalitionAgent {
         };
         if !fits {
             self.stats.dropped += 1;
+            self.stats.invalid_states += 1;
             return;
         }
         let slot = if self.state.is_some() {

@@ -129,6 +129,8 @@ pub struct Stats {
     pub dropped: u64,
     /// Frames of another round (stale or early).
     pub other_round: u64,
+    /// Of the dropped: coalition states that do not fit the round.
+    pub invalid_states: u64,
 }
 
 /// The round of coalition formation every member shares.

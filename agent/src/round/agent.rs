@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use protocol::control::{PlanningSummary, RoundReport, StageTimes};
+use protocol::control::{PlanningSummary, Refused, RoundReport, StageTimes};
 use protocol::{AgentId, Body};
 
 use super::rules::{self, Facts, Settled};
@@ -133,9 +133,14 @@ impl RoundAgent {
         }
         st
     }
-    /// Plans refused for contradicting one already received (see the planner's stats).
-    pub fn conflicts(&self) -> u64 {
-        self.planner.as_ref().map_or(0, |p| p.stats().conflicts)
+    /// What this round refused for its contents: plans contradicting one already received
+    /// (see the planner's stats) and coalition states that do not fit the round.
+    pub fn refused(&self) -> Refused {
+        Refused {
+            conflicting: self.planner.as_ref().map_or(0, |p| p.stats().conflicts),
+            invalid_state: self.coalition.stats().invalid_states,
+            ..Refused::default()
+        }
     }
     /// |K_i| once the planner exists.
     pub fn neighbours(&self) -> usize {
@@ -349,10 +354,7 @@ impl RoundAgent {
             planning_frames: stats.planning_sent,
             bytes,
             dropped: stats.dropped + stats.undecodable,
-            refused: protocol::control::Refused {
-                conflicting: self.conflicts(),
-                ..Default::default()
-            },
+            refused: self.refused(),
             times,
         })
     }

@@ -320,7 +320,7 @@ impl AgentLife {
     pub fn refused(&self) -> Refused {
         let mut r = self.refused;
         if let Some(c) = &self.current {
-            r.conflicting += c.node.conflicts();
+            r = r.plus(&c.node.refused());
         }
         r
     }
@@ -535,7 +535,7 @@ impl AgentLife {
         }
         self.latest = Some(o.tag);
         if let Some(c) = self.current.take() {
-            self.refused.conflicting += c.node.conflicts();
+            self.refused = self.refused.plus(&c.node.refused());
         }
         let s = self.scenario.clone();
         if let Err(reason) = self.flight.advance(&s, &o) {

@@ -78,15 +78,7 @@ impl PerAgent {
 
 /// The sum of every agent's counts.
 pub fn total_refused<'a>(each: impl Iterator<Item = &'a Refused>) -> Refused {
-    each.fold(Refused::default(), |a, r| Refused {
-        undecodable: a.undecodable + r.undecodable,
-        non_finite: a.non_finite + r.non_finite,
-        forged_sender: a.forged_sender + r.forged_sender,
-        conflicting: a.conflicting + r.conflicting,
-        invalid_control: a.invalid_control + r.invalid_control,
-        stash_overflow: a.stash_overflow + r.stash_overflow,
-        queue_overflow: a.queue_overflow + r.queue_overflow,
-    })
+    each.fold(Refused::default(), |a, r| a.plus(r))
 }
 
 /// Measured per round of the deployment.
