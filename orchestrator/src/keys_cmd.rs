@@ -1,8 +1,9 @@
 //! `orchestrator keys SCENARIO --out DIR`: the credentials of a secure deployment
 //! (`--secure DIR`): a mission certificate authority and, signed by it, one certificate and
 //! key per agent (common name `agent-<id>`), one for the orchestrator (`orchestrator`, also
-//! the router's server certificate, valid for the hosts given) and one for a read-only
-//! observer (`observer`). Keys are written with permissions 0600; the authority's own key is
+//! its embedded router's server certificate, valid for the hosts given), one for standalone
+//! routers (`router`, valid for the same hosts) and one for a read-only observer
+//! (`observer`). Keys are written with permissions 0600; the authority's own key is
 //! not kept (new credentials come from a new run of this command).
 
 use std::io::Write;
@@ -15,8 +16,8 @@ use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, Issuer, KeyPair, 
 pub struct Args {
     /// Scenario file (TOML): whose agents get certificates.
     pub scenario: PathBuf,
-    /// Host names or addresses the router listens on (its certificate's names), besides
-    /// localhost and 127.0.0.1, e.g. --host 192.168.1.10 for a LAN.
+    /// Host names or addresses the routers listen on (their certificates' names), besides
+    /// localhost and 127.0.0.1, e.g. --host 192.168.1.10 for a LAN; repeat for several.
     #[arg(long)]
     pub host: Vec<String>,
     /// Output directory.
@@ -76,13 +77,14 @@ pub fn run(a: Args) -> Result<(), String> {
     let ca = Issuer::new(params, ca_key);
     let mut hosts = vec!["localhost".to_string(), "127.0.0.1".to_string()];
     hosts.extend(a.host.iter().cloned());
-    leaf(&a.out, agent_net::ORCHESTRATOR_CERT, hosts, &ca)?;
+    leaf(&a.out, agent_net::ORCHESTRATOR_CERT, hosts.clone(), &ca)?;
+    leaf(&a.out, agent_net::ROUTER_CERT, hosts, &ca)?;
     leaf(&a.out, agent_net::OBSERVER_CERT, Vec::new(), &ca)?;
     for ag in &s.agents {
         leaf(&a.out, &agent_net::cert_name(ag.id), Vec::new(), &ca)?;
     }
     println!(
-        "wrote the credentials of {} agents, the orchestrator and an observer to {} (mission {:016x})",
+        "wrote the credentials of {} agents, the orchestrator, routers and an observer to {} (mission {:016x})",
         s.agents.len(),
         a.out.display(),
         s.mission_id()

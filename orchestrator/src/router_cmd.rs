@@ -3,8 +3,10 @@
 //! (`agent --connect`, `orchestrator run --connect`); two routers linked to each other
 //! (`--connect` to the other) keep the swarm connected when one is killed, and clients of
 //! the dead one move to the other by themselves. Multicast scouting is off like everywhere
-//! else: routers find each other only through the endpoints they are given. It runs until
-//! SIGINT or SIGTERM.
+//! else: routers find each other only through the endpoints they are given. With
+//! `--secure DIR --scenario S` every link is QUIC with mutual TLS (the `router` certificate
+//! of `orchestrator keys`) and the router enforces the mission's access-control policy,
+//! the same as the orchestrator's embedded router. It runs until SIGINT or SIGTERM.
 
 use std::path::PathBuf;
 
@@ -25,17 +27,39 @@ pub struct Args {
     /// A Zenoh configuration file (JSON5) for anything else.
     #[arg(long)]
     pub zenoh_config: Option<PathBuf>,
+    /// A secure router with the credentials in DIR (`orchestrator keys`): QUIC with mutual
+    /// TLS on every link (tcp/ endpoints become quic/), and the access-control policy of
+    /// the mission given with --scenario.
+    #[arg(long, value_name = "DIR", requires = "scenario")]
+    pub secure: Option<PathBuf>,
+    /// The mission whose policy a secure router enforces (its scenario file).
+    #[arg(long, value_name = "SCENARIO")]
+    pub scenario: Option<PathBuf>,
 }
 
 pub fn run(a: Args) -> Result<(), String> {
     let rt = runtime::async_runtime()?;
     let interrupt = Interrupt::install(&rt);
-    let cfg = runtime::config(
-        Mode::Router,
-        &a.listen,
-        &a.connect,
-        a.zenoh_config.as_deref(),
-    )?;
+    let tls = |v: &[String]| -> Vec<String> {
+        match a.secure {
+            Some(_) => v.iter().map(|e| runtime::tls_endpoint(e)).collect(),
+            None => v.to_vec(),
+        }
+    };
+    let (listen, connect) = (tls(&a.listen), tls(&a.connect));
+    let mut cfg = runtime::config(Mode::Router, &listen, &connect, a.zenoh_config.as_deref())?;
+    if let (Some(dir), Some(scenario)) = (&a.secure, &a.scenario) {
+        let s = agent::mission::Scenario::load(scenario).map_err(|e| e.to_string())?;
+        let ids: Vec<protocol::AgentId> = s.agents.iter().map(|a| a.id).collect();
+        cfg = runtime::with_tls(cfg, Mode::Router, dir, runtime::ROUTER_CERT)?;
+        let policy = crate::run_cmd::acl_policy(s.mission_id(), &ids);
+        cfg = runtime::with_acl(cfg, &policy.to_string())?;
+    }
+    let a = Args {
+        listen,
+        connect,
+        ..a
+    };
     rt.block_on(async {
         let session = zenoh::open(cfg)
             .await

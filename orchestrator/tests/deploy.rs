@@ -1009,17 +1009,64 @@ fn keys(scenario: &str, name: &str) -> PathBuf {
 /// to come from agent 1 is refused by the receivers. The mission equals the simulator's.
 #[test]
 fn a_secure_mission_admits_only_its_credentials_and_each_speaks_for_itself() {
-    use protocol::control::Control;
-    let s = agent::mission::Scenario::load(&repo("scenarios/small-8.toml")).unwrap();
-    let mission = s.mission_id();
-    let creds = keys("scenarios/small-8.toml", "keys-8");
-    let stranger = keys("scenarios/small-8.toml", "keys-8-other");
-    let dir = creds.to_str().unwrap().to_string();
-    let d = deploy(
-        "scenarios/small-8.toml",
-        "deploy-secure",
-        &["--secure", &dir, "--compare"],
+    secure_mission_under_attack(false);
+}
+
+/// The same with the policy enforced by a standalone router (`orchestrator router
+/// --secure`) of which the orchestrator is a client like the agents.
+#[test]
+fn a_secure_standalone_router_admits_only_its_credentials_and_each_speaks_for_itself() {
+    secure_mission_under_attack(true);
+}
+
+/// `orchestrator router --secure` on `port` for `scenario`, once it is up (it says so on
+/// stdout; a QUIC port cannot be probed with a TCP connect).
+fn secure_router(port: u16, creds: &std::path::Path, scenario: &str, link: Option<u16>) -> Guard {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_orchestrator"));
+    c.args(["router", "--listen", &format!("tcp/127.0.0.1:{port}")]);
+    if let Some(l) = link {
+        c.args(["--connect", &format!("tcp/127.0.0.1:{l}")]);
+    }
+    let mut child = c
+        .args(["--secure", creds.to_str().unwrap()])
+        .args(["--scenario", repo(scenario).to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    let out = child.stdout.take().unwrap();
+    let g = Guard(Some(child));
+    std::io::BufRead::read_line(&mut std::io::BufReader::new(out), &mut line).unwrap();
+    assert!(
+        line.contains("listening"),
+        "the router did not start: {line}"
     );
+    g
+}
+
+fn secure_mission_under_attack(standalone: bool) {
+    use protocol::control::Control;
+    let scenario = "scenarios/small-8.toml";
+    let s = agent::mission::Scenario::load(&repo(scenario)).unwrap();
+    let mission = s.mission_id();
+    let tag = if standalone { "-router" } else { "" };
+    let creds = keys(scenario, &format!("keys-8{tag}"));
+    let stranger = keys(scenario, &format!("keys-8-other{tag}"));
+    let dir = creds.to_str().unwrap().to_string();
+    let secure = ["--secure", dir.as_str(), "--compare"];
+    let (_router, d) = if standalone {
+        let port = free_port();
+        let r = secure_router(port, &creds, scenario, None);
+        let at = format!("tcp/127.0.0.1:{port}");
+        let net = ["--connect", at.as_str()];
+        (
+            Some(r),
+            deploy_net(scenario, "deploy-secure-router", port, &net, &secure),
+        )
+    } else {
+        (None, deploy(scenario, "deploy-secure", &secure))
+    };
     let (port, run_dir) = (d.port, d.dir.clone());
     let rogue = std::thread::spawn(move || {
         wait_for_log(&run_dir, 0, "decided", Duration::from_secs(60));
@@ -1201,4 +1248,146 @@ fn a_mission_goes_on_when_one_of_two_routers_dies() {
     let _ = first.wait();
     let f = d.finish();
     survived_the_routers(&f, 12);
+}
+
+/// The same with two secure routers (`router --secure`): each admits the other by its
+/// `router` certificate and routes the mission between them.
+#[test]
+fn a_secure_mission_goes_on_when_one_of_two_secure_routers_dies() {
+    let scenario = "scenarios/small-8.toml";
+    let creds = keys(scenario, "keys-8-two-routers");
+    let (pa, pb) = (free_port(), free_port());
+    let mut a = secure_router(pa, &creds, scenario, None);
+    let _b = secure_router(pb, &creds, scenario, Some(pa));
+    let (ea, eb) = (format!("tcp/127.0.0.1:{pa}"), format!("tcp/127.0.0.1:{pb}"));
+    let d = deploy_net(
+        scenario,
+        "deploy-two-secure-routers",
+        pa,
+        &["--connect", &ea, "--connect", &eb],
+        &["--secure", creds.to_str().unwrap(), "--compare"],
+    );
+    wait_for_log(&d.dir, 0, "decided round=1", Duration::from_secs(90));
+    let mut first = a.0.take().unwrap();
+    signal(first.id(), "-9");
+    let _ = first.wait();
+    let f = d.finish();
+    survived_the_routers(&f, 8);
+}
+
+/// A clock that announces round 0 and then nothing more, its token and router staying up:
+/// the agents decide the round, wait `--timeout` plus a replanning interval for the next
+/// one, and then leave with an error that says the clock is stalled (the round watchdog).
+#[test]
+fn agents_leave_with_an_error_when_the_clock_stalls() {
+    use protocol::control::{Control, Telemetry};
+    let scenario = repo("scenarios/small-4.toml");
+    let s = agent::mission::Scenario::load(&scenario).unwrap();
+    let (mission, text) = (s.mission_id(), s.to_toml());
+    let ids: Vec<u32> = s.agents.iter().map(|a| a.id).collect();
+    let port = free_port();
+    let dir = scratch("deploy-stalled-clock");
+    std::fs::create_dir_all(&dir).unwrap();
+    let timeout = 3.0;
+    let rt = agent_net::async_runtime().unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let session = rt.block_on(async {
+        let cfg =
+            agent_net::config(agent_net::Mode::Router, &[endpoint.clone()], &[], None).unwrap();
+        zenoh::open(cfg).await.unwrap()
+    });
+    let (_token, _serve, reports) = rt.block_on(async {
+        let token = session
+            .liveliness()
+            .declare_token(protocol::keys::orchestrator_alive(mission))
+            .await
+            .unwrap();
+        let zid = session.zid().to_string();
+        let serve = session
+            .declare_queryable(protocol::keys::scenario())
+            .callback(move |q| {
+                let _ = zenoh::Wait::wait(
+                    q.reply(protocol::keys::scenario(), text.clone().into_bytes())
+                        .attachment(zid.clone()),
+                );
+            })
+            .await
+            .unwrap();
+        let reports = session
+            .declare_subscriber(protocol::keys::all_telemetry(mission))
+            .await
+            .unwrap();
+        (token, serve, reports)
+    });
+    let mut procs = Procs(Vec::new());
+    for &id in &ids {
+        let log = std::fs::File::create(dir.join(format!("agent-{id}.log"))).unwrap();
+        let child = Command::new(agent_bin())
+            .args(["--id", &id.to_string(), "--connect", &endpoint])
+            .args(["--timeout", &timeout.to_string()])
+            .stdin(Stdio::null())
+            .stdout(log.try_clone().unwrap())
+            .stderr(log)
+            .spawn()
+            .unwrap();
+        procs.0.push(child);
+    }
+    let logs = |id: u32| std::fs::read_to_string(dir.join(format!("agent-{id}.log"))).unwrap();
+    let t0 = Instant::now();
+    while !ids.iter().all(|&i| logs(i).contains("token declared")) {
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "the agents never joined"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let round = Control::Round {
+        mission,
+        round: 0,
+        epoch: 0,
+        t: 0.0,
+        members: ids.clone(),
+        late: Vec::new(),
+    };
+    rt.block_on(async {
+        session
+            .put(protocol::keys::control(mission), round.to_json())
+            .await
+            .unwrap();
+        let mut decided = std::collections::BTreeSet::new();
+        while decided.len() < ids.len() {
+            let sample = tokio::time::timeout(Duration::from_secs(60), reports.recv_async())
+                .await
+                .expect("every agent reports round 0")
+                .unwrap();
+            if let Ok(Telemetry::Round(r)) = Telemetry::from_json(&sample.payload().to_bytes()) {
+                decided.insert(r.agent);
+            }
+        }
+    });
+    let decided_at = Instant::now();
+    let patience = Duration::from_secs_f64(timeout + s.horizon.replan_every);
+    for (k, c) in procs.0.iter_mut().enumerate() {
+        let status = loop {
+            if let Some(st) = c.try_wait().unwrap() {
+                break st;
+            }
+            assert!(
+                decided_at.elapsed() < patience + Duration::from_secs(10),
+                "agent {k} still waits for the stalled clock"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        assert!(!status.success(), "agent {k} left without an error");
+        assert!(logs(ids[k]).contains("stalled"), "{}", logs(ids[k]));
+    }
+    let took = decided_at.elapsed();
+    assert!(
+        took + Duration::from_secs(1) >= patience,
+        "the agents left after {took:?}, before the watchdog's {patience:?}"
+    );
+    eprintln!("agents left {took:?} after the last round (watchdog {patience:?})");
+    rt.block_on(async {
+        let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
+    });
 }

@@ -111,6 +111,8 @@ pub fn cert_name(id: AgentId) -> String {
 pub const ORCHESTRATOR_CERT: &str = "orchestrator";
 /// The read-only observer's certificate.
 pub const OBSERVER_CERT: &str = "observer";
+/// The certificate of a standalone router (`orchestrator router --secure`).
+pub const ROUTER_CERT: &str = "router";
 
 /// `tcp/ADDR` as `quic/ADDR` (other endpoints as they are): the endpoints of a secure
 /// deployment. QUIC carries TLS 1.3 with mutual authentication; Zenoh's TLS-over-TCP link
@@ -125,8 +127,9 @@ pub fn tls_endpoint(e: &str) -> String {
 
 /// Every link QUIC (TLS 1.3) with mutual authentication, from a directory written by
 /// `orchestrator keys`: the mission's authority `ca.pem`, and `name`.pem / `name`.key as
-/// this process's certificate (the router's server certificate in router mode, the
-/// client's own in client mode). Links of any other protocol are refused.
+/// this process's certificate (in router mode the server certificate of its listeners and
+/// the one it shows to the routers it dials; in client mode the client's own). Links of
+/// any other protocol are refused.
 pub fn with_tls(
     mut c: zenoh::Config,
     mode: Mode,
@@ -152,13 +155,15 @@ pub fn with_tls(
         "transport/link/tls/root_ca_certificate",
         file("ca.pem".into())?,
     )?;
-    let side = match mode {
-        Mode::Router => "listen",
-        Mode::Client => "connect",
+    let sides: &[&str] = match mode {
+        Mode::Router => &["listen", "connect"],
+        Mode::Client => &["connect"],
     };
-    for (what, ext) in [("certificate", "pem"), ("private_key", "key")] {
-        let key = format!("transport/link/tls/{side}_{what}");
-        set(&key, file(format!("{name}.{ext}"))?)?;
+    for side in sides {
+        for (what, ext) in [("certificate", "pem"), ("private_key", "key")] {
+            let key = format!("transport/link/tls/{side}_{what}");
+            set(&key, file(format!("{name}.{ext}"))?)?;
+        }
     }
     // Both ends: the server asks for the client's certificate, the client sends it.
     set("transport/link/tls/enable_mtls", "true".into())?;

@@ -5,15 +5,31 @@
 //!   liveliness token, subscribe to every agent's frames, the control key and the
 //!   liveliness tokens, and ask for the mission;
 //! - the observer may only subscribe (and ask for the mission);
-//! - both may receive what the mission publishes. Nobody else gets anything: a link
-//!   without a certificate of the mission's authority is not even accepted.
-//!
-//! The orchestrator publishes from inside the router (its own session), which the policy
-//! does not filter.
+//! - the orchestrator, when it is a client of a standalone router, may publish on the
+//!   control and results keys, serve the mission, declare its own token and watch
+//!   everything of the mission (inside its embedded router its own session is not
+//!   filtered);
+//! - standalone routers of the mission (`router`) may exchange everything of the mission
+//!   with each other;
+//! - all of them may receive what the mission publishes. Nobody else gets anything: a
+//!   link without a certificate of the mission's authority is not even accepted.
 
-use agent_net::{cert_name, OBSERVER_CERT};
+use agent_net::{cert_name, OBSERVER_CERT, ORCHESTRATOR_CERT, ROUTER_CERT};
 use protocol::{keys, AgentId, MissionId};
 use serde_json::{json, Value};
+
+/// Every message kind of Zenoh's access control.
+const ALL_MESSAGES: [&str; 9] = [
+    "put",
+    "delete",
+    "query",
+    "reply",
+    "declare_subscriber",
+    "declare_queryable",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+];
 
 fn rule(id: &str, flow: &str, messages: &[&str], keys: Vec<String>) -> Value {
     json!({
@@ -64,17 +80,57 @@ pub fn policy(mission: MissionId, agents: &[AgentId]) -> Value {
                 "declare_liveliness_subscriber",
                 "liveliness_query",
             ],
-            vec![all],
+            vec![all.clone()],
+        ),
+        rule(
+            "clock",
+            "ingress",
+            &["put"],
+            vec![keys::control(mission), keys::results(mission)],
+        ),
+        rule(
+            "serve-mission",
+            "ingress",
+            &["declare_queryable", "reply"],
+            vec![keys::scenario()],
+        ),
+        rule(
+            "asked-mission",
+            "egress",
+            &["query"],
+            vec![keys::scenario()],
+        ),
+        rule(
+            "clock-token",
+            "ingress",
+            &["liveliness_token"],
+            vec![keys::orchestrator_alive(mission)],
+        ),
+        rule(
+            "route",
+            "ingress",
+            &ALL_MESSAGES,
+            vec![all.clone(), keys::scenario()],
+        ),
+        rule(
+            "route-out",
+            "egress",
+            &ALL_MESSAGES,
+            vec![all, keys::scenario()],
         ),
     ];
     let names: Vec<String> = agents.iter().map(|&i| cert_name(i)).collect();
     let mut subjects = vec![
         json!({"id": "agents", "cert_common_names": names}),
         json!({"id": "observer", "cert_common_names": [OBSERVER_CERT]}),
+        json!({"id": "orchestrator", "cert_common_names": [ORCHESTRATOR_CERT]}),
+        json!({"id": "routers", "cert_common_names": [ROUTER_CERT]}),
     ];
     let mut policies = vec![
         json!({"rules": ["receive", "ask-mission", "watch-agents", "watch-tokens"], "subjects": ["agents"]}),
         json!({"rules": ["receive", "ask-mission", "observe"], "subjects": ["observer"]}),
+        json!({"rules": ["receive", "observe", "clock", "serve-mission", "asked-mission", "clock-token"], "subjects": ["orchestrator"]}),
+        json!({"rules": ["route", "route-out"], "subjects": ["routers"]}),
     ];
     for &i in agents {
         let (speak, token, me) = (format!("speak-{i}"), format!("token-{i}"), cert_name(i));

@@ -53,6 +53,7 @@ use protocol::control::Control;
 use protocol::{keys, AgentId};
 use zenoh::qos::CongestionControl;
 
+pub use acl::policy as acl_policy;
 use deployment::Deployment;
 pub use interrupt::Interrupt;
 use interrupt::INTERRUPTED;
@@ -92,8 +93,9 @@ pub struct Args {
     pub zenoh_config: Option<PathBuf>,
     /// A secure deployment with the credentials in DIR (`orchestrator keys`): every link
     /// QUIC with mutual TLS authentication (tcp/ endpoints become quic/, UDP on the same
-    /// port), and the router's policy
-    /// lets each agent speak only for itself and the observer only listen. Spawned agents
+    /// port), and the router's policy lets each agent speak only for itself and the
+    /// observer only listen: the embedded router's, or with --connect the standalone
+    /// routers' (`orchestrator router --secure DIR --scenario SCENARIO`). Spawned agents
     /// get `--secure DIR` too.
     #[arg(long, value_name = "DIR")]
     pub secure: Option<PathBuf>,
@@ -216,22 +218,28 @@ pub fn run(a: Args) -> Result<(), String> {
             return Err(format!("{flag} {v}: expected seconds between 0 and 86400"));
         }
     }
-    let endpoints: Vec<String> = match (&a.connect[..], &a.secure) {
-        ([], Some(_)) => vec![runtime::tls_endpoint(&a.listen)],
-        ([], None) => vec![a.listen.clone()],
-        (c, _) => c.to_vec(),
+    let endpoints: Vec<String> = match &a.connect[..] {
+        [] => vec![a.listen.clone()],
+        c => c.to_vec(),
+    };
+    let endpoints: Vec<String> = match a.secure {
+        Some(_) => endpoints.iter().map(|e| runtime::tls_endpoint(e)).collect(),
+        None => endpoints,
     };
     let endpoint = endpoints.join(",");
     let cfg = match (a.connect.is_empty(), &a.secure) {
-        (false, Some(_)) => {
-            return Err("--secure needs the orchestrator's own router (no --connect): its policy is the router's".into())
+        (false, Some(dir)) => {
+            // The routers (`orchestrator router --secure`) enforce the mission's policy.
+            let cfg = runtime::config(Mode::Client, &[], &endpoints, a.zenoh_config.as_deref())?;
+            runtime::with_tls(cfg, Mode::Client, dir, runtime::ORCHESTRATOR_CERT)?
         }
         (false, None) => runtime::config(Mode::Client, &[], &endpoints, a.zenoh_config.as_deref())?,
         (true, secure) => {
             let cfg = runtime::config(Mode::Router, &endpoints, &[], a.zenoh_config.as_deref())?;
             match secure {
                 Some(dir) => {
-                    let cfg = runtime::with_tls(cfg, Mode::Router, dir, runtime::ORCHESTRATOR_CERT)?;
+                    let cfg =
+                        runtime::with_tls(cfg, Mode::Router, dir, runtime::ORCHESTRATOR_CERT)?;
                     let ids: Vec<AgentId> = s.agents.iter().map(|a| a.id).collect();
                     runtime::with_acl(cfg, &acl::policy(mission, &ids).to_string())?
                 }
