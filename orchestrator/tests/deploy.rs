@@ -1292,8 +1292,13 @@ fn agents_leave_with_an_error_when_the_clock_stalls() {
     let rt = agent_net::async_runtime().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let session = rt.block_on(async {
-        let cfg =
-            agent_net::config(agent_net::Mode::Router, &[endpoint.clone()], &[], None).unwrap();
+        let cfg = agent_net::config(
+            agent_net::Mode::Router,
+            std::slice::from_ref(&endpoint),
+            &[],
+            None,
+        )
+        .unwrap();
         zenoh::open(cfg).await.unwrap()
     });
     let (_token, _serve, reports) = rt.block_on(async {
