@@ -918,6 +918,36 @@ fn losing_every_agent_ends_with_a_clear_error() {
     assert!(err.contains("every agent was lost"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
     wait_no_agents(d.port, Duration::from_secs(2));
+    // Whatever results exist are written: what was flown, and the deployment's numbers.
+    let partial = read_partial(&d.dir);
+    assert!(partial["error"]
+        .as_str()
+        .unwrap()
+        .contains("every agent was lost"));
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.dir.join("run.json")).unwrap()).unwrap();
+    assert!(run["error"]
+        .as_str()
+        .unwrap()
+        .contains("every agent was lost"));
+}
+
+/// partial.json of a mission that ended early, checked for what it must hold: the error,
+/// a track per agent whose samples end no later than the mission time reached.
+fn read_partial(dir: &std::path::Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("partial.json")).expect("partial.json written");
+    let p: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(p["schema"], "swarm-decide/partial/v1");
+    let t = p["t"].as_f64().unwrap();
+    for a in p["agents"].as_array().unwrap() {
+        if let Some(last) = a["samples"].as_array().unwrap().last() {
+            assert!(
+                last["t"].as_f64().unwrap() <= t + 1e-9,
+                "{last} after t = {t}"
+            );
+        }
+    }
+    p
 }
 
 /// However the orchestrator stops — SIGINT or SIGTERM at start-up or mid-round, or SIGKILL
@@ -959,6 +989,12 @@ fn no_agent_outlives_its_orchestrator() {
             );
         }
         assert!(!err.contains("panicked"), "{signal_name} at {when}: {err}");
+        if signal_name != "-KILL" && when == "mid-round" {
+            // A deliberate stop writes what was flown: at least round 0.
+            let partial = read_partial(&d.dir);
+            assert!(partial["error"].as_str().unwrap().contains("interrupted"));
+            assert!(!partial["rounds"].as_array().unwrap().is_empty());
+        }
         eprintln!("{signal_name} at {when}: no agent left after {took:?}");
     }
 }

@@ -201,12 +201,76 @@ pub fn run_with(
     tolerance: f64,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<(Results, Timings), MissionError> {
+    run_recorded(s, decider, tolerance, progress).map_err(|stopped| stopped.error)
+}
+
+/// A mission that ended early: why, and what it had flown.
+#[derive(Debug)]
+pub struct Stopped {
+    pub error: MissionError,
+    pub partial: Box<Partial>,
+}
+
+/// What a mission had flown when it ended.
+struct Flown<'a> {
+    tracks: &'a [AgentTrack],
+    rounds: &'a [RoundRecord],
+    series: &'a [SeriesPoint],
+    events: &'a [Event],
+}
+
+impl Stopped {
+    fn new(s: &Scenario, error: MissionError, t: f64, dt: f64, flown: Flown) -> Stopped {
+        let partial = Partial {
+            schema: PARTIAL_SCHEMA,
+            scenario: s.name.clone(),
+            mission_id: format!("{:016x}", s.mission_id()),
+            error: error.to_string(),
+            t,
+            dt_sample: dt,
+            agents: flown.tracks.to_vec(),
+            rounds: flown.rounds.to_vec(),
+            series: flown.series.to_vec(),
+            events: flown.events.to_vec(),
+        };
+        Stopped {
+            error,
+            partial: Box::new(partial),
+        }
+    }
+}
+
+impl std::fmt::Display for Stopped {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.error.fmt(f)
+    }
+}
+
+/// [`run_with`], and when the mission ends early, what it had flown until then.
+pub fn run_recorded(
+    s: &Scenario,
+    decider: &mut dyn Decider,
+    tolerance: f64,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<(Results, Timings), Stopped> {
     let wall = Instant::now();
     let h = s.horizon;
     let dt = h.dt_inner;
     let per_window = (h.replan_every / dt).round();
     if (per_window * dt - h.replan_every).abs() > 1e-9 || per_window < 1.0 {
-        return Err(MissionError::Grid(h.replan_every));
+        let nothing = Flown {
+            tracks: &[],
+            rounds: &[],
+            series: &[],
+            events: &[],
+        };
+        return Err(Stopped::new(
+            s,
+            MissionError::Grid(h.replan_every),
+            0.0,
+            dt,
+            nothing,
+        ));
     }
     let map = ObstacleMap::new(&s.circles());
     let req = s.requirements();
@@ -228,6 +292,26 @@ pub fn run_with(
 
     let mut t = 0.0;
     let mut index = 0u32;
+    // An error ends the mission with what it had flown.
+    macro_rules! ended {
+        ($error:expr) => {{
+            let flown = Flown {
+                tracks: &rec.tracks,
+                rounds: &rounds,
+                series: &rec.series,
+                events: &events,
+            };
+            return Err(Stopped::new(s, $error, t, dt, flown));
+        }};
+    }
+    macro_rules! attempt {
+        ($e:expr) => {
+            match $e {
+                Ok(v) => v,
+                Err(e) => ended!(e),
+            }
+        };
+    }
     // Round 0 is computed before t = 0; round r + 1 while window r is flown, or again at
     // the failure that restarted it.
     let (mut epoch, mut computed_at) = (0, 0.0);
@@ -242,7 +326,7 @@ pub fn run_with(
         let (live, decisions) = loop {
             let live = live_agents(&fl);
             if live.is_empty() {
-                return Err(MissionError::AllLost { round: index, t });
+                ended!(MissionError::AllLost { round: index, t });
             }
             let call = RoundCall {
                 index,
@@ -251,7 +335,7 @@ pub fn run_with(
                 computed_at,
                 live: &live,
             };
-            let d = decider.decide(s, &call)?;
+            let d = attempt!(decider.decide(s, &call));
             if d.lost.is_empty() {
                 break (live, d);
             }
@@ -290,8 +374,14 @@ pub fn run_with(
                 ),
             });
         }
-        let (record, times, plans) =
-            rounds::assemble(s, &map, &call, &decisions, tolerance, &mut events)?;
+        let (record, times, plans) = attempt!(rounds::assemble(
+            s,
+            &map,
+            &call,
+            &decisions,
+            tolerance,
+            &mut events
+        ));
         // Plans are taken up all together: when any came after the window began, every
         // agent keeps the plan it had (already on this window's grid) through the window,
         // so that no new plan is flown beside an old one it was not planned against.
@@ -357,7 +447,7 @@ pub fn run_with(
                 }
                 if !chosen.is_empty() {
                     let ids: Vec<AgentId> = chosen.iter().map(|&i| fl[i].id).collect();
-                    decider.fail(&ids, spec.at)?;
+                    attempt!(decider.fail(&ids, spec.at));
                     failed_in_window = Some(spec.at);
                 }
                 next_failure += 1;
@@ -383,7 +473,14 @@ pub fn run_with(
         t = t_next;
     }
 
-    let outcome = assess::assess(s, tolerance, &map, &fl, &rec.tracks, &rec.series)?;
+    let outcome = attempt!(assess::assess(
+        s,
+        tolerance,
+        &map,
+        &fl,
+        &rec.tracks,
+        &rec.series
+    ));
     let results = Results {
         schema: RESULTS_SCHEMA,
         scenario: s.name.clone(),

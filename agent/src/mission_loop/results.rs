@@ -11,6 +11,26 @@ use crate::round::Assigned;
 pub const RESULTS_SCHEMA: &str = "swarm-decide/results/v1";
 /// Schema tag of [`Timings`].
 pub const TIMINGS_SCHEMA: &str = "swarm-decide/timings/v1";
+/// Schema name of partial.json.
+pub const PARTIAL_SCHEMA: &str = "swarm-decide/partial/v1";
+
+/// What a mission that ended early had flown (partial.json): why it ended, the mission
+/// time it reached, and the records of results.json so far (no outcome: the mission did not
+/// reach t_f).
+#[derive(Debug, Clone, Serialize)]
+pub struct Partial {
+    pub schema: &'static str,
+    pub scenario: String,
+    pub mission_id: String,
+    pub error: String,
+    /// Mission time reached (the start of the window in progress), s.
+    pub t: f64,
+    pub dt_sample: f64,
+    pub agents: Vec<AgentTrack>,
+    pub rounds: Vec<RoundRecord>,
+    pub series: Vec<SeriesPoint>,
+    pub events: Vec<Event>,
+}
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TaskInfo {

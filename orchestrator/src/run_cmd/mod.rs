@@ -295,10 +295,14 @@ pub fn run(a: Args) -> Result<(), String> {
     let t_mission = Instant::now();
     let bar = crate::progress::Rounds::new();
     let mut show = |p: Progress| bar.show(p);
-    let flown = mission_loop::run_with(&s, &mut dep, mission_loop::TOLERANCE, &mut show);
+    let flown = mission_loop::run_recorded(&s, &mut dep, mission_loop::TOLERANCE, &mut show);
     drop(bar);
-    // Real time: the mission ends at t_f, not when its last round is in.
-    let flown = flown.and_then(|r| dep.wait_for(s.horizon.t_f).map(|()| r));
+    // Real time: the mission ends at t_f, not when its last round is in (an interrupt
+    // meanwhile stops it, with the results flown).
+    let waited = match &flown {
+        Ok(_) => dep.wait_for(s.horizon.t_f).err(),
+        Err(_) => None,
+    };
     let mission_s = t_mission.elapsed().as_secs_f64();
     // Stop the agents whatever happened, give them a moment, then the fleet guard kills
     // the rest.
@@ -325,18 +329,7 @@ pub fn run(a: Args) -> Result<(), String> {
         ..
     } = dep;
     drop(fleet);
-    let (results, timings) = flown.map_err(|e| e.to_string())?;
-    crate::sim_cmd::write_outputs(&a.out, &results, &timings)?;
-
-    let comparison = if a.compare {
-        let (local, _) =
-            mission_loop::run(&s, &mission_loop::Options::for_scenario(&s), &mut |_| {})
-                .map_err(|e| format!("the in-process run failed: {e}"))?;
-        Some(record::compare(&results, &local))
-    } else {
-        None
-    };
-    let run = RunRecord {
+    let run_record = |events: &[mission_loop::Event], in_process, error| RunRecord {
         schema: record::RUN_SCHEMA,
         scenario: s.name.clone(),
         mission_id: format!("{mission:016x}"),
@@ -347,8 +340,7 @@ pub fn run(a: Args) -> Result<(), String> {
                 time_scale: a.time_scale,
             },
         },
-        deadlines_missed: results
-            .events
+        deadlines_missed: events
             .iter()
             .filter(|e| e.kind == EventKind::DeadlineMissed)
             .count(),
@@ -362,9 +354,41 @@ pub fn run(a: Args) -> Result<(), String> {
             .collect(),
         per_agent_per_round: record::PerAgent::mean(&rounds),
         refused: record::total_refused(refused.values()),
-        rounds,
-        in_process: comparison.clone(),
+        rounds: rounds.clone(),
+        in_process,
+        error,
     };
+    let (results, timings) = match flown {
+        Ok(r) => r,
+        Err(stopped) => {
+            // What it had flown, and the deployment's numbers, for a person to read.
+            let path = a.out.join("partial.json");
+            crate::sim_cmd::write_json(&path, &stopped.partial)?;
+            let run = run_record(&stopped.partial.events, None, Some(stopped.to_string()));
+            crate::sim_cmd::write_json(&a.out.join("run.json"), &run)?;
+            rt.block_on(async {
+                serve.abort();
+                let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
+            });
+            return Err(format!(
+                "{stopped} (what was flown until then: {}, up to t = {} s)",
+                path.display(),
+                stopped.partial.t
+            ));
+        }
+    };
+    crate::sim_cmd::write_outputs(&a.out, &results, &timings)?;
+
+    let comparison = if a.compare {
+        let (local, _) =
+            mission_loop::run(&s, &mission_loop::Options::for_scenario(&s), &mut |_| {})
+                .map_err(|e| format!("the in-process run failed: {e}"))?;
+        Some(record::compare(&results, &local))
+    } else {
+        None
+    };
+    let waited = waited.map(|e| e.to_string());
+    let run = run_record(&results.events, comparison.clone(), waited.clone());
     crate::sim_cmd::write_json(&a.out.join("run.json"), &run)?;
     rt.block_on(async {
         let body = serde_json::to_vec(&results).unwrap_or_default();
@@ -405,5 +429,8 @@ pub fn run(a: Args) -> Result<(), String> {
             ));
         }
     }
-    Ok(())
+    match waited {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
 }

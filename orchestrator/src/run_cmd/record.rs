@@ -36,6 +36,9 @@ pub struct RunRecord {
     pub refused: Refused,
     /// `--compare`: the deployment against the in-process simulator.
     pub in_process: Option<Comparison>,
+    /// Why the mission ended early (then partial.json holds what it had flown); null when
+    /// it reached t_f.
+    pub error: Option<String>,
 }
 
 /// How mission time advanced.
