@@ -77,7 +77,7 @@ pub fn run(a: Args) -> Result<(), String> {
         );
         interrupt.wait().await;
         tracing::info!("router stopping");
-        let _ = session.close().await;
+        let _ = tokio::time::timeout(std::time::Duration::from_secs(2), session.close()).await;
         Ok(())
     })
 }

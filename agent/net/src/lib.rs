@@ -424,12 +424,12 @@ pub async fn drive(
                 }
                 Event::Exit(why) => {
                     tracing::info!("exiting: {why}");
-                    let _ = session.close().await;
+                    leave(session).await;
                     return Ok(());
                 }
                 Event::Stranded(why) => {
                     tracing::error!("exiting: {why}");
-                    let _ = session.close().await;
+                    leave(session).await;
                     return Err(why);
                 }
             }
@@ -448,7 +448,7 @@ pub async fn drive(
                     at.elapsed().as_secs_f64()
                 );
                 tracing::error!("exiting: {why}");
-                let _ = session.close().await;
+                leave(session).await;
                 return Err(why);
             }
         }
@@ -478,6 +478,12 @@ pub async fn drive(
             }
         }
     }
+}
+
+/// Closes the session, giving up after a second: a router that froze may never answer,
+/// and an agent that leaves must not hang on it.
+async fn leave(session: &zenoh::Session) {
+    let _ = tokio::time::timeout(Duration::from_secs(1), session.close()).await;
 }
 
 async fn report_error(
