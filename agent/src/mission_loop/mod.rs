@@ -204,48 +204,6 @@ pub fn run_with(
     run_recorded(s, decider, tolerance, progress).map_err(|stopped| stopped.error)
 }
 
-/// A mission that ended early: why, and what it had flown.
-#[derive(Debug)]
-pub struct Stopped {
-    pub error: MissionError,
-    pub partial: Box<Partial>,
-}
-
-/// What a mission had flown when it ended.
-struct Flown<'a> {
-    tracks: &'a [AgentTrack],
-    rounds: &'a [RoundRecord],
-    series: &'a [SeriesPoint],
-    events: &'a [Event],
-}
-
-impl Stopped {
-    fn new(s: &Scenario, error: MissionError, t: f64, dt: f64, flown: Flown) -> Stopped {
-        let partial = Partial {
-            schema: PARTIAL_SCHEMA,
-            scenario: s.name.clone(),
-            mission_id: format!("{:016x}", s.mission_id()),
-            error: error.to_string(),
-            t,
-            dt_sample: dt,
-            agents: flown.tracks.to_vec(),
-            rounds: flown.rounds.to_vec(),
-            series: flown.series.to_vec(),
-            events: flown.events.to_vec(),
-        };
-        Stopped {
-            error,
-            partial: Box::new(partial),
-        }
-    }
-}
-
-impl std::fmt::Display for Stopped {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        self.error.fmt(f)
-    }
-}
-
 /// [`run_with`], and when the mission ends early, what it had flown until then.
 pub fn run_recorded(
     s: &Scenario,

@@ -1,10 +1,13 @@
 //! The records of a mission as results.json and timings.json hold them
-//! ([`Results`], [`Timings`]), and the progress a driver reports.
+//! ([`Results`], [`Timings`]), what partial.json holds of a mission that ended early
+//! ([`Partial`], [`Stopped`]), and the progress a driver reports.
 
 use protocol::AgentId;
 use serde::Serialize;
 
+use super::MissionError;
 use crate::geometry::Vec2;
+use crate::mission::Scenario;
 use crate::round::Assigned;
 
 /// Schema tag of [`Results`].
@@ -279,4 +282,46 @@ pub struct Progress {
     pub t: f64,
     pub live: usize,
     pub min_rsi: f64,
+}
+
+/// A mission that ended early: why, and what it had flown.
+#[derive(Debug)]
+pub struct Stopped {
+    pub error: MissionError,
+    pub partial: Box<Partial>,
+}
+
+/// What a mission had flown when it ended.
+pub(super) struct Flown<'a> {
+    pub tracks: &'a [AgentTrack],
+    pub rounds: &'a [RoundRecord],
+    pub series: &'a [SeriesPoint],
+    pub events: &'a [Event],
+}
+
+impl Stopped {
+    pub(super) fn new(s: &Scenario, error: MissionError, t: f64, dt: f64, flown: Flown) -> Stopped {
+        let partial = Partial {
+            schema: PARTIAL_SCHEMA,
+            scenario: s.name.clone(),
+            mission_id: format!("{:016x}", s.mission_id()),
+            error: error.to_string(),
+            t,
+            dt_sample: dt,
+            agents: flown.tracks.to_vec(),
+            rounds: flown.rounds.to_vec(),
+            series: flown.series.to_vec(),
+            events: flown.events.to_vec(),
+        };
+        Stopped {
+            error,
+            partial: Box::new(partial),
+        }
+    }
+}
+
+impl std::fmt::Display for Stopped {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.error.fmt(f)
+    }
 }

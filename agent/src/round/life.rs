@@ -26,7 +26,8 @@
 //!   or its own token gone as an error ([`Event::Stranded`]: the mission clock, or the
 //!   agent's membership, is gone); so does a round it cannot decide ([`Event::Failed`]).
 //! - **Blips are not failures.** With a grace ([`Settings::token_grace_us`],
-//!   [`Settings::orchestrator_grace_us`]: the process driver's), a token that goes counts as gone only if it has not come back
+//!   [`Settings::orchestrator_grace_us`]: the process driver's; kept in `round::tokens`),
+//!   a token that goes counts as gone only if it has not come back
 //!   ([`Input::TokenBack`], [`Input::OrchestratorBack`]) within the grace: a router that
 //!   restarts, or a client moving to another router, takes every token away for a moment.
 //!   When the orchestrator's token comes back after a round was decided, the decision is
@@ -50,8 +51,10 @@ use std::sync::Arc;
 use protocol::control::{Control, Refused, RoundReport, StageTimes};
 use protocol::{AgentId, Body, DecodeError, MissionId, RoundTag};
 
+use super::orders::{valid_round, Order};
 use super::stash::Stash;
 pub use super::stash::STASH_BYTES;
+use super::tokens::Tokens;
 use super::{agent_seed, Context, Memory, Own, RoundAgent, Settings, Settled};
 use crate::coalition::TableCache;
 use crate::geometry::{ObstacleMap, Vec2};
@@ -64,27 +67,6 @@ use crate::planner::plan::{carry, fly_step, Plan};
 pub const LOST_MYSELF: &str = "my own liveliness token went: the swarm counts me as failed";
 /// Why an agent whose orchestrator's token went leaves: the mission's clock is gone.
 pub const ORCHESTRATOR_GONE: &str = "the orchestrator is gone";
-
-/// A round the clock announced.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Order {
-    pub tag: RoundTag,
-    /// The window's start (mission time, s).
-    pub t: f64,
-    pub members: Vec<AgentId>,
-    /// Agents whose plan of the previous round came late (real-time clock).
-    pub late: Vec<AgentId>,
-}
-
-impl Order {
-    /// The same round without the members in `gone`: one epoch later per member removed.
-    pub fn without(mut self, gone: &BTreeSet<AgentId>) -> Order {
-        let before = self.members.len();
-        self.members.retain(|i| !gone.contains(i));
-        self.tag.epoch += (before - self.members.len()) as u32;
-        self
-    }
-}
 
 /// What a driver feeds an [`AgentLife`].
 #[derive(Debug, Clone)]
@@ -216,11 +198,8 @@ pub struct AgentLife {
     latest: Option<RoundTag>,
     /// Agents whose tokens went (and did not come back within the grace).
     gone: BTreeSet<AgentId>,
-    /// Tokens gone since, not yet counted (a grace is set): agents', and the orchestrator's.
-    missing: std::collections::BTreeMap<AgentId, Micros>,
-    orchestrator_missing: Option<Micros>,
-    /// Since when its link to the router is down.
-    link_down: Option<Micros>,
+    /// Tokens gone and not yet counted, and the link to the router.
+    tokens: Tokens,
     current: Option<Current>,
     stash: Stash,
     events: VecDeque<Event>,
@@ -268,9 +247,7 @@ impl AgentLife {
             flight,
             latest: None,
             gone: BTreeSet::new(),
-            missing: Default::default(),
-            orchestrator_missing: None,
-            link_down: None,
+            tokens: Tokens::default(),
             current: None,
             stash: Stash::new(stash_cap),
             events: VecDeque::new(),
@@ -330,49 +307,36 @@ impl AgentLife {
         if self.ended {
             return;
         }
-        self.count_missing(now);
-        if self.ended {
-            return;
+        let due = self.tokens.due(&self.settings, now);
+        if let Some(why) = due.stranded {
+            return self.end(Event::Stranded(why));
         }
-        let grace = self.settings.token_grace_us;
+        for id in due.lost {
+            self.lose(now, id);
+            if self.ended {
+                return;
+            }
+        }
         match input {
             Input::Control(c) => self.handle_control(now, c),
-            Input::TokenGone(id) if grace.is_some() => {
-                if !self.gone.contains(&id) {
-                    self.missing.entry(id).or_insert(now);
+            Input::TokenGone(id) => {
+                if !self.gone.contains(&id) && self.tokens.agent_gone(&self.settings, now, id) {
+                    self.lose(now, id);
                 }
             }
-            Input::TokenGone(id) => self.lose(now, id),
             Input::TokenBack(id) => {
-                if self.missing.remove(&id).is_some() {
+                if self.tokens.agent_back(id) {
                     tracing::info!(agent = id, "a token came back within the grace");
                 }
             }
-            Input::OrchestratorGone if self.settings.orchestrator_grace_us.is_some() => {
-                self.orchestrator_missing.get_or_insert(now);
-            }
-            Input::OrchestratorGone => self.end(Event::Stranded(ORCHESTRATOR_GONE.into())),
-            Input::Link { up: false } => {
-                if self.link_down.is_none() {
-                    tracing::warn!("the link to the router is down");
-                    self.link_down = Some(now);
+            Input::OrchestratorGone => {
+                if self.tokens.orchestrator_gone(&self.settings, now) {
+                    self.end(Event::Stranded(ORCHESTRATOR_GONE.into()));
                 }
             }
-            Input::Link { up: true } => {
-                if self.link_down.take().is_some() {
-                    tracing::info!("the link to the router is back");
-                    // Tokens that went with the link get their grace from now.
-                    for since in self
-                        .missing
-                        .values_mut()
-                        .chain(&mut self.orchestrator_missing)
-                    {
-                        *since = now;
-                    }
-                }
-            }
+            Input::Link { up } => self.tokens.link(now, up),
             Input::OrchestratorBack => {
-                if self.orchestrator_missing.take().is_some() {
+                if self.tokens.orchestrator_back() {
                     tracing::info!("the orchestrator's token came back within the grace");
                     if let Some(c) = self.current.as_ref().filter(|c| c.decided) {
                         self.events.push_back(Event::Decided(c.order.tag));
@@ -414,51 +378,8 @@ impl AgentLife {
             return None;
         }
         let node = self.current.as_ref().and_then(|c| c.node.poll_timeout());
-        let (s, link) = (&self.settings, self.link_down);
-        let link = link.map(|since| since + s.link_grace_us);
-        let (mut agents, mut orchestrator) = (None, None);
-        if link.is_none() {
-            let grace = s.token_grace_us.unwrap_or(0);
-            agents = self.missing.values().min().map(|&since| since + grace);
-            let grace = s.orchestrator_grace_us.unwrap_or(0);
-            orchestrator = self.orchestrator_missing.map(|since| since + grace);
-        }
-        [node, link, agents, orchestrator]
-            .into_iter()
-            .flatten()
-            .min()
-    }
-
-    /// Counts the tokens missing for longer than the grace as gone.
-    fn count_missing(&mut self, now: Micros) {
-        if let Some(since) = self.link_down {
-            if since + self.settings.link_grace_us <= now {
-                let s = self.settings.link_grace_us as f64 * 1e-6;
-                self.end(Event::Stranded(format!("no link to the router for {s} s")));
-            }
-            return;
-        }
-        let grace = self.settings.orchestrator_grace_us.unwrap_or(0);
-        if self
-            .orchestrator_missing
-            .is_some_and(|since| since + grace <= now)
-        {
-            return self.end(Event::Stranded(ORCHESTRATOR_GONE.into()));
-        }
-        let grace = self.settings.token_grace_us.unwrap_or(0);
-        let due: Vec<AgentId> = self
-            .missing
-            .iter()
-            .filter(|(_, &since)| since + grace <= now)
-            .map(|(&id, _)| id)
-            .collect();
-        for id in due {
-            self.missing.remove(&id);
-            self.lose(now, id);
-            if self.ended {
-                return;
-            }
-        }
+        let tokens = self.tokens.next(&self.settings);
+        node.into_iter().chain(tokens).min()
     }
 
     /// Agent `id` has failed: a member of the round being decided restarts it without it.
@@ -619,45 +540,6 @@ impl AgentLife {
         self.ended = true;
         self.events.push_back(e);
     }
-}
-
-/// Whether a round order fits the mission: its window starts on the replanning grid
-/// before t_f, its round and epoch are within what the mission can reach (an epoch grows by
-/// one per restart, and every restart removes a member or follows a scheduled failure),
-/// and its members are distinct agents of the scenario.
-pub fn valid_round(
-    s: &Scenario,
-    round: u32,
-    epoch: u32,
-    t: f64,
-    members: &[AgentId],
-) -> Result<(), String> {
-    let h = &s.horizon;
-    let rounds = (h.t_f / h.replan_every).ceil();
-    if f64::from(round) >= rounds.max(1.0) {
-        return Err(format!("round {round} of a mission of {rounds} rounds"));
-    }
-    let start = f64::from(round) * h.replan_every;
-    if !t.is_finite() || (t - start).abs() > 1e-6 * h.t_f.max(1.0) {
-        return Err(format!("round {round} starts at t = {start} s, not {t} s"));
-    }
-    if epoch as usize > s.agents.len() + s.failures.len() {
-        return Err(format!(
-            "epoch {epoch} beyond what {} agents can reach",
-            s.agents.len()
-        ));
-    }
-    if members.is_empty() || members.len() > s.agents.len() {
-        return Err(format!("{} members", members.len()));
-    }
-    let known: BTreeSet<AgentId> = s.agents.iter().map(|a| a.id).collect();
-    let mut seen = BTreeSet::new();
-    for &m in members {
-        if !known.contains(&m) || !seen.insert(m) {
-            return Err(format!("member {m} is unknown or named twice"));
-        }
-    }
-    Ok(())
 }
 
 /// An [`AgentLife`] in the simulator: frames in, frames out, done once its round is decided.

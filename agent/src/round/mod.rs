@@ -29,8 +29,10 @@
 
 pub mod agent;
 pub mod life;
+mod orders;
 pub mod rules;
 mod stash;
+mod tokens;
 
 use std::sync::Arc;
 
@@ -48,7 +50,8 @@ use crate::planner::swarm;
 use crate::position;
 
 pub use agent::{RoundAgent, Stats};
-pub use life::{AgentLife, Event, Input, Order};
+pub use life::{AgentLife, Event, Input};
+pub use orders::{valid_round, Order};
 pub use rules::{Facts, Settled};
 
 /// The back-off slot of coalition formation, µs ([`coalition::Config::slot_us`]): about one
