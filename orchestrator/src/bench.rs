@@ -276,23 +276,37 @@ fn speed(
         s.tasks.len(),
         rows.len()
     );
-    println!(
-        "  wall time of the in-process round          {:>9.3} ms",
-        med(&|r| r.wall_ms)
-    );
-    println!(
-        "  compute, whole swarm (coalition formation) {:>9.3} ms   (paper, MATLAB: 101 ms)",
-        med(&|r| r.cf_total_ms)
-    );
-    println!(
-        "  compute per agent, median / max            {:>9.3} / {:.3} ms",
-        med(&|r| r.cf_median_agent_ms),
-        med(&|r| r.cf_max_agent_ms)
-    );
-    println!(
-        "  position allocation per agent, median      {:>9.4} ms   (paper, MATLAB: 45 ms)",
-        med(&|r| r.pa_median_agent_ms)
-    );
+    let lines = [
+        (
+            "wall time of the in-process round",
+            format!("{:>9.3} ms", med(&|r| r.wall_ms)),
+        ),
+        (
+            "compute, whole swarm (coalition formation)",
+            format!(
+                "{:>9.3} ms   (paper, MATLAB: 101 ms)",
+                med(&|r| r.cf_total_ms)
+            ),
+        ),
+        (
+            "compute per agent, median / max",
+            format!(
+                "{:>9.3} / {:.3} ms",
+                med(&|r| r.cf_median_agent_ms),
+                med(&|r| r.cf_max_agent_ms)
+            ),
+        ),
+        (
+            "position allocation per agent, median",
+            format!(
+                "{:>9.4} ms   (paper, MATLAB: 45 ms)",
+                med(&|r| r.pa_median_agent_ms)
+            ),
+        ),
+    ];
+    for (what, value) in lines {
+        println!("  {what:<43}{value}");
+    }
     println!(
         "  min RSI {:.4} of J_LHR {:.4}; {} Alg. 1 iterations; r = {}",
         rows[0].min_rsi, rows[0].lhr, rows[0].iterations, rows[0].r

@@ -422,58 +422,64 @@ fn summary(r: &Value, timings: Option<&Value>, figures: &[String]) -> Result<Str
         f(r, "replan_every")?
     );
     let _ = writeln!(s, "## Outcome\n");
-    let _ = writeln!(s, "| quantity | value |\n|---|---|");
     let rsi: Vec<String> = arr(o, "rsi")?
         .iter()
         .map(|x| format!("{:.4}", x.as_f64().unwrap_or(f64::NAN)))
         .collect();
-    let _ = writeln!(s, "| RSI of each task at t_f | {} |", rsi.join(", "));
-    let _ = writeln!(s, "| J_A (smallest RSI at t_f) | {:.4} |", f(o, "j_a")?);
-    let _ = writeln!(
-        s,
-        "| J*_LHR of the dummy problem (Prop. 6), survivors' start states | {:.4} |",
-        f(o, "dummy_lhr_survivors")?
-    );
-    let _ = writeln!(
-        s,
-        "| lower bound J_A / J*_LHR (paper: 0.9742) | {:.4} |",
-        f(o, "bound")?
-    );
-    let _ = writeln!(
-        s,
-        "| every task satisfied (RSI ≥ 1) | {} |",
-        o["every_task_satisfied"]
-    );
-    let _ = writeln!(
-        s,
-        "| every survivor parked at rest on a distinct position | {} |",
-        o["all_parked"]
-    );
-    let _ = writeln!(
-        s,
-        "| min distance between live agents (samples and segments) | {:.3} m (r_col = {} m) |",
-        f(c, "min_separation")?,
-        f(r, "r_col")?
-    );
-    let _ = writeln!(
-        s,
-        "| min clearance to an obstacle's edge | {:.3} m |",
-        f(c, "min_obstacle_clearance")?
-    );
-    let _ = writeln!(
-        s,
-        "| max speed / max acceleration | {:.4} m/s / {:.4} m/s² (limits {} / {}) |",
-        f(c, "max_speed")?,
-        f(c, "max_acceleration")?,
-        f(r, "v_max")?,
-        f(r, "u_max")?
-    );
-    let _ = writeln!(
-        s,
-        "| every constraint holds (tolerance {}) | {} |\n",
-        f(c, "tolerance")?,
-        c["holds"]
-    );
+    let rows = [
+        ("RSI of each task at t_f".to_string(), rsi.join(", ")),
+        (
+            "J_A (smallest RSI at t_f)".into(),
+            format!("{:.4}", f(o, "j_a")?),
+        ),
+        (
+            "J*_LHR of the dummy problem (Prop. 6), survivors' start states".into(),
+            format!("{:.4}", f(o, "dummy_lhr_survivors")?),
+        ),
+        (
+            "lower bound J_A / J*_LHR (paper: 0.9742)".into(),
+            format!("{:.4}", f(o, "bound")?),
+        ),
+        (
+            "every task satisfied (RSI ≥ 1)".into(),
+            o["every_task_satisfied"].to_string(),
+        ),
+        (
+            "every survivor parked at rest on a distinct position".into(),
+            o["all_parked"].to_string(),
+        ),
+        (
+            "min distance between live agents (samples and segments)".into(),
+            format!(
+                "{:.3} m (r_col = {} m)",
+                f(c, "min_separation")?,
+                f(r, "r_col")?
+            ),
+        ),
+        (
+            "min clearance to an obstacle's edge".into(),
+            format!("{:.3} m", f(c, "min_obstacle_clearance")?),
+        ),
+        (
+            "max speed / max acceleration".into(),
+            format!(
+                "{:.4} m/s / {:.4} m/s² (limits {} / {})",
+                f(c, "max_speed")?,
+                f(c, "max_acceleration")?,
+                f(r, "v_max")?,
+                f(r, "u_max")?
+            ),
+        ),
+        (
+            format!("every constraint holds (tolerance {})", f(c, "tolerance")?),
+            c["holds"].to_string(),
+        ),
+    ];
+    let _ = writeln!(s, "| quantity | value |\n|---|---|");
+    for (quantity, value) in rows {
+        let _ = writeln!(s, "| {quantity} | {value} |");
+    }
+    let _ = writeln!(s);
 
     if let Some(tm) = timings {
         let _ = writeln!(s, "## Computation time (Table 4 style)\n");

@@ -1268,22 +1268,15 @@ fn a_mission_goes_on_when_its_router_restarts() {
 #[test]
 fn a_mission_goes_on_when_one_of_two_routers_dies() {
     let (pa, pb) = (free_port(), free_port());
-    let mut a = router(pa, None);
-    let _b = router(pb, Some(pa));
-    let (ea, eb) = (format!("tcp/127.0.0.1:{pa}"), format!("tcp/127.0.0.1:{pb}"));
-    let d = deploy_net(
+    let a = router(pa, None);
+    let b = router(pb, Some(pa));
+    one_of_two_routers_dies(
         "scenarios/small-12.toml",
         "deploy-two-routers",
-        pa,
-        &["--connect", &ea, "--connect", &eb],
-        &["--compare"],
+        [a, b],
+        [pa, pb],
+        &[],
     );
-    wait_for_log(&d.dir, 0, "decided round=1", Duration::from_secs(90));
-    let mut first = a.0.take().unwrap();
-    signal(first.id(), "-9");
-    let _ = first.wait();
-    let f = d.finish();
-    survived_the_routers(&f, 12);
 }
 
 /// The same with two secure routers (`router --secure`): each admits the other by its
@@ -1293,22 +1286,46 @@ fn a_secure_mission_goes_on_when_one_of_two_secure_routers_dies() {
     let scenario = "scenarios/small-8.toml";
     let creds = keys(scenario, "keys-8-two-routers");
     let (pa, pb) = (free_port(), free_port());
-    let mut a = secure_router(pa, &creds, scenario, None);
-    let _b = secure_router(pb, &creds, scenario, Some(pa));
-    let (ea, eb) = (format!("tcp/127.0.0.1:{pa}"), format!("tcp/127.0.0.1:{pb}"));
-    let d = deploy_net(
+    let a = secure_router(pa, &creds, scenario, None);
+    let b = secure_router(pb, &creds, scenario, Some(pa));
+    let secure = ["--secure", creds.to_str().unwrap()];
+    one_of_two_routers_dies(
         scenario,
         "deploy-two-secure-routers",
+        [a, b],
+        [pa, pb],
+        &secure,
+    );
+}
+
+/// Flies `scenario` with every process connected to the first of two linked routers (then
+/// the second), SIGKILLs the first mid-round, and checks that the mission survived.
+fn one_of_two_routers_dies(
+    scenario: &str,
+    name: &str,
+    [mut first, _second]: [Guard; 2],
+    [pa, pb]: [u16; 2],
+    extra: &[&str],
+) {
+    let (ea, eb) = (format!("tcp/127.0.0.1:{pa}"), format!("tcp/127.0.0.1:{pb}"));
+    let extra: Vec<&str> = extra.iter().copied().chain(["--compare"]).collect();
+    let d = deploy_net(
+        scenario,
+        name,
         pa,
         &["--connect", &ea, "--connect", &eb],
-        &["--secure", creds.to_str().unwrap(), "--compare"],
+        &extra,
     );
     wait_for_log(&d.dir, 0, "decided round=1", Duration::from_secs(90));
-    let mut first = a.0.take().unwrap();
-    signal(first.id(), "-9");
-    let _ = first.wait();
+    let mut killed = first.0.take().unwrap();
+    signal(killed.id(), "-9");
+    let _ = killed.wait();
     let f = d.finish();
-    survived_the_routers(&f, 8);
+    let agents = agent::mission::Scenario::load(&repo(scenario))
+        .unwrap()
+        .agents
+        .len();
+    survived_the_routers(&f, agents as u64);
 }
 
 /// A clock that announces round 0 and then nothing more, its token and router staying up:
