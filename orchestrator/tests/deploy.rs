@@ -1449,3 +1449,29 @@ fn agents_leave_with_an_error_when_the_clock_stalls() {
         let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
     });
 }
+
+/// A slow agent is not a dead one: an agent process frozen (SIGSTOP) for 4 s in the middle
+/// of a round — less than Zenoh's lease (10 s) and the router's wait on a blocked link
+/// (5 s) — and then resumed is not lost: the round waits for it, nobody restarts, and the
+/// mission is the simulator's.
+#[test]
+fn an_agent_frozen_for_less_than_the_lease_is_not_lost() {
+    let d = deploy(
+        "scenarios/small-12.toml",
+        "deploy-brief-freeze",
+        &["--compare"],
+    );
+    wait_for_log(&d.dir, 5, "decided round=1", Duration::from_secs(90));
+    let pid = agent_pid(d.port, 5);
+    let _stopped = KillOnDrop(pid);
+    signal(pid, "-STOP");
+    std::thread::sleep(Duration::from_secs(4));
+    signal(pid, "-CONT");
+    let f = d.finish();
+    let events = f.results["events"].as_array().unwrap();
+    assert!(
+        events.iter().all(|e| e["kind"] != "lost"),
+        "a frozen agent was lost: {events:?}"
+    );
+    assert_eq!(f.run["in_process"]["same"], true, "{}", f.run["in_process"]);
+}
