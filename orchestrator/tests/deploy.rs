@@ -681,6 +681,8 @@ fn late_plans_are_not_flown() {
 /// them are the test's to kill first).
 struct Netns {
     names: [String; 2],
+    /// The veth ends, one in each namespace.
+    links: [String; 2],
 }
 
 impl Netns {
@@ -706,11 +708,12 @@ impl Netns {
         let _ = ip(&["netns", "del", &names[0]]);
         let _ = ip(&["netns", "del", &names[1]]);
         ip(&["netns", "add", &names[0]])?;
+        let (va, vb) = (format!("{tag}va"), format!("{tag}vb"));
         let ns = Netns {
             names: names.clone(),
+            links: [va.clone(), vb.clone()],
         };
         ip(&["netns", "add", &names[1]])?;
-        let (va, vb) = (format!("{tag}va"), format!("{tag}vb"));
         ip(&["link", "add", &va, "type", "veth", "peer", "name", &vb])?;
         ip(&["link", "set", &va, "netns", &names[0]])?;
         ip(&["link", "set", &vb, "netns", &names[1]])?;
@@ -728,6 +731,17 @@ impl Netns {
             ip(&["-n", n, "link", "set", "lo", "up"])?;
         }
         Ok(ns)
+    }
+
+    /// Sets namespace `k`'s end of the veth pair down or up: its link is cut or restored
+    /// (TCP connections stay; packets are lost meanwhile).
+    fn set_link(&self, k: usize, up: bool) {
+        let st = Command::new("ip")
+            .args(["-n", &self.names[k], "link", "set", &self.links[k]])
+            .arg(if up { "up" } else { "down" })
+            .status()
+            .unwrap();
+        assert!(st.success());
     }
 
     fn exec(&self, k: usize, program: &std::path::Path) -> Command {
@@ -760,7 +774,8 @@ impl Drop for Procs {
 }
 
 /// The LAN path for real: the orchestrator in one network namespace, the agents in another,
-/// reaching the router across a veth pair (not loopback); failures by the `fail` command.
+/// reaching the router across a veth pair (not loopback); failures by the `fail` command;
+/// the agents' link cut for 3 s mid-mission loses nobody.
 #[test]
 fn agents_in_another_network_namespace_fly_the_mission() {
     let tag = format!("sw{}", std::process::id() % 100_000);
@@ -805,6 +820,20 @@ fn agents_in_another_network_namespace_fly_the_mission() {
             .unwrap();
         procs.0.push(c);
     }
+    // Mid-mission, the agents' namespace loses its link for 3 s (less than Zenoh's
+    // 10 s lease): nobody is lost, and the mission goes on when the link is back.
+    let log0 = dir.join("agent-0.log");
+    let t0 = Instant::now();
+    while !std::fs::read_to_string(&log0)
+        .unwrap_or_default()
+        .contains("decided round=1")
+    {
+        assert!(t0.elapsed() < Duration::from_secs(90), "round 1 never came");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    ns.set_link(1, false);
+    std::thread::sleep(Duration::from_secs(3));
+    ns.set_link(1, true);
     let t0 = Instant::now();
     let status = loop {
         if let Some(st) = procs.0[0].try_wait().unwrap() {
@@ -827,6 +856,11 @@ fn agents_in_another_network_namespace_fly_the_mission() {
     assert_eq!(o["every_task_satisfied"], true);
     assert_eq!(o["all_parked"], true);
     assert_eq!(o["check"]["holds"], true);
+    let events = results["events"].as_array().unwrap();
+    assert!(
+        events.iter().all(|e| e["kind"] != "lost"),
+        "an agent was lost to a 3 s cut: {events:?}"
+    );
     // The scheduled failure was injected by command: the failed agents exited by themselves.
     let failed: Vec<usize> = results["agents"]
         .as_array()
