@@ -1262,6 +1262,10 @@ fn survived_the_routers(f: &Finished, agents: u64) {
         events.iter().all(|e| e["kind"] != "lost"),
         "nobody may be lost: {events:?}"
     );
+    // The blinks are told: the tokens went with the router and came back.
+    let blinks = events.iter().filter(|e| e["kind"] == "link_lost").count();
+    assert!(blinks > 0, "no link_lost event: {events:?}");
+    assert_eq!(f.run["links_lost"], blinks as u64);
     for id in 0..agents {
         let log = agent_log(&f.dir, id);
         assert!(

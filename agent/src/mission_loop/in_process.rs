@@ -137,6 +137,7 @@ impl Decider for InProcess {
             self.lives.insert(life.id(), life);
         }
         Ok(Decisions {
+            blinked: Vec::new(),
             reports,
             wall_ms: wall.elapsed().as_secs_f64() * 1e3,
             late_s: None,

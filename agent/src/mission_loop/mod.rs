@@ -155,6 +155,9 @@ pub struct Decisions {
     /// Members the driver lost during the round without a scheduled failure (their
     /// processes died): the round is restarted without them and `reports` is ignored.
     pub lost: Vec<AgentId>,
+    /// Agents whose tokens went and came back within the grace since the last decision
+    /// (a link that blinked: not a failure), with how long each was away, s.
+    pub blinked: Vec<(AgentId, f64)>,
 }
 
 /// Runs the rounds of a mission: the in-process simulator ([`InProcess`]) or agent
@@ -294,6 +297,16 @@ pub fn run_recorded(
                 live: &live,
             };
             let d = attempt!(decider.decide(s, &call));
+            for &(agent, away_s) in &d.blinked {
+                events.push(Event {
+                    t,
+                    agent: Some(agent),
+                    kind: EventKind::LinkLost,
+                    detail: format!(
+                        "agent {agent}'s token went for {away_s:.2} s while round {index} was decided and came back within the grace: a link that blinked, not a failure"
+                    ),
+                });
+            }
             if d.lost.is_empty() {
                 break (live, d);
             }

@@ -169,6 +169,9 @@ pub enum EventKind {
     SolveError,
     /// The round's plans break a constraint in their safe parts.
     Conflict,
+    /// The agent's token went and came back within the grace (deployment): its link
+    /// blinked; it stayed a member.
+    LinkLost,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]

@@ -34,6 +34,10 @@ pub struct Deployment<'r> {
     /// (a token back within it was a blinking link, not a failure).
     pub missing: std::collections::BTreeMap<AgentId, Instant>,
     pub grace: Duration,
+    /// Agents whose tokens came back within the grace, and how long they were away (s;
+    /// counted from when the orchestrator's own link was back, if that was down), not yet
+    /// told to the mission loop.
+    pub blinked: Vec<(AgentId, f64)>,
     /// Its link to the router when the router is another process (`--connect`): `None`
     /// with an embedded router.
     pub link: Option<Link>,
@@ -100,8 +104,17 @@ impl Deployment<'_> {
                 self.missing.entry(id).or_insert_with(Instant::now);
                 Token::Nothing
             }
-            SampleKind::Put if self.missing.remove(&id).is_some() => {
-                tracing::info!(agent = id, "an agent's token came back within the grace");
+            SampleKind::Put if self.missing.contains_key(&id) => {
+                let away = self
+                    .missing
+                    .remove(&id)
+                    .map_or(0.0, |t| t.elapsed().as_secs_f64());
+                tracing::info!(
+                    agent = id,
+                    away_s = away,
+                    "an agent's token came back within the grace"
+                );
+                self.blinked.push((id, away));
                 Token::Back
             }
             _ => Token::Nothing,
@@ -235,6 +248,7 @@ impl Decider for Deployment<'_> {
                 late_s: None,
                 late: Vec::new(),
                 lost: gone,
+                blinked: std::mem::take(&mut self.blinked),
             });
         }
         let lost = rt.block_on(async {
@@ -355,6 +369,7 @@ impl Decider for Deployment<'_> {
                 late_s: None,
                 late: Vec::new(),
                 lost,
+                blinked: std::mem::take(&mut self.blinked),
             });
         }
         let wall_s = t0.elapsed().as_secs_f64();
@@ -421,6 +436,7 @@ impl Decider for Deployment<'_> {
             late_s,
             late,
             lost: Vec::new(),
+            blinked: std::mem::take(&mut self.blinked),
         })
     }
 

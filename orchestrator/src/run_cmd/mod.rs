@@ -279,6 +279,7 @@ pub fn run(a: Args) -> Result<(), String> {
         gone: Default::default(),
         missing: Default::default(),
         grace: Duration::from_secs_f64(a.token_grace),
+        blinked: Vec::new(),
         link: (!a.connect.is_empty()).then(|| deployment::Link {
             checked: Instant::now(),
             down: None,
@@ -343,6 +344,10 @@ pub fn run(a: Args) -> Result<(), String> {
         deadlines_missed: events
             .iter()
             .filter(|e| e.kind == EventKind::DeadlineMissed)
+            .count(),
+        links_lost: events
+            .iter()
+            .filter(|e| e.kind == EventKind::LinkLost)
             .count(),
         agents: s.agents.len(),
         spawned: a.spawn,

@@ -20,6 +20,8 @@ pub struct RunRecord {
     pub clock: Clock,
     /// Rounds decided after their window began (real-time clock).
     pub deadlines_missed: usize,
+    /// Tokens that went and came back within the grace (links that blinked).
+    pub links_lost: usize,
     pub agents: usize,
     /// Whether the orchestrator launched the agent processes itself.
     pub spawned: bool,
