@@ -40,13 +40,9 @@ pub struct Args {
 pub fn run(a: Args) -> Result<(), String> {
     let rt = runtime::async_runtime()?;
     let interrupt = Interrupt::install(&rt);
-    let tls = |v: &[String]| -> Vec<String> {
-        match a.secure {
-            Some(_) => v.iter().map(|e| runtime::tls_endpoint(e)).collect(),
-            None => v.to_vec(),
-        }
-    };
-    let (listen, connect) = (tls(&a.listen), tls(&a.connect));
+    let secure = a.secure.is_some();
+    let listen = runtime::endpoints(&a.listen, secure);
+    let connect = runtime::endpoints(&a.connect, secure);
     let mut cfg = runtime::config(Mode::Router, &listen, &connect, a.zenoh_config.as_deref())?;
     if let (Some(dir), Some(scenario)) = (&a.secure, &a.scenario) {
         let s = agent::mission::Scenario::load(scenario).map_err(|e| e.to_string())?;

@@ -125,6 +125,14 @@ pub fn tls_endpoint(e: &str) -> String {
     }
 }
 
+/// A process's endpoints: as given, or in a secure deployment with [`tls_endpoint`].
+pub fn endpoints(given: &[String], secure: bool) -> Vec<String> {
+    given
+        .iter()
+        .map(|e| if secure { tls_endpoint(e) } else { e.clone() })
+        .collect()
+}
+
 /// Every link QUIC (TLS 1.3) with mutual authentication, from a directory written by
 /// `orchestrator keys`: the mission's authority `ca.pem`, and `name`.pem / `name`.key as
 /// this process's certificate (in router mode the server certificate of its listeners and

@@ -54,7 +54,7 @@ use protocol::{AgentId, Body, DecodeError, MissionId, RoundTag};
 use super::orders::{valid_round, Order};
 use super::stash::Stash;
 pub use super::stash::STASH_BYTES;
-use super::tokens::Tokens;
+use super::tokens::{Graces, Tokens};
 use super::{agent_seed, Context, Memory, Own, RoundAgent, Settings, Settled};
 use crate::coalition::TableCache;
 use crate::geometry::{ObstacleMap, Vec2};
@@ -307,7 +307,7 @@ impl AgentLife {
         if self.ended {
             return;
         }
-        let due = self.tokens.due(&self.settings, now);
+        let due = self.tokens.due(&Graces::of(&self.settings), now);
         if let Some(why) = due.stranded {
             return self.end(Event::Stranded(why));
         }
@@ -320,17 +320,22 @@ impl AgentLife {
         match input {
             Input::Control(c) => self.handle_control(now, c),
             Input::TokenGone(id) => {
-                if !self.gone.contains(&id) && self.tokens.agent_gone(&self.settings, now, id) {
+                if !self.gone.contains(&id)
+                    && self.tokens.agent_gone(&Graces::of(&self.settings), now, id)
+                {
                     self.lose(now, id);
                 }
             }
             Input::TokenBack(id) => {
-                if self.tokens.agent_back(id) {
+                if self.tokens.agent_back(id).is_some() {
                     tracing::info!(agent = id, "a token came back within the grace");
                 }
             }
             Input::OrchestratorGone => {
-                if self.tokens.orchestrator_gone(&self.settings, now) {
+                if self
+                    .tokens
+                    .orchestrator_gone(&Graces::of(&self.settings), now)
+                {
                     self.end(Event::Stranded(ORCHESTRATOR_GONE.into()));
                 }
             }
@@ -378,7 +383,7 @@ impl AgentLife {
             return None;
         }
         let node = self.current.as_ref().and_then(|c| c.node.poll_timeout());
-        let tokens = self.tokens.next(&self.settings);
+        let tokens = self.tokens.next(&Graces::of(&self.settings));
         node.into_iter().chain(tokens).min()
     }
 

@@ -32,7 +32,7 @@ pub mod life;
 mod orders;
 pub mod rules;
 mod stash;
-mod tokens;
+pub mod tokens;
 
 use std::sync::Arc;
 

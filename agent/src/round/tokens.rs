@@ -1,8 +1,8 @@
-//! Which liveliness tokens that went count as gone, for [`super::AgentLife`]: with a grace
-//! ([`Settings::token_grace_us`], [`Settings::orchestrator_grace_us`]) a token counts only
-//! if it is not back within it; while the process's own link to its router is down no grace
-//! runs (the tokens went with the link), and when the link is back every grace starts
-//! afresh; a link down beyond [`Settings::link_grace_us`] strands the agent.
+//! Which liveliness tokens that went count as gone: with a grace a token counts only if it
+//! is not back within it; while the process's own link to its router is down no grace runs
+//! (the tokens went with the link), and when the link is back every grace starts afresh; a
+//! link down beyond its grace is the end. [`super::AgentLife`] keeps one for the agent
+//! (the graces of its [`Settings`]), the orchestrator's deployment one for the clock.
 
 use std::collections::BTreeMap;
 
@@ -11,9 +11,28 @@ use protocol::AgentId;
 use super::Settings;
 use crate::node::Micros;
 
+/// How long tokens and the link may be away, µs (`None`: a token that goes is gone at once).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Graces {
+    pub agents: Option<u64>,
+    pub orchestrator: Option<u64>,
+    pub link: u64,
+}
+
+impl Graces {
+    /// An agent's, from its settings.
+    pub fn of(s: &Settings) -> Graces {
+        Graces {
+            agents: s.token_grace_us,
+            orchestrator: s.orchestrator_grace_us,
+            link: s.link_grace_us,
+        }
+    }
+}
+
 /// Tokens gone and not yet counted, and the link's state.
 #[derive(Debug, Default)]
-pub(super) struct Tokens {
+pub struct Tokens {
     /// Agents' tokens gone since.
     missing: BTreeMap<AgentId, Micros>,
     /// The orchestrator's token gone since.
@@ -24,8 +43,8 @@ pub(super) struct Tokens {
 
 /// What the graces gave when they ran out.
 #[derive(Debug, Default, PartialEq)]
-pub(super) struct Due {
-    /// The agent cannot go on: why.
+pub struct Due {
+    /// The process cannot go on: why.
     pub stranded: Option<String>,
     /// Agents now counted as failed.
     pub lost: Vec<AgentId>,
@@ -33,22 +52,22 @@ pub(super) struct Due {
 
 impl Tokens {
     /// Agent `id`'s token went: whether it counts as gone at once (no grace).
-    pub fn agent_gone(&mut self, s: &Settings, now: Micros, id: AgentId) -> bool {
-        if s.token_grace_us.is_none() {
+    pub fn agent_gone(&mut self, g: &Graces, now: Micros, id: AgentId) -> bool {
+        if g.agents.is_none() {
             return true;
         }
         self.missing.entry(id).or_insert(now);
         false
     }
 
-    /// Agent `id`'s token is there: whether it was missing.
-    pub fn agent_back(&mut self, id: AgentId) -> bool {
-        self.missing.remove(&id).is_some()
+    /// Agent `id`'s token is there: since when it was missing, if it was.
+    pub fn agent_back(&mut self, id: AgentId) -> Option<Micros> {
+        self.missing.remove(&id)
     }
 
     /// The orchestrator's token went: whether it counts as gone at once (no grace).
-    pub fn orchestrator_gone(&mut self, s: &Settings, now: Micros) -> bool {
-        if s.orchestrator_grace_us.is_none() {
+    pub fn orchestrator_gone(&mut self, g: &Graces, now: Micros) -> bool {
+        if g.orchestrator.is_none() {
             return true;
         }
         self.orchestrator.get_or_insert(now);
@@ -58,6 +77,11 @@ impl Tokens {
     /// The orchestrator's token is there: whether it was missing.
     pub fn orchestrator_back(&mut self) -> bool {
         self.orchestrator.take().is_some()
+    }
+
+    /// Whether the link to the router is down.
+    pub fn link_down(&self) -> bool {
+        self.link_down.is_some()
     }
 
     /// The link to the router went down or came back.
@@ -80,33 +104,33 @@ impl Tokens {
     }
 
     /// When the next grace runs out.
-    pub fn next(&self, s: &Settings) -> Option<Micros> {
+    pub fn next(&self, g: &Graces) -> Option<Micros> {
         if let Some(since) = self.link_down {
-            return Some(since + s.link_grace_us);
+            return Some(since + g.link);
         }
-        let agents = s.token_grace_us.unwrap_or(0);
+        let agents = g.agents.unwrap_or(0);
         let agents = self.missing.values().min().map(|&since| since + agents);
-        let orchestrator = s.orchestrator_grace_us.unwrap_or(0);
+        let orchestrator = g.orchestrator.unwrap_or(0);
         let orchestrator = self.orchestrator.map(|since| since + orchestrator);
         agents.into_iter().chain(orchestrator).min()
     }
 
     /// The graces run out by `now`: the tokens they covered count as gone.
-    pub fn due(&mut self, s: &Settings, now: Micros) -> Due {
+    pub fn due(&mut self, g: &Graces, now: Micros) -> Due {
         let mut due = Due::default();
         if let Some(since) = self.link_down {
-            if since + s.link_grace_us <= now {
-                let secs = s.link_grace_us as f64 * 1e-6;
+            if since + g.link <= now {
+                let secs = g.link as f64 * 1e-6;
                 due.stranded = Some(format!("no link to the router for {secs} s"));
             }
             return due;
         }
-        let grace = s.orchestrator_grace_us.unwrap_or(0);
+        let grace = g.orchestrator.unwrap_or(0);
         if self.orchestrator.is_some_and(|since| since + grace <= now) {
             due.stranded = Some(super::life::ORCHESTRATOR_GONE.into());
             return due;
         }
-        let grace = s.token_grace_us.unwrap_or(0);
+        let grace = g.agents.unwrap_or(0);
         self.missing.retain(|&id, &mut since| {
             let gone = since + grace <= now;
             if gone {

@@ -6,6 +6,7 @@ use std::time::{Duration, Instant};
 
 use agent::mission::Scenario;
 use agent::mission_loop::{Decider, Decisions, MissionError, RoundCall};
+use agent::round::tokens::{Graces, Tokens};
 use protocol::control::{Control, Refused, RoundReport, Telemetry};
 use protocol::{keys, AgentId, MissionId};
 use zenoh::qos::CongestionControl;
@@ -30,17 +31,19 @@ pub struct Deployment<'r> {
     pub mission: MissionId,
     pub timeout: Duration,
     pub gone: std::collections::BTreeSet<AgentId>,
-    /// Agents whose tokens went, since when: gone once missing for longer than `grace`
-    /// (a token back within it was a blinking link, not a failure).
-    pub missing: std::collections::BTreeMap<AgentId, Instant>,
-    pub grace: Duration,
+    /// Agents whose tokens went and are not yet counted, and the link to the router: the
+    /// same rule as every agent's (`agent::round::tokens`), on `clock`, with `graces` (a
+    /// token back within its grace was a blinking link, not a failure).
+    pub tokens: Tokens,
+    pub graces: Graces,
+    pub clock: agent_net::Clock,
     /// Agents whose tokens came back within the grace, and how long they were away (s;
     /// counted from when the orchestrator's own link was back, if that was down), not yet
     /// told to the mission loop.
     pub blinked: Vec<(AgentId, f64)>,
-    /// Its link to the router when the router is another process (`--connect`): `None`
-    /// with an embedded router.
-    pub link: Option<Link>,
+    /// When it last looked at its link to the router, if the router is another process
+    /// (`--connect`); `None` with an embedded router.
+    pub link_checked: Option<Instant>,
     pub rounds: Vec<RoundNet>,
     pub killed: Vec<(f64, AgentId)>,
     /// `realtime`: mission seconds per wall second, and the wall time of t = 0 (set when
@@ -101,102 +104,66 @@ impl Deployment<'_> {
                 Token::Nothing
             }
             SampleKind::Delete if !self.gone.contains(&id) => {
-                self.missing.entry(id).or_insert_with(Instant::now);
+                let now = self.clock.now();
+                if self.tokens.agent_gone(&self.graces, now, id) {
+                    self.gone.insert(id);
+                }
                 Token::Nothing
             }
-            SampleKind::Put if self.missing.contains_key(&id) => {
-                let away = self
-                    .missing
-                    .remove(&id)
-                    .map_or(0.0, |t| t.elapsed().as_secs_f64());
-                tracing::info!(
-                    agent = id,
-                    away_s = away,
-                    "an agent's token came back within the grace"
-                );
-                self.blinked.push((id, away));
-                Token::Back
-            }
+            SampleKind::Put => match self.tokens.agent_back(id) {
+                Some(since) => {
+                    let away = self.clock.now().as_us().saturating_sub(since.as_us()) as f64 * 1e-6;
+                    tracing::info!(
+                        agent = id,
+                        away_s = away,
+                        "an agent's token came back within the grace"
+                    );
+                    self.blinked.push((id, away));
+                    Token::Back
+                }
+                None => Token::Nothing,
+            },
             _ => Token::Nothing,
         }
     }
 
-    /// Looks at the link to the router (at most every [`LINK_CHECK`]): while it is down
-    /// no grace runs (tokens go with the link), once it is back every grace starts afresh;
-    /// down for longer than its grace, the mission ends with an error.
-    async fn check_link(&mut self) -> Result<(), MissionError> {
-        let Some(link) = self
-            .link
-            .as_mut()
-            .filter(|l| l.checked.elapsed() >= LINK_CHECK)
-        else {
-            return Ok(());
-        };
-        link.checked = Instant::now();
-        let up = agent_net::has_router(&self.session).await;
-        match (up, link.down) {
-            (false, None) => {
-                tracing::warn!("the link to the router is down");
-                link.down = Some(Instant::now());
-            }
-            (false, Some(since)) if since.elapsed() > link.grace => {
-                return Err(driver(format!(
-                    "no link to the router for {:.1} s",
-                    since.elapsed().as_secs_f64()
-                )));
-            }
-            (true, Some(_)) => {
-                tracing::info!("the link to the router is back");
-                link.down = None;
-                for since in self.missing.values_mut() {
-                    *since = Instant::now();
-                }
-            }
-            _ => {}
+    /// Looks at the link to the router (at most every [`LINK_CHECK`], and only when the
+    /// router is another process): whether it just came back.
+    async fn check_link(&mut self) -> bool {
+        if self.link_checked.is_none_or(|c| c.elapsed() < LINK_CHECK) {
+            return false;
         }
-        Ok(())
+        self.link_checked = Some(Instant::now());
+        let up = agent_net::has_router(&self.session).await;
+        let was_down = self.tokens.link_down();
+        self.tokens.link(self.clock.now(), up);
+        was_down && up
     }
 
     /// The agents missing for longer than the grace, now counted as gone (none while the
-    /// link to the router is down).
-    fn newly_gone(&mut self) -> Vec<AgentId> {
-        if self.link.as_ref().is_some_and(|l| l.down.is_some()) {
-            return Vec::new();
+    /// link to the router is down); the link down beyond its grace ends the mission.
+    fn newly_gone(&mut self) -> Result<Vec<AgentId>, MissionError> {
+        let due = self.tokens.due(&self.graces, self.clock.now());
+        if let Some(why) = due.stranded {
+            return Err(driver(why));
         }
-        let due: Vec<AgentId> = self
-            .missing
-            .iter()
-            .filter(|(_, since)| since.elapsed() >= self.grace)
-            .map(|(&id, _)| id)
-            .collect();
-        for id in &due {
-            self.missing.remove(id);
-            self.gone.insert(*id);
-        }
-        due
+        self.gone.extend(&due.lost);
+        Ok(due.lost)
     }
 
     /// When to look again: the next missing token's grace ends, or the link is due a look.
     fn next_due(&self) -> tokio::time::Instant {
-        let far = Instant::now() + Duration::from_secs(3600);
-        let link = self.link.as_ref().map(|l| l.checked + LINK_CHECK);
-        let at = self.missing.values().map(|&since| since + self.grace);
-        let at = at.chain(link).min().unwrap_or(far);
-        tokio::time::Instant::from_std(at)
+        let far = tokio::time::Instant::now() + Duration::from_secs(3600);
+        let grace = self.tokens.next(&self.graces).map(|t| self.clock.at(t));
+        let link = self
+            .link_checked
+            .map(|c| tokio::time::Instant::from_std(c + LINK_CHECK));
+        grace.into_iter().chain(link).min().unwrap_or(far)
     }
 }
 
 /// How often the orchestrator looks at its link to the router.
 const LINK_CHECK: Duration = Duration::from_millis(200);
-
-/// The orchestrator's link to a router of its own process.
-pub struct Link {
-    pub checked: Instant,
-    /// Since when it is down.
-    pub down: Option<Instant>,
-    /// How long it may be down.
-    pub grace: Duration,
-}
 
 /// What a liveliness sample meant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -235,7 +202,7 @@ impl Decider for Deployment<'_> {
             }
         }
         // Members whose tokens were already gone (lost between rounds).
-        self.newly_gone();
+        self.newly_gone()?;
         let gone: Vec<AgentId> = members
             .iter()
             .copied()
@@ -317,14 +284,12 @@ impl Decider for Deployment<'_> {
                         }
                     }
                     _ = tokio::time::sleep_until(self.next_due()) => {
-                        let was_down = self.link.as_ref().is_some_and(|l| l.down.is_some());
-                        self.check_link().await?;
-                        if was_down && self.link.as_ref().is_some_and(|l| l.down.is_none()) {
+                        if self.check_link().await {
                             // Back on a router: say the round again for whoever missed it.
                             announce().await?;
                         }
                         let lost: Vec<AgentId> = self
-                            .newly_gone()
+                            .newly_gone()?
                             .into_iter()
                             .filter(|id| members.contains(id))
                             .collect();
@@ -338,7 +303,7 @@ impl Decider for Deployment<'_> {
                             while let Ok(Ok(s)) = tokio::time::timeout_at(until, self.alive.recv_async()).await {
                                 self.note_token(&s);
                             }
-                            lost.extend(self.newly_gone().into_iter().filter(|id| members.contains(id)));
+                            lost.extend(self.newly_gone()?.into_iter().filter(|id| members.contains(id)));
                             tracing::warn!(agents = ?lost, round = call.index, "lost agents' tokens during the round: restarting it without them");
                             return Ok(lost);
                         }
@@ -480,7 +445,10 @@ impl Decider for Deployment<'_> {
                         };
                         self.note_token(&sample);
                     }
-                    _ = tokio::time::sleep_until(self.next_due()) => self.check_link().await?,
+                    _ = tokio::time::sleep_until(self.next_due()) => {
+                        self.check_link().await;
+                        self.newly_gone()?;
+                    }
                     _ = tokio::time::sleep_until(deadline) => {
                         let left: Vec<String> = agents
                             .iter()

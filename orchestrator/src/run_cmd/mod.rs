@@ -218,14 +218,11 @@ pub fn run(a: Args) -> Result<(), String> {
             return Err(format!("{flag} {v}: expected seconds between 0 and 86400"));
         }
     }
-    let endpoints: Vec<String> = match &a.connect[..] {
-        [] => vec![a.listen.clone()],
-        c => c.to_vec(),
+    let given = match &a.connect[..] {
+        [] => std::slice::from_ref(&a.listen),
+        c => c,
     };
-    let endpoints: Vec<String> = match a.secure {
-        Some(_) => endpoints.iter().map(|e| runtime::tls_endpoint(e)).collect(),
-        None => endpoints,
-    };
+    let endpoints = runtime::endpoints(given, a.secure.is_some());
     let endpoint = endpoints.join(",");
     let cfg = match (a.connect.is_empty(), &a.secure) {
         (false, Some(dir)) => {
@@ -277,14 +274,15 @@ pub fn run(a: Args) -> Result<(), String> {
         mission,
         timeout,
         gone: Default::default(),
-        missing: Default::default(),
-        grace: Duration::from_secs_f64(a.token_grace),
+        tokens: Default::default(),
+        graces: agent::round::tokens::Graces {
+            agents: Some((a.token_grace * 1e6) as u64),
+            orchestrator: None,
+            link: (a.link_grace * 1e6) as u64,
+        },
+        clock: agent_net::Clock::start(),
         blinked: Vec::new(),
-        link: (!a.connect.is_empty()).then(|| deployment::Link {
-            checked: Instant::now(),
-            down: None,
-            grace: Duration::from_secs_f64(a.link_grace),
-        }),
+        link_checked: (!a.connect.is_empty()).then(Instant::now),
         rounds: Vec::new(),
         killed: Vec::new(),
         realtime: (a.clock == ClockMode::Realtime).then_some((a.time_scale, None)),

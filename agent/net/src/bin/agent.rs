@@ -161,11 +161,7 @@ async fn run(args: Args) -> Result<(), String> {
     let deadline = Instant::now() + Duration::from_secs_f64(args.timeout);
     let cfg = match &args.secure {
         Some(dir) => {
-            let connect: Vec<String> = args
-                .connect
-                .iter()
-                .map(|e| runtime::tls_endpoint(e))
-                .collect();
+            let connect = runtime::endpoints(&args.connect, true);
             let cfg = runtime::config(Mode::Client, &[], &connect, args.config.as_deref())?;
             runtime::with_tls(cfg, Mode::Client, dir, &runtime::cert_name(args.id))?
         }
