@@ -399,6 +399,16 @@ fn forged_and_garbage_input_is_refused_counted_and_changes_nothing() {
                     put(key(3), frame).await;
                     big += 1;
                 }
+                // Queries for the mission far beyond its rate limit: anonymous from the
+                // start, and in agent 3's name once the agents have theirs.
+                let mission_query = protocol::keys::scenario();
+                let named = format!("{mission_query}?{}", protocol::keys::scenario_asker(3));
+                for _ in 0..10 {
+                    let _ = session.get(&mission_query).await;
+                    if replayed > 0 {
+                        let _ = session.get(&named).await;
+                    }
+                }
                 // Round orders that do not fit the mission.
                 let order = |round, t: f64, members: Vec<u32>| {
                     protocol::control::Control::Round {
@@ -489,13 +499,22 @@ fn forged_and_garbage_input_is_refused_counted_and_changes_nothing() {
         );
     }
     assert_eq!(f.run["in_process"]["same"], true, "{}", f.run["in_process"]);
+    let queries = &f.run["mission_queries"];
+    assert!(
+        queries["answered"].as_u64().unwrap() >= n as u64
+            && queries["refused"].as_u64().unwrap() > 0,
+        "mission queries: {queries}"
+    );
     assert!(peak > 0, "no agent's memory was read");
     assert!(
         peak < FLOOD_PEAK_BYTES,
         "an agent peaked at {} MiB",
         peak >> 20
     );
-    eprintln!("refused: {refused}; agents' peak memory {} MiB", peak >> 20);
+    eprintln!(
+        "refused: {refused}; mission queries {queries}; agents' peak memory {} MiB",
+        peak >> 20
+    );
 }
 
 /// The smoke test of the issue: an agent SIGKILLed mid-mission is noticed, the survivors

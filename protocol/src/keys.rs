@@ -23,6 +23,15 @@ pub fn scenario() -> String {
     format!("{ROOT}/mission/scenario")
 }
 
+/// The selector parameters by which agent `id` names itself in its query for the mission
+/// (the orchestrator rate-limits queries per named agent, and the rest together).
+pub fn scenario_asker(id: AgentId) -> String {
+    format!("{SCENARIO_ASKER}={id}")
+}
+
+/// The parameter of [`scenario_asker`].
+pub const SCENARIO_ASKER: &str = "agent";
+
 /// Control messages from the orchestrator to every agent (JSON, [`crate::control::Control`]:
 /// the lockstep clock's rounds, failures, stop).
 pub fn control(mission: MissionId) -> String {

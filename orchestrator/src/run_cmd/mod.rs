@@ -39,6 +39,7 @@
 mod acl;
 mod deployment;
 mod interrupt;
+mod limit;
 mod record;
 mod start;
 
@@ -259,6 +260,7 @@ pub fn run(a: Args) -> Result<(), String> {
         alive,
         telemetry,
         serve,
+        queries,
     } = setup?;
     let startup_s = started.elapsed().as_secs_f64();
     tracing::info!(
@@ -357,6 +359,7 @@ pub fn run(a: Args) -> Result<(), String> {
             .collect(),
         per_agent_per_round: record::PerAgent::mean(&rounds),
         refused: record::total_refused(refused.values()),
+        mission_queries: queries.counts(),
         rounds: rounds.clone(),
         in_process,
         error,

@@ -36,6 +36,9 @@ pub struct RunRecord {
     /// What the agents refused from the network, summed over them (as of each one's latest
     /// report).
     pub refused: Refused,
+    /// The agents' queries for the mission that the orchestrator answered, and those it
+    /// did not (beyond its rate limit).
+    pub mission_queries: super::limit::QueryCounts,
     /// `--compare`: the deployment against the in-process simulator.
     pub in_process: Option<Comparison>,
     /// Why the mission ended early (then partial.json holds what it had flown); null when

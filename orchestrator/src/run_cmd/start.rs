@@ -11,7 +11,9 @@ use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Subscriber;
 use zenoh::sample::{Sample, SampleKind};
 
+use super::limit::{MissionQueries, Queries};
 use super::Args;
+use std::sync::Arc;
 
 /// Kills and reaps every spawned agent when dropped (normal exit, error, or panic).
 pub struct Fleet(pub Vec<(AgentId, Child)>);
@@ -93,12 +95,22 @@ pub async fn start(
     // The reply names this session: an agent whose router it is knows that the router
     // dies with the orchestrator.
     let zid = session.zid().to_string();
+    // Rate-limited: a flood of queries costs a dropped query each, not a reply.
+    let queries = Arc::new(Queries::default());
+    let counts = queries.clone();
+    let mut buckets = MissionQueries::new(s.agents.iter().map(|a| a.id));
+    let served_from = Instant::now();
     let serve = tokio::spawn(async move {
         while let Ok(q) = queryable.recv_async().await {
-            let _ = q
-                .reply(keys::scenario(), scenario_text.clone().into_bytes())
-                .attachment(zid.clone())
-                .await;
+            let asker = q.parameters().get(keys::SCENARIO_ASKER);
+            let answer = buckets.take(asker, served_from.elapsed());
+            counts.count(answer);
+            if answer {
+                let _ = q
+                    .reply(keys::scenario(), scenario_text.clone().into_bytes())
+                    .attachment(zid.clone())
+                    .await;
+            }
         }
     });
     let expected: Vec<AgentId> = s.agents.iter().map(|a| a.id).collect();
@@ -183,6 +195,7 @@ pub async fn start(
         alive,
         telemetry,
         serve,
+        queries,
     })
 }
 
@@ -193,4 +206,6 @@ pub struct Started {
     pub alive: Sub,
     pub telemetry: Sub,
     pub serve: tokio::task::JoinHandle<()>,
+    /// The mission queries answered and refused.
+    pub queries: Arc<Queries>,
 }

@@ -119,12 +119,15 @@ fn mission_of(bytes: Vec<u8>, pinned: Option<u64>) -> Result<Scenario, String> {
 /// the session that served it (the reply's attachment), if given.
 async fn fetch_scenario(
     session: &zenoh::Session,
+    id: AgentId,
     deadline: Instant,
     pinned: Option<u64>,
 ) -> Result<(Scenario, Option<String>), String> {
+    // The query names the agent: the orchestrator rate-limits per asker.
+    let selector = format!("{}?{}", keys::scenario(), keys::scenario_asker(id));
     loop {
         let replies = session
-            .get(keys::scenario())
+            .get(&selector)
             .timeout(Duration::from_secs(2))
             .await
             .map_err(|e| format!("asking for the mission: {e}"))?;
@@ -178,7 +181,7 @@ async fn run(args: Args) -> Result<(), String> {
             Err(e) => return Err(format!("cannot open a Zenoh session: {e}")),
         }
     };
-    let (s, server) = fetch_scenario(&session, deadline, args.mission).await?;
+    let (s, server) = fetch_scenario(&session, args.id, deadline, args.mission).await?;
     // Is the router the orchestrator itself (its embedded router)?
     let routers: Vec<String> = session
         .info()
