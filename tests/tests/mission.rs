@@ -305,7 +305,7 @@ fn assert_acceptance(s: &Scenario, r: &mission_loop::Results, bound: f64) {
 
 /// The paper's mission (Sec. 8), every acceptance goal of the planner: no collision, limits,
 /// obstacles, every task satisfied, every survivor parked, the Prop. 6 bound ≥ 0.97
-/// (measured 0.9751, min separation 15.69 m), and the failures.
+/// (measured 0.9750, min separation 15.76 m), and the failures.
 #[test]
 fn jamming_50_acceptance() {
     let s = scenario("jamming-50.toml");
@@ -325,7 +325,7 @@ fn jamming_50_acceptance() {
 
 /// The paper's mission with seed 2 instead of 2019 (the same agents, tasks and failure
 /// rule; other random draws), where every acceptance goal holds too (measured: min
-/// separation 15.77 m, bound 0.9728): a second guard of the planner and the allocation
+/// separation 15.71 m, bound 0.9725): a second guard of the planner and the allocation
 /// against regressions. Over seeds 0–99 every mission is collision-free, but not every one
 /// parks every agent or reaches 0.97 (docs/planner.md).
 #[test]

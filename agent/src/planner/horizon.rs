@@ -146,6 +146,7 @@ pub(crate) mod tests {
             max_iters: 60,
             right_hand: 1.0,
             band: 5.0,
+            quiet_window: TIMES.replan_every,
         }
     }
 

@@ -14,10 +14,15 @@
 //! lines 7–12). The corridor is built so that the current plan always satisfies it, so
 //! keeping it is always safe.
 //!
-//! **Stopping.** After iteration k an agent stops when its plan moved less than ε_SCP inside
-//! the horizon and so did every neighbour's iteration k − 1 (or that neighbour had
-//! stopped), or at [`Settings::max_iters`]. It then keeps its plan; its neighbours treat it
-//! as fixed and take the whole gap to it.
+//! **Stopping.** After iteration k an agent stops when its plan moved less than ε_SCP and so
+//! did every close neighbour's iteration k − 1 (or that neighbour had stopped), or at
+//! [`Settings::max_iters`]. It then keeps its plan; its neighbours treat it as fixed and take
+//! the whole gap to it. "Moved" is the largest move of a main state inside the horizon; for
+//! an agent that no neighbour presses (no relative step of the current plans within
+//! [`Settings::band`] of r_col), of a state inside the window flown before the next round
+//! ([`Settings::quiet_window`]) only, unless the horizon reaches t_f: the rest of such an
+//! agent's plan is the next round's iteration 0, and its iterations refine it from there.
+//! Agents in contention, and every agent in the last horizon, judge the whole horizon.
 //!
 //! **Right-hand rule** (liveness). Where a neighbour's plane presses the agent (the current
 //! relative step within [`Settings::band`] of r_col) and the agent's guidance heads into it,
@@ -58,6 +63,9 @@ pub struct Settings {
     pub right_hand: f64,
     /// A neighbour presses an agent when their relative step is within this of r_col, m.
     pub band: f64,
+    /// An agent no neighbour presses is quiet when its plan's first this many seconds moved
+    /// less than ε_SCP (see the module docs): the replanning interval, s.
+    pub quiet_window: f64,
 }
 
 /// ρ of the control regulariser: with the pure path-length objective the timing along the
@@ -97,6 +105,7 @@ impl Settings {
             max_iters: 60,
             right_hand: 1.0,
             band: 5.0,
+            quiet_window: s.horizon.replan_every,
         }
     }
 
@@ -236,7 +245,8 @@ impl AgentInput {
 pub struct Update {
     /// The new plan, when a solve gave one that passed the acceptance test.
     pub plan: Option<Plan>,
-    /// Largest move of a horizon state (0 when the plan was kept).
+    /// Largest move of a state the stopping test looks at (0 when the plan was kept): the
+    /// horizon's, or the quiet window's when no neighbour presses the agent.
     pub change: f64,
     pub error: Option<SolveError>,
     /// Neighbours pressing the agent at the end (the relative step within the band).
@@ -249,11 +259,16 @@ pub struct Update {
     pub solves: u32,
 }
 
-/// Largest distance between the horizon's main states of two plans.
-pub fn change(grid: &Grid, a: &Plan, b: &Plan) -> f64 {
-    (0..=grid.inner)
-        .map(|k| dist(a.p[k], b.p[k]))
-        .fold(0.0, f64::max)
+/// Largest distance between the main states of two plans up to `window` seconds after the
+/// round's start (at most the horizon).
+pub fn change(grid: &Grid, a: &Plan, b: &Plan, window: f64) -> f64 {
+    let mut t = 0.0;
+    let mut last = 0;
+    while last < grid.inner && t + grid.dt[last] <= window + 1e-9 {
+        t += grid.dt[last];
+        last += 1;
+    }
+    (0..=last).map(|k| dist(a.p[k], b.p[k])).fold(0.0, f64::max)
 }
 
 /// Whether `plan` satisfies `planes` and the limits (see the module docs).
@@ -314,6 +329,11 @@ pub fn iterate(
     }
     pressed_by.sort_unstable();
     close.sort_unstable();
+    let window = if pressed_by.is_empty() && grid.stop_from().is_some() {
+        s.quiet_window
+    } else {
+        f64::INFINITY
+    };
     let linear = objective_terms(grid, a, own, peers, &contacts, s);
     let target = a.target(grid, own);
     // Lazy planes: the far ones join only when a solution breaks them.
@@ -400,7 +420,7 @@ pub fn iterate(
                 plan
             };
             return Update {
-                change: change(grid, &plan, own),
+                change: change(grid, &plan, own, window),
                 plan: Some(plan),
                 error: None,
                 pressed_by,
@@ -559,4 +579,32 @@ impl AgentOutcome {
 /// Whether two agents are neighbours in a round (within R_comm at its start).
 pub fn neighbours(a: Vec2, b: Vec2, r_comm: f64) -> bool {
     dist(a, b) <= r_comm
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::planner::convex::integrate;
+
+    #[test]
+    fn the_change_looks_only_as_far_as_its_window() {
+        let g = Grid::new(0.0, 120.0, 30.0, 1.0, 10.0).with_stop(4);
+        let braking = vec![[0.0, 0.0]; g.inner - g.stop_from().unwrap()];
+        let still = integrate(
+            &g,
+            [0.0, 0.0],
+            [0.0, 0.0],
+            vec![[0.0, 0.0]; g.steps()],
+            braking.clone(),
+            false,
+        );
+        // The same, but pushed during the step from 20 s to 21 s (and stopped again).
+        let mut u = vec![[0.0, 0.0]; g.steps()];
+        u[20] = [1.0, 0.0];
+        u[21] = [-1.0, 0.0];
+        let pushed = integrate(&g, [0.0, 0.0], [0.0, 0.0], u, braking, false);
+        assert_eq!(change(&g, &still, &pushed, 20.0), 0.0);
+        assert!((change(&g, &still, &pushed, 21.0) - 0.5).abs() < 1e-12);
+        assert!(change(&g, &still, &pushed, f64::INFINITY) > 0.5);
+    }
 }
