@@ -161,7 +161,7 @@
 //!   (Remark 3) and no slack.
 //! - Iterations are Jacobi (every agent's iteration k from the neighbours' k − 1), so a
 //!   distributed run equals the sequential reference under any delivery order.
-//! - The stopping test (line 13's ε_SCP) looks only at the close neighbours, and an agent
+//! - The stopping test (line 15's ε_SCP) looks only at the close neighbours, and an agent
 //!   that no neighbour presses judges its own move on the window flown before the next
 //!   round ([`swarm`]): the rest of its plan is refined by the next round's iterations.
 //!
