@@ -124,7 +124,7 @@ pub enum MissionError {
 }
 
 /// A live agent as the mission clock knows it at a window's start: the state its
-/// [`RoundAgent`] starts from.
+/// [`crate::round::RoundAgent`] starts from.
 pub type LiveAgent = Own;
 
 /// One round to decide: live agents sorted by id.

@@ -132,7 +132,7 @@ pub struct AgentInput {
     /// at each main state (turns the obstacle planes; may be empty).
     pub guide: Vec<Vec2>,
     /// The shortest path to the goal round the obstacles and the neighbours parked in the
-    /// way ([`AgentInput::guide_around`]), and those neighbours as discs: the plan heads for
+    /// way ([`AgentInput::go_around`]), and those neighbours as discs: the plan heads for
     /// the farthest point of it in sight ([`AgentInput::target`]).
     pub route: Vec<Vec2>,
     pub blockers: Vec<crate::geometry::Circle>,
