@@ -25,8 +25,8 @@
 //!   ends the life: a stop or failure command as asked ([`Event::Exit`]); the orchestrator's
 //!   or its own token gone as an error ([`Event::Stranded`]: the mission clock, or the
 //!   agent's membership, is gone); so does a round it cannot decide ([`Event::Failed`]).
-//! - **Blips are not failures.** With a grace ([`Settings::token_grace_us`],
-//!   [`Settings::orchestrator_grace_us`]: the process driver's; kept in `round::tokens`),
+//! - **Blips are not failures.** With a grace ([`Settings::graces`]: the process driver's;
+//!   kept in `round::tokens`),
 //!   a token that goes counts as gone only if it has not come back
 //!   ([`Input::TokenBack`], [`Input::OrchestratorBack`]) within the grace: a router that
 //!   restarts, or a client moving to another router, takes every token away for a moment.
@@ -36,7 +36,7 @@
 //!   While the process's own link to its router is down ([`Input::Link`]), tokens that go
 //!   are its link's loss, not the others' failures: no grace runs until the link is back
 //!   (then every grace starts afresh); a link down for longer than
-//!   [`Settings::link_grace_us`] strands the agent.
+//!   its grace strands the agent.
 //!
 //! Call order: [`AgentLife::handle`] for every input as it arrives, then
 //! [`AgentLife::poll_transmit`] until `None` (frames to publish on the agent's key), then
@@ -54,7 +54,7 @@ use protocol::{AgentId, Body, DecodeError, MissionId, RoundTag};
 use super::orders::{valid_round, Order};
 use super::stash::Stash;
 pub use super::stash::STASH_BYTES;
-use super::tokens::{Graces, Tokens};
+use super::tokens::Tokens;
 use super::{agent_seed, Context, Memory, Own, RoundAgent, Settings, Settled};
 use crate::coalition::TableCache;
 use crate::geometry::{ObstacleMap, Vec2};
@@ -307,7 +307,7 @@ impl AgentLife {
         if self.ended {
             return;
         }
-        let due = self.tokens.due(&Graces::of(&self.settings), now);
+        let due = self.tokens.due(&self.settings.graces, now);
         if let Some(why) = due.stranded {
             return self.end(Event::Stranded(why));
         }
@@ -321,25 +321,24 @@ impl AgentLife {
             Input::Control(c) => self.handle_control(now, c),
             Input::TokenGone(id) => {
                 if !self.gone.contains(&id)
-                    && self.tokens.agent_gone(&Graces::of(&self.settings), now, id)
+                    && self.tokens.agent_gone(&self.settings.graces, now, id)
                 {
                     self.lose(now, id);
                 }
             }
             Input::TokenBack(id) => {
-                if self.tokens.agent_back(id).is_some() {
+                if self.tokens.agent_back(now, id).is_some() {
                     tracing::info!(agent = id, "a token came back within the grace");
                 }
             }
             Input::OrchestratorGone => {
-                if self
-                    .tokens
-                    .orchestrator_gone(&Graces::of(&self.settings), now)
-                {
+                if self.tokens.orchestrator_gone(&self.settings.graces, now) {
                     self.end(Event::Stranded(ORCHESTRATOR_GONE.into()));
                 }
             }
-            Input::Link { up } => self.tokens.link(now, up),
+            Input::Link { up } => {
+                self.tokens.link(now, up);
+            }
             Input::OrchestratorBack => {
                 if self.tokens.orchestrator_back() {
                     tracing::info!("the orchestrator's token came back within the grace");
@@ -383,7 +382,7 @@ impl AgentLife {
             return None;
         }
         let node = self.current.as_ref().and_then(|c| c.node.poll_timeout());
-        let tokens = self.tokens.next(&Graces::of(&self.settings));
+        let tokens = self.tokens.next(&self.settings.graces);
         node.into_iter().chain(tokens).min()
     }
 
@@ -699,8 +698,8 @@ mod tests {
 
     fn with_grace(mut lives: Vec<AgentLife>) -> Vec<AgentLife> {
         for l in &mut lives {
-            l.settings.token_grace_us = Some(GRACE);
-            l.settings.orchestrator_grace_us = Some(GRACE);
+            l.settings.graces.agents = Some(GRACE);
+            l.settings.graces.orchestrator = Some(GRACE);
         }
         lives
     }
@@ -780,7 +779,7 @@ mod tests {
         // A link that stays down beyond its grace strands the agent.
         let down = Micros(100 * GRACE);
         l.handle(down, Input::Link { up: false });
-        let end = down + l.settings.link_grace_us;
+        let end = down + l.settings.graces.link;
         assert!(l.poll_timeout().is_some_and(|w| w <= end));
         l.handle(end, Input::Timeout);
         match l.poll_event() {

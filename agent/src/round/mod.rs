@@ -104,15 +104,9 @@ pub struct Settings {
     pub plan: swarm::Settings,
     /// Re-send the latest nominal on this period (lossy or late-joining links).
     pub plan_retransmit_us: Option<u64>,
-    /// A liveliness token that goes counts as gone only if it is not back within this
-    /// many µs (links that blink: a router restarting, a client moving to another
-    /// router); `None`: gone at once.
-    pub token_grace_us: Option<u64>,
-    /// The same for the orchestrator's token (`None` where its router is the
-    /// orchestrator itself: nothing else can take its token away).
-    pub orchestrator_grace_us: Option<u64>,
-    /// How long the process's link to its router may be down before it gives up, µs.
-    pub link_grace_us: u64,
+    /// How long tokens that go and the link to the router may be away ([`tokens::Graces`]);
+    /// none for tokens in the simulator.
+    pub graces: tokens::Graces,
 }
 
 impl Settings {
@@ -126,9 +120,11 @@ impl Settings {
             method: position::Method::Auto,
             plan: swarm::Settings::for_scenario(s),
             plan_retransmit_us: None,
-            token_grace_us: None,
-            orchestrator_grace_us: None,
-            link_grace_us: LINK_GRACE_US,
+            graces: tokens::Graces {
+                agents: None,
+                orchestrator: None,
+                link: LINK_GRACE_US,
+            },
         }
     }
 }

@@ -2,30 +2,35 @@
 //! is not back within it; while the process's own link to its router is down no grace runs
 //! (the tokens went with the link), and when the link is back every grace starts afresh; a
 //! link down beyond its grace is the end. [`super::AgentLife`] keeps one for the agent
-//! (the graces of its [`Settings`]), the orchestrator's deployment one for the clock.
+//! (the graces of its [`super::Settings`]), the orchestrator's deployment one for the clock.
 
 use std::collections::BTreeMap;
 
 use protocol::AgentId;
 
-use super::Settings;
 use crate::node::Micros;
 
 /// How long tokens and the link may be away, µs (`None`: a token that goes is gone at once).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Graces {
+    /// Agents' tokens (links that blink: a router restarting, a client moving to another
+    /// router).
     pub agents: Option<u64>,
+    /// The orchestrator's token (`None` where the process's router is the orchestrator
+    /// itself: nothing else can take its token away).
     pub orchestrator: Option<u64>,
+    /// How long the process's link to its router may be down before it gives up.
     pub link: u64,
 }
 
 impl Graces {
-    /// An agent's, from its settings.
-    pub fn of(s: &Settings) -> Graces {
+    /// From seconds, as the command lines give them (`--token-grace`, `--link-grace`).
+    pub fn from_secs(agents: Option<f64>, orchestrator: Option<f64>, link: f64) -> Graces {
+        let us = |s: f64| (s * 1e6) as u64;
         Graces {
-            agents: s.token_grace_us,
-            orchestrator: s.orchestrator_grace_us,
-            link: s.link_grace_us,
+            agents: agents.map(us),
+            orchestrator: orchestrator.map(us),
+            link: us(link),
         }
     }
 }
@@ -60,9 +65,11 @@ impl Tokens {
         false
     }
 
-    /// Agent `id`'s token is there: since when it was missing, if it was.
-    pub fn agent_back(&mut self, id: AgentId) -> Option<Micros> {
-        self.missing.remove(&id)
+    /// Agent `id`'s token is there at `now`: how long it was missing (µs, counted from when
+    /// the link came back if it was down meanwhile), if it was.
+    pub fn agent_back(&mut self, now: Micros, id: AgentId) -> Option<u64> {
+        let since = self.missing.remove(&id)?;
+        Some(now.as_us().saturating_sub(since.as_us()))
     }
 
     /// The orchestrator's token went: whether it counts as gone at once (no grace).
@@ -79,17 +86,13 @@ impl Tokens {
         self.orchestrator.take().is_some()
     }
 
-    /// Whether the link to the router is down.
-    pub fn link_down(&self) -> bool {
-        self.link_down.is_some()
-    }
-
-    /// The link to the router went down or came back.
-    pub fn link(&mut self, now: Micros, up: bool) {
+    /// The link to the router is down or up at `now`: whether it just came back.
+    pub fn link(&mut self, now: Micros, up: bool) -> bool {
         match (up, self.link_down) {
             (false, None) => {
                 tracing::warn!("the link to the router is down");
                 self.link_down = Some(now);
+                false
             }
             (true, Some(_)) => {
                 tracing::info!("the link to the router is back");
@@ -98,8 +101,9 @@ impl Tokens {
                 for since in self.missing.values_mut().chain(&mut self.orchestrator) {
                     *since = now;
                 }
+                true
             }
-            _ => {}
+            _ => false,
         }
     }
 

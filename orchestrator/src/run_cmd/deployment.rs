@@ -110,9 +110,9 @@ impl Deployment<'_> {
                 }
                 Token::Nothing
             }
-            SampleKind::Put => match self.tokens.agent_back(id) {
-                Some(since) => {
-                    let away = self.clock.now().as_us().saturating_sub(since.as_us()) as f64 * 1e-6;
+            SampleKind::Put => match self.tokens.agent_back(self.clock.now(), id) {
+                Some(away_us) => {
+                    let away = away_us as f64 * 1e-6;
                     tracing::info!(
                         agent = id,
                         away_s = away,
@@ -135,9 +135,7 @@ impl Deployment<'_> {
         }
         self.link_checked = Some(Instant::now());
         let up = agent_net::has_router(&self.session).await;
-        let was_down = self.tokens.link_down();
-        self.tokens.link(self.clock.now(), up);
-        was_down && up
+        self.tokens.link(self.clock.now(), up)
     }
 
     /// The agents missing for longer than the grace, now counted as gone (none while the

@@ -277,11 +277,7 @@ pub fn run(a: Args) -> Result<(), String> {
         timeout,
         gone: Default::default(),
         tokens: Default::default(),
-        graces: agent::round::tokens::Graces {
-            agents: Some((a.token_grace * 1e6) as u64),
-            orchestrator: None,
-            link: (a.link_grace * 1e6) as u64,
-        },
+        graces: agent::round::tokens::Graces::from_secs(Some(a.token_grace), None, a.link_grace),
         clock: agent_net::Clock::start(),
         blinked: Vec::new(),
         link_checked: (!a.connect.is_empty()).then(Instant::now),

@@ -20,6 +20,7 @@ use std::time::{Duration, Instant};
 
 use agent::geometry::ObstacleMap;
 use agent::mission::Scenario;
+use agent::round::tokens::Graces;
 use agent::round::{AgentLife, Settings};
 use clap::Parser;
 use protocol::{keys, AgentId};
@@ -252,10 +253,12 @@ async fn run(args: Args) -> Result<(), String> {
     // missing profiles) only guards against the unforeseen.
     settings.coalition.retransmit_us = Some(RETRANSMIT_US);
     settings.plan_retransmit_us = Some(RETRANSMIT_US);
-    settings.token_grace_us = Some((args.token_grace * 1e6) as u64);
     // A router inside the orchestrator dies with it: its token going is never a blink.
-    settings.orchestrator_grace_us = watch_link.then_some((args.token_grace * 1e6) as u64);
-    settings.link_grace_us = (args.link_grace * 1e6) as u64;
+    settings.graces = Graces::from_secs(
+        Some(args.token_grace),
+        watch_link.then_some(args.token_grace),
+        args.link_grace,
+    );
     let map = Arc::new(ObstacleMap::new(&s.circles()));
     let replan_every = s.horizon.replan_every;
     let mut life = AgentLife::new(Arc::new(s), map, settings, args.id, FRAME_QUEUE)?;
