@@ -418,6 +418,8 @@ fn forged_and_garbage_input_is_refused_counted_and_changes_nothing() {
                         t,
                         members,
                         late: Vec::new(),
+                        out: Vec::new(),
+                        rejoined: Vec::new(),
                     }
                     .to_json()
                 };
@@ -1463,6 +1465,8 @@ fn agents_leave_with_an_error_when_the_clock_stalls() {
         t: 0.0,
         members: ids.clone(),
         late: Vec::new(),
+        out: Vec::new(),
+        rejoined: Vec::new(),
     };
     rt.block_on(async {
         session

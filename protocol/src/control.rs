@@ -27,6 +27,16 @@ pub enum Control {
         /// plan before it through that window; the decision itself (task, position) holds.
         #[serde(default, skip_serializing_if = "Vec::is_empty")]
         late: Vec<AgentId>,
+        /// Agents the clock lost without a scheduled failure that may still be flying: each
+        /// with the plan it flies (the safe part of its last plan, then hovering), on this
+        /// round's grid. Members plan around them as around neighbours that do not move.
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        out: Vec<OutPlan>,
+        /// Agents taken back in this round after they were out, each with the round whose
+        /// plan it has flown since (the clock's word: the agent may have decided a later one
+        /// that nobody took up).
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        rejoined: Vec<Rejoin>,
     },
     /// The listed agents must exit at once (a failure injected without `--spawn`).
     Fail {
@@ -54,6 +64,24 @@ impl Control {
     pub fn from_json(bytes: &[u8]) -> Result<Control, String> {
         serde_json::from_slice(bytes).map_err(|e| e.to_string())
     }
+}
+
+/// An agent out of a round ([`Control::Round`]'s `out`) and the plan it flies: its states
+/// at the round's inner grid times (the planning horizon's fine steps), at rest at the end.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OutPlan {
+    pub agent: AgentId,
+    pub p: Vec<[f64; 2]>,
+    pub v: Vec<[f64; 2]>,
+}
+
+/// An agent taken back into a round ([`Control::Round`]'s `rejoined`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Rejoin {
+    pub agent: AgentId,
+    /// The round whose plan it has flown since it was out; `None`: no round's (it was out
+    /// before its first plan was taken up, and braked to rest from its start).
+    pub since: Option<u32>,
 }
 
 /// A trajectory on a round's time grid: states at `t`, controls of the steps between them

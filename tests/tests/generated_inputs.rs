@@ -308,6 +308,8 @@ fn real_round() -> &'static Corpus {
             mission: opts.net.mission,
             tag,
             t: 0.0,
+            out: Arc::new([]),
+            fresh: false,
         });
         let ids: Vec<_> = s.agents.iter().map(|a| a.id).collect();
         let mut nodes: Vec<Recording> = s
@@ -360,6 +362,8 @@ fn real_round() -> &'static Corpus {
                 t: 60.0,
                 members: ids.clone(),
                 late: vec![ids[0]],
+                out: Vec::new(),
+                rejoined: Vec::new(),
             }
             .to_json(),
         );

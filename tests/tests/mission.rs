@@ -204,7 +204,7 @@ fn distributed(
                 settings: s,
                 retransmit_us: Some(50_000),
             };
-            PlannerAgent::new(round, a.clone(), &members)
+            PlannerAgent::new(round, a.clone(), &members, &[])
         })
         .collect();
     let rep = sim::run(
@@ -360,7 +360,7 @@ fn a_contradicting_or_absurd_plan_is_refused() {
             settings: s,
             retransmit_us: None,
         };
-        PlannerAgent::new(round, a.clone(), &members)
+        PlannerAgent::new(round, a.clone(), &members, &[])
     };
     let (mut a, mut b) = (make(&agents[0]), make(&agents[1]));
     let Some(Body::Nominal(n)) = b.poll_transmit(Micros::ZERO) else {
@@ -382,4 +382,154 @@ fn a_contradicting_or_absurd_plan_is_refused() {
     a.handle_message(Micros::ZERO, from, &Body::Nominal(Arc::new(far)));
     assert_eq!(a.stats().dropped, dropped + 1);
     assert!(a.stats().received >= received);
+}
+
+/// An agent out of the round (lost by the clock, still flying) is a neighbour that does not
+/// move: a member whose straight path runs through where it hovers keeps r_col from it in
+/// continuous time — and, planned without it, would not.
+#[test]
+fn members_keep_clear_of_an_agent_out_of_the_round() {
+    let s = scenario("small-4.toml");
+    let map = ObstacleMap::new(&[]);
+    // The last horizon, which reaches t_f: the member must arrive within it.
+    let grid = Grid::for_scenario(&s, s.horizon.t_f - s.horizon.t_h);
+    let settings = swarm::Settings::for_scenario(&s);
+    let hover = Plan::hover(&grid, [0.0, 2.0]);
+    let (p, v) = hover.safe_states(&grid);
+    let out = protocol::control::OutPlan { agent: 9, p, v };
+    let plan_with = |out: &[protocol::control::OutPlan]| {
+        let me = AgentInput::new(&grid, &map, 1, Plan::hover(&grid, [-60.0, 0.0]), [60.0, 0.0]);
+        let members = [Member { id: 1, p0: me.p0 }];
+        let round = agent::planner::agent::PlanningRound {
+            tag: RoundTag { round: 0, epoch: 0 },
+            mission: 7,
+            grid: Arc::new(grid.clone()),
+            map: Arc::new(map.clone()),
+            settings,
+            retransmit_us: None,
+        };
+        let mut nodes = vec![PlannerAgent::new(round, me, &members, out)];
+        let rep = sim::run(
+            &mut nodes,
+            &Topology::Complete,
+            &Network::ideal(7, 1),
+            600_000_000,
+            50_000_000,
+        );
+        assert!(rep.finished, "planning did not finish: {rep:?}");
+        nodes[0].outcome().expect("done").plan.clone()
+    };
+    let r_col = s.dynamics.r_col;
+    let around = plan_with(std::slice::from_ref(&out));
+    let safe = agent::planner::check::check_safe(&grid, &[&around, &hover], &[]);
+
+    assert!(
+        safe.holds(r_col, s.dynamics.v_max, s.dynamics.u_max, 1e-6),
+        "{safe:?}"
+    );
+    let through = plan_with(&[]);
+    let blind = agent::planner::check::check_safe(&grid, &[&through, &hover], &[]);
+    assert!(blind.min_separation < r_col, "{blind:?}");
+}
+
+/// The driver of [`a_lost_agent_flies_on_is_kept_clear_of_and_rejoins`]: the in-process
+/// rounds, with agent `agent` lost (as a process cut off) while round `lost_in` is decided
+/// — after it decided it — and its process there again from window `back_at` on.
+struct CutOff {
+    inner: mission_loop::InProcess,
+    agent: u32,
+    lost_in: u32,
+    back_at: Option<f64>,
+    lost: bool,
+}
+
+impl mission_loop::Decider for CutOff {
+    fn decide(
+        &mut self,
+        s: &Scenario,
+        call: &mission_loop::RoundCall,
+    ) -> Result<mission_loop::Decisions, mission_loop::MissionError> {
+        let d = self.inner.decide(s, call)?;
+        if call.index == self.lost_in && !self.lost {
+            self.lost = true;
+            return Ok(mission_loop::Decisions {
+                reports: Vec::new(),
+                lost: vec![self.agent],
+                ..d
+            });
+        }
+        Ok(d)
+    }
+    fn fail(&mut self, agents: &[u32], t: f64) -> Result<(), mission_loop::MissionError> {
+        self.inner.fail(agents, t)
+    }
+    fn back(&mut self, out: &[u32], t: f64) -> Vec<u32> {
+        match self.back_at {
+            Some(at) if t >= at && out.contains(&self.agent) => vec![self.agent],
+            _ => Vec::new(),
+        }
+    }
+}
+
+/// An agent lost without a scheduled failure keeps flying its plan in force (its safe part,
+/// then hovering); the survivors plan around it; it is taken back two rounds later from where
+/// its flight took it (its own life continues its plan window by window, bit for bit as the
+/// clock does, else its report's start state would not match) and the mission completes:
+/// collision-free in continuous time with its track included, every task satisfied. Kept
+/// out to the end, it is reported out, not parked.
+#[test]
+fn a_lost_agent_flies_on_is_kept_clear_of_and_rejoins() {
+    let s = scenario("small-12.toml");
+    // One that the scheduled failure spares.
+    let plain = fly(&s);
+    let x = plain
+        .agents
+        .iter()
+        .find(|a| a.failed_at.is_none() && a.id > 2)
+        .expect("a survivor")
+        .id;
+    let run = |back_at: Option<f64>| {
+        let mut d = CutOff {
+            inner: mission_loop::InProcess::new(Options::for_scenario(&s)),
+            agent: x,
+            lost_in: 2,
+            back_at,
+            lost: false,
+        };
+        mission_loop::run_with(&s, &mut d, mission_loop::TOLERANCE, &mut |_| {})
+            .unwrap_or_else(|e| panic!("{e}"))
+            .0
+    };
+    for back_at in [Some(80.0), None] {
+        let r = run(back_at);
+        let o = &r.outcome;
+        assert!(o.check.holds, "{:?}", o.check);
+        let (sep, clear, _, _) = recheck(&r);
+        assert!(sep >= s.dynamics.r_col - 0.1, "separation {sep}");
+        assert!(clear >= -0.1, "obstacle clearance {clear}");
+        assert!(o.every_task_satisfied, "{:?}", o.rsi);
+        let kinds = |k: mission_loop::EventKind| r.events.iter().filter(|e| e.kind == k).count();
+        assert_eq!(kinds(mission_loop::EventKind::Lost), 1, "{:?}", r.events);
+        assert_eq!(kinds(mission_loop::EventKind::Conflict), 0, "{:?}", r.events);
+        // Its track goes on while it is out.
+        let track = r.agents.iter().find(|a| a.id == x).expect("its track");
+        assert_eq!(track.failed_at, None);
+        assert_eq!(track.samples.len(), r.agents[0].samples.len());
+        let member = |i: usize| r.rounds[i].members.contains(&x);
+        assert!(member(1) && !member(2) && !member(3));
+        match back_at {
+            Some(_) => {
+                assert_eq!(kinds(mission_loop::EventKind::Rejoined), 1, "{:?}", r.events);
+                assert!(member(4) && member(r.rounds.len() - 1));
+                assert!(o.out.is_empty());
+                assert!(o.parked.iter().any(|p| p.agent == x));
+                assert!(o.all_parked, "{:?}", o.parked);
+            }
+            None => {
+                assert_eq!(kinds(mission_loop::EventKind::Rejoined), 0);
+                assert_eq!(o.out, vec![x]);
+                assert!(o.parked.iter().all(|p| p.agent != x));
+            }
+        }
+    }
 }

@@ -156,7 +156,7 @@ pub(super) fn assess(
     let mut parked = Vec::new();
     let mut taken = std::collections::BTreeSet::new();
     let mut all_parked = true;
-    for f in fl.iter().filter(|f| f.alive) {
+    for f in fl.iter().filter(|f| f.alive && !f.out) {
         let a = f.assigned.clone().expect("assigned");
         let d = dist(f.p, a.goal);
         let sp = norm(f.v);
@@ -213,6 +213,7 @@ pub(super) fn assess(
         dummy_lhr_all,
         all_parked,
         parked,
+        out: fl.iter().filter(|f| f.alive && f.out).map(|f| f.id).collect(),
         check: FlightCheck {
             min_separation: rep.min_separation,
             min_obstacle_clearance: rep.min_obstacle_clearance,

@@ -83,6 +83,8 @@ impl Decider for InProcess {
             t: call.t,
             members: ids.clone(),
             late: Vec::new(),
+            out: call.out_plans(s),
+            rejoined: call.rejoined.to_vec(),
         };
         // All agents of this process derive equal coalition tables: share them (memory only).
         let cache = crate::coalition::TableCache::default();

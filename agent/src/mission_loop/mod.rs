@@ -68,7 +68,7 @@ mod rounds;
 
 use std::time::Instant;
 
-use protocol::control::RoundReport;
+use protocol::control::{OutPlan, Rejoin, RoundReport};
 use protocol::AgentId;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -136,6 +136,33 @@ pub struct RoundCall<'a> {
     pub t: f64,
     pub computed_at: f64,
     pub live: &'a [LiveAgent],
+    /// Agents out of the round that may still be flying (lost by the driver, not failed),
+    /// with the plans they fly on this round's grid.
+    pub out: &'a [OutAgent],
+    /// Agents taken back in this round, with the round whose plan each flew since.
+    pub rejoined: &'a [Rejoin],
+}
+
+/// An agent out of the rounds (lost by the driver, not failed) and the plan it flies: its
+/// last plan in force, continued at every window's start (its safe part, then hovering).
+#[derive(Debug, Clone, PartialEq)]
+pub struct OutAgent {
+    pub id: AgentId,
+    pub plan: Plan,
+}
+
+impl RoundCall<'_> {
+    /// The order's `out`: the out agents' plans as safe states on the round's grid.
+    pub fn out_plans(&self, s: &Scenario) -> Vec<OutPlan> {
+        let g = Grid::for_scenario(s, self.t);
+        self.out
+            .iter()
+            .map(|o| {
+                let (p, v) = o.plan.safe_states(&g);
+                OutPlan { agent: o.id, p, v }
+            })
+            .collect()
+    }
 }
 
 /// What a driver returns for a round: every live agent's report (sorted by id).
@@ -170,12 +197,22 @@ pub trait Decider {
     fn fail(&mut self, _agents: &[AgentId], _t: f64) -> Result<(), MissionError> {
         Ok(())
     }
+    /// Which of the agents `out` of the rounds (lost, not failed) can be taken back into
+    /// the round for the window from `t` (their processes are there again).
+    fn back(&mut self, _out: &[AgentId], _t: f64) -> Vec<AgentId> {
+        Vec::new()
+    }
 }
 
 struct Flyer {
     idx: usize,
     id: AgentId,
     alive: bool,
+    /// Lost by the driver (not failed): it flies its plan in force and is no member until
+    /// it is taken back.
+    out: bool,
+    /// The round whose decision its plan in force is.
+    flown_round: Option<u32>,
     p: Vec2,
     v: Vec2,
     k_a: f64,
@@ -282,19 +319,51 @@ pub fn run_recorded(
         for f in fl.iter_mut().filter(|f| f.alive) {
             f.plan = f.plan.as_ref().and_then(|p| carry(s, p, &g));
         }
-        // Decide the round; an agent the driver lost meanwhile (not scheduled) stops at the
-        // window's start and the round restarts (epoch + 1) without it.
-        let (live, decisions) = loop {
+        // Agents out of the rounds whose processes are there again are taken back, from
+        // where their flight took them.
+        let out_ids: Vec<AgentId> = fl.iter().filter(|f| f.alive && f.out).map(|f| f.id).collect();
+        let mut rejoined = Vec::new();
+        if !out_ids.is_empty() {
+            for id in decider.back(&out_ids, t) {
+                let Some(f) = fl.iter_mut().find(|f| f.alive && f.out && f.id == id) else {
+                    continue;
+                };
+                f.out = false;
+                let since = f.flown_round;
+                rejoined.push(Rejoin { agent: id, since });
+                let flown = match since {
+                    Some(r) => format!("round {r}'s plan"),
+                    None => "braking from its start".into(),
+                };
+                events.push(Event {
+                    t,
+                    agent: Some(id),
+                    kind: EventKind::Rejoined,
+                    detail: format!(
+                        "agent {id} was taken back into round {index}, from where {flown} took it"
+                    ),
+                });
+            }
+            rejoined.sort_by_key(|r| r.agent);
+        }
+        // Decide the round; an agent the driver lost meanwhile (not scheduled) is out: it
+        // flies on with the plan it had, the others keep clear of it, and the round restarts
+        // (epoch + 1) without it.
+        let (live, out, decisions) = loop {
             let live = live_agents(&fl);
             if live.is_empty() {
                 ended!(MissionError::AllLost { round: index, t });
             }
+            let out = out_agents(&fl);
+            rejoined.retain(|r| live.iter().any(|a| a.id == r.agent));
             let call = RoundCall {
                 index,
                 epoch,
                 t,
                 computed_at,
                 live: &live,
+                out: &out,
+                rejoined: &rejoined,
             };
             let d = attempt!(decider.decide(s, &call));
             for &(agent, away_s) in &d.blinked {
@@ -308,18 +377,23 @@ pub fn run_recorded(
                 });
             }
             if d.lost.is_empty() {
-                break (live, d);
+                break (live, out, d);
             }
             for id in &d.lost {
-                if let Some(i) = fl.iter().position(|f| f.alive && f.id == *id) {
-                    fl[i].alive = false;
-                    rec.tracks[i].failed_at = Some(t);
+                if let Some(i) = fl.iter().position(|f| f.alive && !f.out && f.id == *id) {
+                    fl[i].out = true;
+                    // Lost before its first plan: it brakes to rest where it is (the start
+                    // plan every member planned its first round against).
+                    if fl[i].plan.is_none() {
+                        let f = &fl[i];
+                        fl[i].plan = Plan::brake(&g, f.p, f.v, s.dynamics.u_max);
+                    }
                     events.push(Event {
                         t,
                         agent: Some(*id),
                         kind: EventKind::Lost,
                         detail: format!(
-                            "agent {id} was lost while round {index} was decided (not a scheduled failure): the round restarted without it"
+                            "agent {id} was lost while round {index} was decided (not a scheduled failure): the round restarted without it; it flies on with the plan it had (the others keep clear of it) until it is taken back"
                         ),
                     });
                 }
@@ -334,6 +408,8 @@ pub fn run_recorded(
             t,
             computed_at,
             live: &live,
+            out: &out,
+            rejoined: &rejoined,
         };
         if let Some(late) = decisions.late_s {
             events.push(Event {
@@ -373,6 +449,7 @@ pub fn run_recorded(
                     });
                 } else {
                     f.plan = Some(plan);
+                    f.flown_round = Some(index);
                 }
             }
         }
@@ -498,9 +575,26 @@ pub fn run_recorded(
     Ok((results, timings))
 }
 
+/// The agents out of the rounds, sorted by id, with the plans they fly (on the round's
+/// grid).
+fn out_agents(fl: &[Flyer]) -> Vec<OutAgent> {
+    let mut out: Vec<OutAgent> = fl
+        .iter()
+        .filter(|f| f.alive && f.out)
+        .filter_map(|f| {
+            Some(OutAgent {
+                id: f.id,
+                plan: f.plan.clone()?,
+            })
+        })
+        .collect();
+    out.sort_by_key(|o| o.id);
+    out
+}
+
 /// The live agents, sorted by id, as a round sees them.
 fn live_agents(fl: &[Flyer]) -> Vec<LiveAgent> {
-    let mut live: Vec<&Flyer> = fl.iter().filter(|f| f.alive).collect();
+    let mut live: Vec<&Flyer> = fl.iter().filter(|f| f.alive && !f.out).collect();
     live.sort_by_key(|f| f.id);
     live.iter()
         .map(|f| LiveAgent {
@@ -521,6 +615,8 @@ fn flyers(s: &Scenario) -> Vec<Flyer> {
             idx,
             id: a.id,
             alive: true,
+            out: false,
+            flown_round: None,
             p: a.position,
             v: a.velocity,
             k_a: a.k_a,
@@ -545,6 +641,8 @@ pub fn first_round(
         t: 0.0,
         computed_at: 0.0,
         live: &live,
+        out: &[],
+        rejoined: &[],
     };
     let d = InProcess::new(opts.clone()).decide(s, &call)?;
     let (rec, times, _) = rounds::assemble(s, &map, &call, &d, TOLERANCE, &mut Vec::new())?;
@@ -570,7 +668,9 @@ fn choose_failed(
             let mut pool: Vec<usize> = fl
                 .iter()
                 .enumerate()
-                .filter(|(_, f)| f.alive && f.assigned.as_ref().and_then(|a| a.task) == Some(j))
+                .filter(|(_, f)| {
+                    f.alive && !f.out && f.assigned.as_ref().and_then(|a| a.task) == Some(j)
+                })
                 .map(|(i, _)| i)
                 .collect();
             let count = ((frac * pool.len() as f64).round() as usize)

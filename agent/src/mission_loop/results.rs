@@ -172,6 +172,8 @@ pub enum EventKind {
     /// The agent's token went and came back within the grace (deployment): its link
     /// blinked; it stayed a member.
     LinkLost,
+    /// An agent that was lost (not failed) is a member again: its process came back.
+    Rejoined,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -217,6 +219,10 @@ pub struct Outcome {
     /// Survivors on distinct work positions of their task (or held, if void), at rest.
     pub all_parked: bool,
     pub parked: Vec<Parked>,
+    /// Agents out of the rounds at t_f (lost by the driver, not failed, and not taken
+    /// back): they flew their last plan and hover where it ended; not in `parked`.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub out: Vec<AgentId>,
     pub check: FlightCheck,
 }
 

@@ -9,6 +9,11 @@
 //! only on the iteration-(k − 1) plans, so the outcome does not depend on the delivery
 //! order and equals the sequential reference [`super::reference::plan_swarm`].
 //!
+//! Agents out of the round that may still be flying ([`protocol::control::OutPlan`]: lost
+//! by the clock, not failed) are neighbours that have stopped from the start: their plans
+//! come with the round's order, not from their messages, and the agent takes the whole gap
+//! of each pair (the planner's case (c)).
+//!
 //! Messages of another round, from agents that are not neighbours, of the wrong length or
 //! with values that are not finite are counted and dropped; iterations already consumed
 //! are ignored. With a retransmission interval the agent re-sends its latest message on a
@@ -20,6 +25,7 @@
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::Arc;
 
+use protocol::control::OutPlan;
 use protocol::{AgentId, Body, Nominal, RoundTag};
 
 use super::corridor::Peer;
@@ -122,8 +128,15 @@ pub struct PlanningRound {
 
 impl PlannerAgent {
     /// Builds the agent and publishes its iteration 0. `members` holds every live member
-    /// (including this one).
-    pub fn new(round: PlanningRound, input: AgentInput, members: &[Member]) -> PlannerAgent {
+    /// (including this one); `out` the agents out of the round that may still be flying,
+    /// with the plans they fly (safe states on this round's grid; plans of the wrong length
+    /// are not the round's and are ignored).
+    pub fn new(
+        round: PlanningRound,
+        input: AgentInput,
+        members: &[Member],
+        out: &[OutPlan],
+    ) -> PlannerAgent {
         let PlanningRound {
             tag,
             mission,
@@ -133,11 +146,38 @@ impl PlannerAgent {
             retransmit_us,
         } = round;
         let id = input.id;
-        let near = members
+        let mut near: BTreeMap<AgentId, Neighbour> = members
             .iter()
             .filter(|m| m.id != id && swarm::neighbours(m.p0, input.p0, settings.r_comm))
             .map(|m| (m.id, Neighbour::default()))
             .collect();
+        let states = grid.inner + 1;
+        for o in out {
+            let fits = o.p.len() == states && o.v.len() == states;
+            if !fits || o.agent == id || near.contains_key(&o.agent) {
+                continue;
+            }
+            if !swarm::neighbours(o.p[0], input.p0, settings.r_comm) {
+                continue;
+            }
+            let plan = Arc::new(Nominal {
+                tag,
+                iter: 0,
+                last: true,
+                quiet: true,
+                goal: o.p[states - 1],
+                p: o.p.clone(),
+                v: o.v.clone(),
+            });
+            near.insert(
+                o.agent,
+                Neighbour {
+                    last: Some(plan),
+                    progress: Some((0, true)),
+                    ..Neighbour::default()
+                },
+            );
+        }
         let mut out = AgentOutcome::start(&input);
         let parked = input.parked();
         out.converged = parked;

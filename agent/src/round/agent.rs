@@ -64,7 +64,11 @@ impl RoundAgent {
         };
         let row = abstract_row(&s.model, &ctx.map, &centers(s), &state)
             .map_err(|e| format!("agent {}: {e}", own.id))?;
-        let initial = rules::partition_in_force(memory.as_ref(), &ids);
+        let initial = if ctx.fresh {
+            None
+        } else {
+            rules::partition_in_force(memory.as_ref(), &ids)
+        };
         let coalition = CoalitionAgent::new(
             coalition::RoundSetup {
                 cfg: ctx.settings.coalition,
@@ -238,7 +242,7 @@ impl RoundAgent {
                     settings: self.ctx.settings.plan,
                     retransmit_us: self.ctx.settings.plan_retransmit_us,
                 };
-                let mut planner = PlannerAgent::new(round, input, &members);
+                let mut planner = PlannerAgent::new(round, input, &members, &self.ctx.out);
                 for (from, body) in std::mem::take(&mut self.early) {
                     planner.handle_message(now, from, &body);
                 }

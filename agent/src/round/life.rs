@@ -8,10 +8,19 @@
 //! - **Orders.** A round the clock announces ([`Control::Round`]) that names this agent and
 //!   is later than any it has seen starts it; anything older or equal is ignored. A higher
 //!   epoch of the same round restarts it with the members the clock names.
-//! - **Lost members.** An agent whose liveliness token went has failed. A member of the
-//!   round this agent is deciding restarts the round at once without it (epoch + 1 per lost
-//!   member, the rule the clock applies too, [`Order::without`]), so a round never waits for a
-//!   dead neighbour; a round already decided is the clock's to restart.
+//! - **Lost members are the clock's to drop.** An agent whose liveliness token went may have
+//!   failed, or its link may be cut while it flies on. The clock restarts the round without
+//!   it (epoch + 1 per lost member) and names it in the order's `out` with the plan it flies:
+//!   the members plan around it as around a neighbour that does not move. An agent does not
+//!   restart a round by itself: only the clock's order says which plans members must keep
+//!   clear of, so that every member plans against the same set.
+//! - **Out, then back.** An agent that an order leaves out (or that sees its own token go)
+//!   is out: it stops deciding, keeps flying the plan in force — its safe part, then
+//!   hovering, continued at every window's start as the clock does — and waits. An order
+//!   that names it again, with the round whose plan the clock says it flew since
+//!   (`rejoined`), takes it back: a decided plan of a later round, which nobody took up, is
+//!   dropped, and it flies to the window's start on that round's plan. Such a round starts
+//!   coalition formation afresh for every member.
 //! - **Flight.** Before a round it flies the plan in force from where it last was to the
 //!   window's start (the exact discretisation the plan was computed with,
 //!   [`fly_step`]). A decided round's plan and memory come into force only when a later round
@@ -45,13 +54,13 @@
 //! being decided, and a call that starts a round ([`AgentLife::round`] changes) is the
 //! round's set-up (its cost row).
 
-use std::collections::{BTreeSet, VecDeque};
+use std::collections::VecDeque;
 use std::sync::Arc;
 
 use protocol::control::{Control, Refused, RoundReport, StageTimes};
 use protocol::{AgentId, Body, DecodeError, MissionId, RoundTag};
 
-use super::orders::{valid_round, Order};
+use super::orders::{valid_out, valid_round, Order};
 use super::stash::Stash;
 pub use super::stash::STASH_BYTES;
 use super::tokens::Tokens;
@@ -63,8 +72,9 @@ use crate::node::Micros;
 use crate::planner::grid::Grid;
 use crate::planner::plan::{carry, fly_step, Plan};
 
-/// Why an agent whose own token went leaves: the others count it as failed.
-pub const LOST_MYSELF: &str = "my own liveliness token went: the swarm counts me as failed";
+/// What an agent whose own token went does: the clock will drop it from the rounds.
+pub const LOST_MYSELF: &str =
+    "my own liveliness token went: flying my plan until the clock takes me back";
 /// Why an agent whose orchestrator's token went leaves: the mission's clock is gone.
 pub const ORCHESTRATOR_GONE: &str = "the orchestrator is gone";
 
@@ -120,6 +130,8 @@ struct Flight {
     v: Vec2,
     k_a: f64,
     plan: Option<Plan>,
+    /// The round whose decision the plan in force is.
+    in_force: Option<u32>,
     memory: Option<Memory>,
     /// The last round it decided, not yet in force: (tag, memory, plan).
     pending: Option<(RoundTag, Memory, Plan)>,
@@ -149,6 +161,8 @@ impl Flight {
                     late = order.late.len(),
                     "plans of the round came after its window began: flying the one I had"
                 );
+            } else {
+                self.in_force = Some(tag.round);
             }
             self.plan = Some(kept.unwrap_or(p));
         }
@@ -160,15 +174,62 @@ impl Flight {
                 order.tag.round, order.t, self.t
             ));
         }
-        if steps > 0.0 {
+        // Window by window (several after a time out of the rounds): at a window's start a
+        // plan that began before it is continued from its safe part, as the clock does.
+        let h = &s.horizon;
+        while order.t - self.t > 1e-6 {
             let plan = self
                 .plan
                 .as_ref()
                 .ok_or_else(|| format!("no plan to fly from t = {} s", self.t))?;
-            for k in 0..steps as usize {
+            if plan.t.first().is_some_and(|&t0| t0 < self.t - 1e-6) {
+                let g = Grid::for_scenario(s, self.t);
+                let c = carry(s, plan, &g).ok_or_else(|| {
+                    format!("the plan in force cannot be continued from t = {} s", self.t)
+                })?;
+                self.plan = Some(c);
+            }
+            let plan = self.plan.as_ref().expect("a plan");
+            let t_next = (self.t + h.replan_every).min(h.t_f).min(order.t);
+            let n = ((t_next - self.t) / dt).round() as usize;
+            for k in 0..n {
                 fly_step(s, &mut self.p, &mut self.v, &mut self.k_a, plan, k);
             }
-            self.t = order.t;
+            self.t = t_next;
+        }
+        self.t = order.t;
+        Ok(())
+    }
+
+    /// Taken back into the rounds: the clock says it flew round `since`'s plan since it was
+    /// out. A decided plan of a later round was taken up by nobody and is dropped; one of
+    /// round `since` comes into force (whatever the order says of late plans: the clock
+    /// flew it). The memory of the rounds before goes (the round starts afresh).
+    fn rejoin(&mut self, s: &Scenario, since: Option<u32>) -> Result<(), String> {
+        match self.pending.take() {
+            Some((tag, _, p)) if Some(tag.round) == since => {
+                self.plan = Some(p);
+                self.in_force = since;
+            }
+            Some((tag, _, _)) if Some(tag.round) < since => {
+                return Err(format!(
+                    "taken back as having flown round {since:?}'s plan, but round {} is the last I decided",
+                    tag.round
+                ))
+            }
+            _ => {}
+        }
+        self.memory = None;
+        if self.in_force != since {
+            return Err(format!(
+                "taken back as having flown round {since:?}'s plan, but the plan in force is round {:?}'s",
+                self.in_force
+            ));
+        }
+        // Out before its first plan was taken up: it braked to rest from where it was.
+        if self.plan.is_none() {
+            let g = Grid::for_scenario(s, self.t);
+            self.plan = Plan::brake(&g, self.p, self.v, s.dynamics.u_max);
         }
         Ok(())
     }
@@ -196,8 +257,8 @@ pub struct AgentLife {
     flight: Flight,
     /// The latest round announced (or restarted here).
     latest: Option<RoundTag>,
-    /// Agents whose tokens went (and did not come back within the grace).
-    gone: BTreeSet<AgentId>,
+    /// Whether the clock left it out of the latest round (or its own token went).
+    out: bool,
     /// Tokens gone and not yet counted, and the link to the router.
     tokens: Tokens,
     current: Option<Current>,
@@ -235,6 +296,7 @@ impl AgentLife {
             v: a.velocity,
             k_a: a.k_a,
             plan: None,
+            in_force: None,
             memory: None,
             pending: None,
         };
@@ -246,7 +308,7 @@ impl AgentLife {
             me,
             flight,
             latest: None,
-            gone: BTreeSet::new(),
+            out: false,
             tokens: Tokens::default(),
             current: None,
             stash: Stash::new(stash_cap),
@@ -312,18 +374,13 @@ impl AgentLife {
             return self.end(Event::Stranded(why));
         }
         for id in due.lost {
-            self.lose(now, id);
-            if self.ended {
-                return;
-            }
+            self.lose(id);
         }
         match input {
             Input::Control(c) => self.handle_control(now, c),
             Input::TokenGone(id) => {
-                if !self.gone.contains(&id)
-                    && self.tokens.agent_gone(&self.settings.graces, now, id)
-                {
-                    self.lose(now, id);
+                if self.tokens.agent_gone(&self.settings.graces, now, id) {
+                    self.lose(id);
                 }
             }
             Input::TokenBack(id) => {
@@ -386,27 +443,16 @@ impl AgentLife {
         node.into_iter().chain(tokens).min()
     }
 
-    /// Agent `id` has failed: a member of the round being decided restarts it without it.
-    fn lose(&mut self, now: Micros, id: AgentId) {
+    /// Agent `id`'s token went and stayed away: the clock will drop it from the rounds (and
+    /// say so in its next order); this agent only notes it.
+    fn lose(&mut self, id: AgentId) {
         if id == self.me {
-            return self.end(Event::Stranded(LOST_MYSELF.into()));
-        }
-        let deciding = self
-            .current
-            .as_ref()
-            .filter(|c| !c.decided && c.order.members.contains(&id))
-            .map(|c| c.order.clone());
-        if self.gone.insert(id) {
-            if let Some(order) = deciding {
-                let o = order.without(&self.gone);
-                tracing::warn!(
-                    lost = id,
-                    round = o.tag.round,
-                    epoch = o.tag.epoch,
-                    "a member's token went mid-round: restarting the round without it"
-                );
-                self.begin(now, o);
+            if !self.out {
+                tracing::warn!("{LOST_MYSELF}");
             }
+            self.out = true;
+        } else {
+            tracing::info!(agent = id, "a token went: the clock will restart the round without it");
         }
     }
 
@@ -421,23 +467,45 @@ impl AgentLife {
                 t,
                 members,
                 late,
+                out,
+                rejoined,
                 ..
             } => {
-                if let Err(why) = valid_round(&self.scenario, round, epoch, t, &members) {
+                let valid = valid_round(&self.scenario, round, epoch, t, &members)
+                    .and_then(|()| valid_out(&self.scenario, round, t, &members, &out, &rejoined));
+                if let Err(why) = valid {
                     self.refused.invalid_control += 1;
                     tracing::warn!(round, epoch, t, "refused a round order: {why}");
                     return;
                 }
                 let tag = RoundTag { round, epoch };
-                if self.latest.is_none_or(|l| tag > l) && members.contains(&self.me) {
-                    self.latest = Some(tag);
+                if self.latest.is_some_and(|l| tag <= l) {
+                    return;
+                }
+                self.latest = Some(tag);
+                if members.contains(&self.me) {
                     let order = Order {
                         tag,
                         t,
                         members,
                         late,
+                        out: out.into(),
+                        rejoined,
                     };
                     self.begin(now, order);
+                } else {
+                    // Out of the rounds: it stops deciding and flies on.
+                    if !self.out {
+                        tracing::warn!(
+                            round,
+                            epoch,
+                            "the clock left me out of the round: flying my plan until it takes me back"
+                        );
+                    }
+                    self.out = true;
+                    if let Some(c) = self.current.take() {
+                        self.refused = self.refused.plus(&c.node.refused());
+                    }
                 }
             }
             Control::Stop { .. } => self.end(Event::Exit("stopped by the orchestrator".into())),
@@ -448,24 +516,24 @@ impl AgentLife {
         }
     }
 
-    /// Starts the round `order` names (without members already known to have failed).
-    fn begin(&mut self, now: Micros, order: Order) {
-        let o = order.clone().without(&self.gone);
-        if o.tag != order.tag {
-            tracing::warn!(
-                round = o.tag.round,
-                epoch = o.tag.epoch,
-                "members of the round already lost their tokens: restarting it without them"
-            );
-        }
-        self.latest = Some(o.tag);
+    /// Starts the round `o` names (taken back first, if the order says so).
+    fn begin(&mut self, now: Micros, o: Order) {
         if let Some(c) = self.current.take() {
             self.refused = self.refused.plus(&c.node.refused());
         }
         let s = self.scenario.clone();
-        if let Err(reason) = self.flight.advance(&s, &o) {
+        let back = o.rejoined.iter().find(|r| r.agent == self.me);
+        let flown = match back {
+            Some(r) => self.flight.rejoin(&s, r.since),
+            None => Ok(()),
+        };
+        if let Err(reason) = flown.and_then(|()| self.flight.advance(&s, &o)) {
             return self.end(Event::Failed { tag: o.tag, reason });
         }
+        if back.is_some() || self.out {
+            tracing::info!(round = o.tag.round, epoch = o.tag.epoch, "taken back into the rounds");
+        }
+        self.out = false;
         let grid = Arc::new(Grid::for_scenario(&s, o.t));
         let ctx = Arc::new(Context {
             scenario: s.clone(),
@@ -475,6 +543,8 @@ impl AgentLife {
             mission: self.mission,
             tag: o.tag,
             t: o.t,
+            out: o.out.clone(),
+            fresh: !o.rejoined.is_empty(),
         });
         let own = Own {
             id: self.me,
@@ -620,6 +690,8 @@ mod tests {
             t: f64::from(round) * s.horizon.replan_every,
             members: members.to_vec(),
             late: Vec::new(),
+            out: Vec::new(),
+            rejoined: Vec::new(),
         })
     }
 
@@ -669,23 +741,22 @@ mod tests {
     }
 
     #[test]
-    fn a_member_lost_mid_round_restarts_it_without_the_member() {
+    fn a_lost_member_is_the_clocks_to_drop() {
         let s = scenario();
         let mut l = lives(&s).remove(0);
         let all = ids(&s);
         l.handle(T0, order(&s, 0, 0, &all));
+        // A token that goes restarts nothing here: the clock's order does.
         l.handle(T0, Input::TokenGone(all[2]));
-        assert_eq!(l.round(), Some(RoundTag { round: 0, epoch: 1 }));
-        // The same token again, and the clock's own restart of the round: no change.
-        l.handle(T0, Input::TokenGone(all[2]));
+        assert_eq!(l.round(), Some(RoundTag { round: 0, epoch: 0 }));
         let rest: Vec<AgentId> = all.iter().copied().filter(|&i| i != all[2]).collect();
         l.handle(T0, order(&s, 0, 1, &rest));
         assert_eq!(l.round(), Some(RoundTag { round: 0, epoch: 1 }));
         let report = l.report(StageTimes::default(), 0);
         assert!(report.is_none(), "not decided yet");
-        // An order that still names the lost agent is taken without it.
+        // The clock names whom it names.
         l.handle(T0, order(&s, 0, 2, &all));
-        assert_eq!(l.round(), Some(RoundTag { round: 0, epoch: 3 }));
+        assert_eq!(l.round(), Some(RoundTag { round: 0, epoch: 2 }));
         // A later window with no plan decided to fly there: the agent cannot go on.
         l.handle(T0, order(&s, 1, 0, &rest));
         match l.poll_event() {
@@ -726,10 +797,9 @@ mod tests {
         assert_eq!(l.round(), Some(start));
         assert!(l.poll_timeout().is_some_and(|w| w <= t(21 * GRACE)));
         l.handle(t(21 * GRACE), Input::Timeout);
-        assert_eq!(l.round(), Some(RoundTag { round: 0, epoch: 1 }));
-        // Back after it was counted: still counted (the swarm went on without it).
+        assert_eq!(l.round(), Some(start), "counted, but the clock drops members");
         l.handle(t(22 * GRACE), Input::TokenBack(all[3]));
-        assert_eq!(l.round(), Some(RoundTag { round: 0, epoch: 1 }));
+        assert_eq!(l.round(), Some(start));
         // The orchestrator blinks: nothing; it stays away: stranded when the grace ends.
         l.handle(t(30 * GRACE), Input::OrchestratorGone);
         l.handle(t(30 * GRACE + 5), Input::OrchestratorBack);
@@ -741,11 +811,14 @@ mod tests {
             l.poll_event(),
             Some(Event::Stranded(ORCHESTRATOR_GONE.into()))
         );
-        // Its own token away beyond the grace: it counts as failed.
+        // Its own token away beyond the grace: it flies on and waits for the clock.
         let mut l = with_grace(lives(&s)).remove(0);
+        l.handle(T0, order(&s, 0, 0, &all));
         l.handle(T0, Input::TokenGone(all[0]));
         l.handle(t(GRACE), Input::Timeout);
-        assert_eq!(l.poll_event(), Some(Event::Stranded(LOST_MYSELF.into())));
+        assert_eq!(l.poll_event(), None);
+        assert!(l.out, "out of the rounds");
+        assert_eq!(l.round(), Some(start));
     }
 
     #[test]
@@ -774,7 +847,7 @@ mod tests {
         l.handle(up + (GRACE - 1), Input::Timeout);
         assert_eq!(l.round(), Some(start));
         l.handle(up + GRACE, Input::Timeout);
-        assert_eq!(l.round(), Some(RoundTag { round: 0, epoch: 1 }));
+        assert_eq!(l.round(), Some(start), "the clock drops members");
         assert_eq!(l.poll_event(), None);
         // A link that stays down beyond its grace strands the agent.
         let down = Micros(100 * GRACE);
@@ -825,6 +898,8 @@ mod tests {
                 t,
                 members,
                 late: Vec::new(),
+                out: Vec::new(),
+                rejoined: Vec::new(),
             })
         };
         let dt = s.horizon.replan_every;
@@ -949,7 +1024,6 @@ mod tests {
                 "failed",
                 false,
             ),
-            (Input::TokenGone(me), "own liveliness token", true),
             (Input::OrchestratorGone, "orchestrator is gone", true),
         ];
         for (input, why, error) in cases {

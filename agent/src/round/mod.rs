@@ -36,7 +36,7 @@ pub mod tokens;
 
 use std::sync::Arc;
 
-use protocol::control::StageTimes;
+use protocol::control::{OutPlan, StageTimes};
 use protocol::{AgentId, MissionId, RoundTag};
 use serde::Serialize;
 
@@ -51,7 +51,7 @@ use crate::position;
 
 pub use agent::{RoundAgent, Stats};
 pub use life::{AgentLife, Event, Input};
-pub use orders::{valid_round, Order};
+pub use orders::{valid_out, valid_round, Order};
 pub use rules::{Facts, Settled};
 
 /// The back-off slot of coalition formation, µs ([`coalition::Config::slot_us`]): about one
@@ -141,6 +141,13 @@ pub struct Context {
     pub tag: RoundTag,
     /// The window's start (mission time, s).
     pub t: f64,
+    /// Agents out of the round that may still be flying, with the plans they fly on this
+    /// round's grid: the planner keeps clear of them as of neighbours that do not move.
+    pub out: Arc<[OutPlan]>,
+    /// Whether the round takes back agents that were out: then every member starts
+    /// coalition formation from no partition (the one in force is not common knowledge: a
+    /// rejoining agent may hold an older one) and adopts what it finds.
+    pub fresh: bool,
 }
 
 /// Why a round could not produce an allocation.

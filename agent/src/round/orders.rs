@@ -1,11 +1,14 @@
-//! Round orders of the clock: what one says ([`Order`]), the restart rule every party
-//! applies alike ([`Order::without`]), and which orders fit the mission ([`valid_round`]).
+//! Round orders of the clock: what one says ([`Order`]) and which orders fit the mission
+//! ([`valid_round`], [`valid_out`]).
 
 use std::collections::BTreeSet;
+use std::sync::Arc;
 
+use protocol::control::{OutPlan, Rejoin};
 use protocol::{AgentId, RoundTag};
 
 use crate::mission::Scenario;
+use crate::planner::grid::Grid;
 
 /// A round the clock announced.
 #[derive(Debug, Clone, PartialEq)]
@@ -16,16 +19,10 @@ pub struct Order {
     pub members: Vec<AgentId>,
     /// Agents whose plan of the previous round came late (real-time clock).
     pub late: Vec<AgentId>,
-}
-
-impl Order {
-    /// The same round without the members in `gone`: one epoch later per member removed.
-    pub fn without(mut self, gone: &BTreeSet<AgentId>) -> Order {
-        let before = self.members.len();
-        self.members.retain(|i| !gone.contains(i));
-        self.tag.epoch += (before - self.members.len()) as u32;
-        self
-    }
+    /// Agents out of the round that may still be flying, with their plans.
+    pub out: Arc<[OutPlan]>,
+    /// Agents taken back in this round, with the round whose plan each has flown since.
+    pub rejoined: Vec<Rejoin>,
 }
 
 /// Whether a round order fits the mission: its window starts on the replanning grid
@@ -62,6 +59,56 @@ pub fn valid_round(
     for &m in members {
         if !known.contains(&m) || !seen.insert(m) {
             return Err(format!("member {m} is unknown or named twice"));
+        }
+    }
+    Ok(())
+}
+
+/// Whether a round order's agents out and agents taken back fit it: agents of the scenario,
+/// each named once, the out ones not members and the rejoined ones members; every out plan
+/// has one state per time of the round's planning horizon, finite, at most V_max fast, at
+/// rest at its end; a rejoined agent's round is earlier than this one.
+pub fn valid_out(
+    s: &Scenario,
+    round: u32,
+    t: f64,
+    members: &[AgentId],
+    out: &[OutPlan],
+    rejoined: &[Rejoin],
+) -> Result<(), String> {
+    let known: BTreeSet<AgentId> = s.agents.iter().map(|a| a.id).collect();
+    let states = Grid::for_scenario(s, t).inner + 1;
+    let v_max = s.dynamics.v_max * (1.0 + 1e-6) + 1e-9;
+    let mut seen = BTreeSet::new();
+    for o in out {
+        let a = o.agent;
+        if !known.contains(&a) || members.contains(&a) || !seen.insert(a) {
+            return Err(format!(
+                "out agent {a} is unknown, a member or named twice"
+            ));
+        }
+        if o.p.len() != states || o.v.len() != states {
+            return Err(format!(
+                "out agent {a}'s plan has {} states, not {states}",
+                o.p.len()
+            ));
+        }
+        let finite = o.p.iter().chain(&o.v).flatten().all(|x| x.is_finite());
+        let speeds = o.v.iter().all(|v| v[0].hypot(v[1]) <= v_max);
+        let end = o.v[states - 1];
+        if !finite || !speeds || end[0].hypot(end[1]) > 1e-6 {
+            return Err(format!(
+                "out agent {a}'s plan is not finite, too fast or not at rest at its end"
+            ));
+        }
+    }
+    let mut seen = BTreeSet::new();
+    for r in rejoined {
+        if !members.contains(&r.agent) || !seen.insert(r.agent) || r.since >= Some(round) {
+            return Err(format!(
+                "rejoined agent {} is not a member, named twice, or its round {:?} is not before {round}",
+                r.agent, r.since
+            ));
         }
     }
     Ok(())

@@ -31,6 +31,9 @@ pub struct Deployment<'r> {
     pub mission: MissionId,
     pub timeout: Duration,
     pub gone: std::collections::BTreeSet<AgentId>,
+    /// Agents counted as gone (not failed here) whose tokens came back: the mission loop
+    /// takes them back at its next round.
+    pub returned: std::collections::BTreeSet<AgentId>,
     /// Agents whose tokens went and are not yet counted, and the link to the router: the
     /// same rule as every agent's (`agent::round::tokens`), on `clock`, with `graces` (a
     /// token back within its grace was a blinking link, not a failure).
@@ -103,6 +106,20 @@ impl Deployment<'_> {
                 self.gone.insert(id);
                 Token::Nothing
             }
+            SampleKind::Put if self.gone.contains(&id) && !self.killed.iter().any(|&(_, k)| k == id) => {
+                tracing::info!(
+                    agent = id,
+                    "a lost agent's token is back: it is taken back at the next round"
+                );
+                self.gone.remove(&id);
+                self.returned.insert(id);
+                Token::Nothing
+            }
+            SampleKind::Delete if self.returned.remove(&id) => {
+                // Back and gone again before it was taken back.
+                self.gone.insert(id);
+                Token::Nothing
+            }
             SampleKind::Delete if !self.gone.contains(&id) => {
                 let now = self.clock.now();
                 if self.tokens.agent_gone(&self.graces, now, id) {
@@ -160,6 +177,9 @@ impl Deployment<'_> {
     }
 }
 
+/// How often a round's order is said again while reports are missing.
+const REANNOUNCE: Duration = Duration::from_secs(2);
+
 /// How often the orchestrator looks at its link to the router.
 const LINK_CHECK: Duration = Duration::from_millis(200);
 
@@ -172,7 +192,23 @@ enum Token {
 }
 
 impl Decider for Deployment<'_> {
-    fn decide(&mut self, _s: &Scenario, call: &RoundCall) -> Result<Decisions, MissionError> {
+    fn back(&mut self, out: &[AgentId], _t: f64) -> Vec<AgentId> {
+        // Liveliness news since the last round.
+        while let Ok(Some(sample)) = self.alive.try_recv() {
+            self.note_token(&sample);
+        }
+        let back: Vec<AgentId> = out
+            .iter()
+            .copied()
+            .filter(|id| self.returned.remove(id))
+            .collect();
+        if !back.is_empty() {
+            tracing::info!(agents = ?back, "lost agents taken back into the rounds");
+        }
+        back
+    }
+
+    fn decide(&mut self, s: &Scenario, call: &RoundCall) -> Result<Decisions, MissionError> {
         let members: Vec<AgentId> = call.live.iter().map(|a| a.id).collect();
         let (mission, timeout) = (self.mission, self.timeout);
         let control = Control::Round {
@@ -182,6 +218,8 @@ impl Decider for Deployment<'_> {
             t: call.t,
             members: members.clone(),
             late: self.late.clone(),
+            out: call.out_plans(s),
+            rejoined: call.rejoined.to_vec(),
         };
         // Real time: the round is computed while the window before it is flown.
         self.wait_for(call.computed_at)?;
@@ -227,8 +265,15 @@ impl Decider for Deployment<'_> {
             };
             announce().await?;
             let deadline = tokio::time::Instant::now() + timeout;
+            // Said again now and then while reports are missing: a member whose link was
+            // away (a rejoining agent) may have missed it; a repeated order is a no-op.
+            let mut again = tokio::time::interval_at(
+                tokio::time::Instant::now() + REANNOUNCE,
+                REANNOUNCE,
+            );
             while got.len() < members.len() {
                 tokio::select! {
+                    _ = again.tick() => announce().await?,
                     r = self.telemetry.recv_async() => {
                         let Ok(sample) = r else {
                             return Err(driver("the telemetry subscription closed"));

@@ -276,6 +276,7 @@ pub fn run(a: Args) -> Result<(), String> {
         mission,
         timeout,
         gone: Default::default(),
+        returned: Default::default(),
         tokens: Default::default(),
         graces: agent::round::tokens::Graces::from_secs(Some(a.token_grace), None, a.link_grace),
         clock: agent_net::Clock::start(),
