@@ -583,34 +583,70 @@ fn an_agent_killed_from_outside_is_dropped_and_the_round_restarted() {
 }
 
 /// An agent process frozen (SIGSTOP) before the first round: its neighbours wait for it
-/// until its token goes (the Zenoh lease), then restart the round without it by
-/// themselves, and the clock records it as lost. The mission ends well among the others.
+/// until its token goes (the Zenoh lease), the clock restarts the round without it and
+/// records it as lost; it stays in the airspace (braking to rest where it started: it never
+/// came back), the others keep clear of it, and the mission ends well among them.
 #[test]
-fn agents_restart_a_round_without_a_member_whose_token_went() {
+fn the_clock_restarts_a_round_without_a_member_whose_token_went() {
     let d = deploy("scenarios/small-12.toml", "deploy-frozen", &[]);
     wait_for_log(&d.dir, 7, "token declared", Duration::from_secs(60));
     let pid = agent_pid(d.port, 7);
     let _stopped = KillOnDrop(pid);
     signal(pid, "-STOP");
-    let dir = d.dir.clone();
     let f = d.finish();
     let events = f.results["events"].as_array().unwrap();
     let lost: Vec<&serde_json::Value> = events.iter().filter(|e| e["kind"] == "lost").collect();
     assert_eq!(lost.len(), 1, "{events:?}");
     assert_eq!(lost[0]["agent"], 7);
     assert_eq!(lost[0]["t"], 0.0);
-    // The agents saw the token go before the clock's restart reached them.
-    let restarted_by_themselves = (0..12)
-        .filter(|&i| i != 7)
-        .filter(|&i| agent_log(&dir, i).contains("a member's token went mid-round"))
-        .count();
-    assert!(
-        restarted_by_themselves >= 1,
-        "no agent restarted the round by itself"
-    );
     let first = &f.results["rounds"].as_array().unwrap()[0];
     assert_eq!(first["epoch"], 1);
     assert!(first["members"].as_array().unwrap().iter().all(|m| m != 7));
+    assert_eq!(f.results["outcome"]["out"], serde_json::json!([7]));
+    let track = &f.results["agents"].as_array().unwrap()[7];
+    assert_eq!(track["id"], 7);
+    assert!(track["failed_at"].is_null(), "it is no failure: {}", track["failed_at"]);
+}
+
+/// A dropped agent rejoins: an agent process frozen (SIGSTOP) for longer than Zenoh's lease
+/// is lost — the clock restarts the round without it, and it counts as flying on with its
+/// plan in force, which the others keep clear of — and, resumed, it reconnects, its token
+/// comes back and the next round takes it back from where that plan took it (its own
+/// report's start state must match the clock's, bit for bit). The mission completes with
+/// it parked and every check holding.
+#[test]
+fn an_agent_frozen_beyond_the_lease_is_lost_then_rejoins() {
+    let d = deploy("scenarios/small-12.toml", "deploy-rejoin", &[]);
+    wait_for_log(&d.dir, 5, "decided round=1", Duration::from_secs(90));
+    let pid = agent_pid(d.port, 5);
+    let _stopped = KillOnDrop(pid);
+    signal(pid, "-STOP");
+    // Resumed once another agent has seen its token go for good.
+    wait_for_log(
+        &d.dir,
+        6,
+        "restart the round without it agent=5",
+        Duration::from_secs(60),
+    );
+    signal(pid, "-CONT");
+    let dir = d.dir.clone();
+    let f = d.finish();
+    let events = f.results["events"].as_array().unwrap();
+    let of = |kind: &str| -> Vec<&serde_json::Value> {
+        events.iter().filter(|e| e["kind"] == kind).collect()
+    };
+    assert_eq!(of("lost").len(), 1, "{events:?}");
+    assert_eq!(of("lost")[0]["agent"], 5);
+    assert_eq!(of("rejoined").len(), 1, "{events:?}");
+    assert_eq!(of("rejoined")[0]["agent"], 5);
+    assert!(of("conflict").is_empty(), "{events:?}");
+    let rounds = f.results["rounds"].as_array().unwrap();
+    let has5 = |r: &serde_json::Value| r["members"].as_array().unwrap().iter().any(|m| m == 5);
+    assert!(rounds.iter().any(|r| !has5(r)), "it was never out");
+    assert!(has5(rounds.last().unwrap()), "it was not taken back");
+    assert!(f.results["outcome"].get("out").is_none());
+    assert_eq!(f.run["rejoined"], 1, "{}", f.run);
+    assert!(agent_log(&dir, 5).contains("taken back into the rounds"));
 }
 
 /// The realtime clock paces the mission (t_f = 170 s at ×20 takes at least 8.5 s), records late

@@ -385,8 +385,8 @@ fn a_contradicting_or_absurd_plan_is_refused() {
 }
 
 /// An agent out of the round (lost by the clock, still flying) is a neighbour that does not
-/// move: a member whose straight path runs through where it hovers keeps r_col from it in
-/// continuous time — and, planned without it, would not.
+/// move on: a member whose straight path runs through where it brakes to keeps r_col from it
+/// in continuous time — and, planned without it, would not.
 #[test]
 fn members_keep_clear_of_an_agent_out_of_the_round() {
     let s = scenario("small-4.toml");
@@ -394,7 +394,9 @@ fn members_keep_clear_of_an_agent_out_of_the_round() {
     // The last horizon, which reaches t_f: the member must arrive within it.
     let grid = Grid::for_scenario(&s, s.horizon.t_f - s.horizon.t_h);
     let settings = swarm::Settings::for_scenario(&s);
-    let hover = Plan::hover(&grid, [0.0, 2.0]);
+    // It brakes towards the member's path and stops on it (hovering ones are discs in the
+    // planner's map: `round::agent`).
+    let hover = Plan::brake(&grid, [10.0, 2.0], [-6.0, 0.0], s.dynamics.u_max).expect("brakes");
     let (p, v) = hover.safe_states(&grid);
     let out = protocol::control::OutPlan { agent: 9, p, v };
     let plan_with = |out: &[protocol::control::OutPlan]| {

@@ -3,12 +3,13 @@
 
 use std::sync::Arc;
 
-use protocol::control::{PlanningSummary, Refused, RoundReport, StageTimes};
+use protocol::control::{OutPlan, PlanningSummary, Refused, RoundReport, StageTimes};
 use protocol::{AgentId, Body};
 
 use super::rules::{self, Facts, Settled};
 use super::{Context, Memory, Own, STAGE_COALITION, STAGE_PLANNING, STAGE_POSITION};
 use crate::coalition::{self, CoalitionAgent};
+use crate::geometry::{Circle, ObstacleMap};
 use crate::mission::costs::{abstract_row, centers, AgentState};
 use crate::node::Micros;
 use crate::partition::slot_task;
@@ -232,17 +233,17 @@ impl RoundAgent {
                         }
                     },
                 };
-                let input =
-                    AgentInput::new(grid, &self.ctx.map, self.own.id, start, st.assigned.goal);
+                let (map, moving) = planning_map(&self.ctx);
+                let input = AgentInput::new(grid, &map, self.own.id, start, st.assigned.goal);
                 let round = PlanningRound {
                     tag: self.ctx.tag,
                     mission: self.ctx.mission,
                     grid: self.ctx.grid.clone(),
-                    map: self.ctx.map.clone(),
+                    map,
                     settings: self.ctx.settings.plan,
                     retransmit_us: self.ctx.settings.plan_retransmit_us,
                 };
-                let mut planner = PlannerAgent::new(round, input, &members, &self.ctx.out);
+                let mut planner = PlannerAgent::new(round, input, &members, &moving);
                 for (from, body) in std::mem::take(&mut self.early) {
                     planner.handle_message(now, from, &body);
                 }
@@ -389,4 +390,34 @@ impl crate::node::Node for RoundAgent {
     fn stage(&self) -> usize {
         self.stage
     }
+}
+
+/// The map path planning uses, and the agents out of the round it plans around as
+/// neighbours. An out agent that hovers through the whole horizon is a disc of radius r_col
+/// in the map, an obstacle like the others: its plane at each step keeps the step's chord
+/// r_col + U_max·h²/8 from it, so r_col in continuous time (it does not move, so only the
+/// member's own bow counts), and the guidance and the obstacles' turning rule lead members
+/// round it, which the pair planes of a neighbour that never moves do not. The members'
+/// current plans keep the pair margin from it (r_col + U_max·h²/4, the invariant), so they
+/// satisfy the obstacle's. An out agent still moving is a neighbour that does not move on.
+/// (Coalition formation and position allocation keep the scenario's map.)
+fn planning_map(ctx: &Context) -> (Arc<ObstacleMap>, Vec<OutPlan>) {
+    let still = |o: &OutPlan| {
+        o.p.first()
+            .is_some_and(|&c| o.p.iter().all(|&q| q == c) && o.v.iter().all(|&v| v == [0.0, 0.0]))
+    };
+    let (hovering, moving): (Vec<&OutPlan>, Vec<&OutPlan>) = ctx.out.iter().partition(|o| still(o));
+    if hovering.is_empty() {
+        return (ctx.map.clone(), moving.into_iter().cloned().collect());
+    }
+    let r_col = ctx.scenario.dynamics.r_col;
+    let mut circles = ctx.map.circles().to_vec();
+    circles.extend(hovering.iter().map(|o| Circle {
+        center: o.p[0],
+        radius: r_col,
+    }));
+    (
+        Arc::new(ObstacleMap::new(&circles)),
+        moving.into_iter().cloned().collect(),
+    )
 }

@@ -346,6 +346,11 @@ pub fn run(a: Args) -> Result<(), String> {
             .iter()
             .filter(|e| e.kind == EventKind::LinkLost)
             .count(),
+        lost: events.iter().filter(|e| e.kind == EventKind::Lost).count(),
+        rejoined: events
+            .iter()
+            .filter(|e| e.kind == EventKind::Rejoined)
+            .count(),
         agents: s.agents.len(),
         spawned: a.spawn,
         startup_s,

@@ -22,6 +22,10 @@ pub struct RunRecord {
     pub deadlines_missed: usize,
     /// Tokens that went and came back within the grace (links that blinked).
     pub links_lost: usize,
+    /// Agents lost without a scheduled failure (events `lost`), and agents taken back after
+    /// such a loss (events `rejoined`).
+    pub lost: usize,
+    pub rejoined: usize,
     pub agents: usize,
     /// Whether the orchestrator launched the agent processes itself.
     pub spawned: bool,

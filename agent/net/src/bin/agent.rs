@@ -253,10 +253,13 @@ async fn run(args: Args) -> Result<(), String> {
     // missing profiles) only guards against the unforeseen.
     settings.coalition.retransmit_us = Some(RETRANSMIT_US);
     settings.plan_retransmit_us = Some(RETRANSMIT_US);
-    // A router inside the orchestrator dies with it: its token going is never a blink.
+    // The orchestrator's token gets the same grace whether its router is inside it or not:
+    // a link to a router inside the orchestrator also goes when this agent was cut off or
+    // frozen beyond the lease (it reconnects, and is taken back), not only when the
+    // orchestrator dies.
     settings.graces = Graces::from_secs(
         Some(args.token_grace),
-        watch_link.then_some(args.token_grace),
+        Some(args.token_grace),
         args.link_grace,
     );
     let map = Arc::new(ObstacleMap::new(&s.circles()));
