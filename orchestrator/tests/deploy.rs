@@ -817,6 +817,124 @@ impl Drop for Netns {
     }
 }
 
+/// A dropped agent rejoins across a real link: a standalone router, the orchestrator and
+/// agents 1–7 in one network namespace, agent 0 alone in another. Agent 0's link is cut
+/// for 14 s — beyond Zenoh's lease (10 s) and the token grace, within the agent's link
+/// grace (15 s, counted from when it notices) — so it is lost and the round restarts
+/// without it while it counts as flying on; restored, it reconnects, its token comes back
+/// and the next round takes it back. The mission (real-time clock, paced ×4) completes
+/// with every check holding.
+#[test]
+fn an_agent_cut_off_beyond_the_lease_rejoins() {
+    let tag = format!("sr{}", std::process::id() % 100_000);
+    let x = 100 + (std::process::id() % 100) as u8 + 1;
+    let ns = match Netns::create(&tag, x) {
+        Ok(ns) => ns,
+        Err(why) => {
+            eprintln!("SKIPPED an_agent_cut_off_beyond_the_lease_rejoins: {why}");
+            return;
+        }
+    };
+    let orchestrator_bin = std::path::Path::new(env!("CARGO_BIN_EXE_orchestrator"));
+    let dir = scratch("deploy-cut-rejoin");
+    std::fs::create_dir_all(&dir).unwrap();
+    let port = free_port();
+    let (local, across) = (
+        format!("tcp/127.0.0.1:{port}"),
+        format!("tcp/10.{x}.0.1:{port}"),
+    );
+    let mut procs = Procs(Vec::new());
+    let log = |name: &str| std::fs::File::create(dir.join(name)).unwrap();
+    procs.0.push(
+        ns.exec(0, orchestrator_bin)
+            .args(["router", "--listen", &local, "--listen", &across])
+            .stdout(Stdio::null())
+            .stderr(log("router.log"))
+            .spawn()
+            .unwrap(),
+    );
+    // Once it listens (seen from inside its namespace).
+    let listening = ns
+        .exec(0, std::path::Path::new("timeout"))
+        .args(["10", "bash", "-c"])
+        .arg(format!(
+            "until (exec 3<>/dev/tcp/127.0.0.1/{port}) 2>/dev/null; do sleep 0.05; done"
+        ))
+        .status()
+        .unwrap();
+    assert!(listening.success(), "the router never listened");
+    let scenario = repo("scenarios/small-8.toml");
+    procs.0.push(
+        ns.exec(0, orchestrator_bin)
+            .args(["run", scenario.to_str().unwrap(), "--connect", &local])
+            // Paced (t_f = 170 s in 42.5 s), so that the mission is still on when the link
+            // is back.
+            .args(["--clock", "realtime", "--time-scale", "4"])
+            .args(["--timeout", "60", "--out", dir.to_str().unwrap()])
+            .stdout(Stdio::null())
+            .stderr(log("orchestrator.log"))
+            .spawn()
+            .unwrap(),
+    );
+    for i in 0..8 {
+        let (k, endpoint) = if i == 0 { (1, &across) } else { (0, &local) };
+        procs.0.push(
+            ns.exec(k, &agent_bin())
+                .args(["--id", &i.to_string(), "--connect", endpoint])
+                .args(["--timeout", "60"])
+                .stdout(Stdio::null())
+                .stderr(log(&format!("agent-{i}.log")))
+                .spawn()
+                .unwrap(),
+        );
+    }
+    let read = |name: &str| std::fs::read_to_string(dir.join(name)).unwrap_or_default();
+    let t0 = Instant::now();
+    while !read("agent-0.log").contains("decided round=1") {
+        assert!(t0.elapsed() < Duration::from_secs(90), "round 1 never came");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    ns.set_link(1, false);
+    std::thread::sleep(Duration::from_secs(14));
+    ns.set_link(1, true);
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(st) = procs.0[1].try_wait().unwrap() {
+            break st;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(150),
+            "the mission did not finish in 150 s"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(status.success(), "{}", read("orchestrator.log"));
+    let results: serde_json::Value = serde_json::from_str(&read("results.json")).unwrap();
+    let o = &results["outcome"];
+    assert_eq!(o["check"]["holds"], true, "{}", o["check"]);
+    assert_eq!(o["every_task_satisfied"], true);
+    assert!(o.get("out").is_none(), "{}", o["out"]);
+    // Everyone else parks; agent 0, out for about a minute of mission time, parks or is
+    // reported out of reach of its position (it flew at V_max once back).
+    for p in o["parked"].as_array().unwrap() {
+        if p["agent"] == 0 {
+            let why = p["reason"].as_str().unwrap_or("");
+            assert!(p["reason"].is_null() || why.contains("out of reach"), "{p}");
+        } else {
+            assert!(p["reason"].is_null(), "{p}");
+        }
+    }
+    let events = results["events"].as_array().unwrap();
+    let of = |kind: &str| -> Vec<&serde_json::Value> {
+        events.iter().filter(|e| e["kind"] == kind).collect()
+    };
+    assert_eq!(of("lost").len(), 1, "{events:?}");
+    assert_eq!(of("lost")[0]["agent"], 0);
+    assert_eq!(of("rejoined").len(), 1, "{events:?}");
+    assert_eq!(of("rejoined")[0]["agent"], 0);
+    assert!(read("agent-0.log").contains("taken back into the rounds"));
+}
+
 /// Kills every process it holds when dropped.
 struct Procs(Vec<Child>);
 impl Drop for Procs {
