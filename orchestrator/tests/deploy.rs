@@ -605,7 +605,11 @@ fn the_clock_restarts_a_round_without_a_member_whose_token_went() {
     assert_eq!(f.results["outcome"]["out"], serde_json::json!([7]));
     let track = &f.results["agents"].as_array().unwrap()[7];
     assert_eq!(track["id"], 7);
-    assert!(track["failed_at"].is_null(), "it is no failure: {}", track["failed_at"]);
+    assert!(
+        track["failed_at"].is_null(),
+        "it is no failure: {}",
+        track["failed_at"]
+    );
 }
 
 /// A dropped agent rejoins: an agent process frozen (SIGSTOP) for longer than Zenoh's lease

@@ -400,7 +400,13 @@ fn members_keep_clear_of_an_agent_out_of_the_round() {
     let (p, v) = hover.safe_states(&grid);
     let out = protocol::control::OutPlan { agent: 9, p, v };
     let plan_with = |out: &[protocol::control::OutPlan]| {
-        let me = AgentInput::new(&grid, &map, 1, Plan::hover(&grid, [-60.0, 0.0]), [60.0, 0.0]);
+        let me = AgentInput::new(
+            &grid,
+            &map,
+            1,
+            Plan::hover(&grid, [-60.0, 0.0]),
+            [60.0, 0.0],
+        );
         let members = [Member { id: 1, p0: me.p0 }];
         let round = agent::planner::agent::PlanningRound {
             tag: RoundTag { round: 0, epoch: 0 },
@@ -512,7 +518,12 @@ fn a_lost_agent_flies_on_is_kept_clear_of_and_rejoins() {
         assert!(o.every_task_satisfied, "{:?}", o.rsi);
         let kinds = |k: mission_loop::EventKind| r.events.iter().filter(|e| e.kind == k).count();
         assert_eq!(kinds(mission_loop::EventKind::Lost), 1, "{:?}", r.events);
-        assert_eq!(kinds(mission_loop::EventKind::Conflict), 0, "{:?}", r.events);
+        assert_eq!(
+            kinds(mission_loop::EventKind::Conflict),
+            0,
+            "{:?}",
+            r.events
+        );
         // Its track goes on while it is out.
         let track = r.agents.iter().find(|a| a.id == x).expect("its track");
         assert_eq!(track.failed_at, None);
@@ -521,7 +532,12 @@ fn a_lost_agent_flies_on_is_kept_clear_of_and_rejoins() {
         assert!(member(1) && !member(2) && !member(3));
         match back_at {
             Some(_) => {
-                assert_eq!(kinds(mission_loop::EventKind::Rejoined), 1, "{:?}", r.events);
+                assert_eq!(
+                    kinds(mission_loop::EventKind::Rejoined),
+                    1,
+                    "{:?}",
+                    r.events
+                );
                 assert!(member(4) && member(r.rounds.len() - 1));
                 assert!(o.out.is_empty());
                 assert!(o.parked.iter().any(|p| p.agent == x));

@@ -213,7 +213,11 @@ pub(super) fn assess(
         dummy_lhr_all,
         all_parked,
         parked,
-        out: fl.iter().filter(|f| f.alive && f.out).map(|f| f.id).collect(),
+        out: fl
+            .iter()
+            .filter(|f| f.alive && f.out)
+            .map(|f| f.id)
+            .collect(),
         check: FlightCheck {
             min_separation: rep.min_separation,
             min_obstacle_clearance: rep.min_obstacle_clearance,

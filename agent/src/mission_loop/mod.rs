@@ -16,8 +16,13 @@
 //! the orchestrator's deployment publishes the order to the agent processes, which run the
 //! same machine and report. Each report's start
 //! state is checked against the loop's flight, bit for bit. An agent a driver loses while
-//! it decides a round (a process that died, not a scheduled failure) stops at the window's
-//! start and the round restarts without it (epoch + 1 per lost agent). With a real-time
+//! it decides a round (its process died, froze or was cut off: not a scheduled failure) is
+//! **out**: the round restarts without it (epoch + 1 per lost agent), but it stays in the
+//! airspace and in every check, flying its plan in force continued at every window's start
+//! (its safe part, then hovering), and every later round's order carries that plan so that
+//! members keep clear of it ([`crate::planner`], case (j)). When the driver has its process
+//! again ([`Decider::back`]) it is a member from the next round on, from where that plan
+//! took it (event `rejoined`); still out at t_f, it is listed in the outcome's `out`. With a real-time
 //! clock a driver may also name agents whose plan came in after its window began: then every
 //! agent flies the plan it had through that window (event `late_plan`), because plans are
 //! proved safe only against the plans of the same round ([`crate::planner`]).
@@ -321,7 +326,11 @@ pub fn run_recorded(
         }
         // Agents out of the rounds whose processes are there again are taken back, from
         // where their flight took them.
-        let out_ids: Vec<AgentId> = fl.iter().filter(|f| f.alive && f.out).map(|f| f.id).collect();
+        let out_ids: Vec<AgentId> = fl
+            .iter()
+            .filter(|f| f.alive && f.out)
+            .map(|f| f.id)
+            .collect();
         let mut rejoined = Vec::new();
         if !out_ids.is_empty() {
             for id in decider.back(&out_ids, t) {

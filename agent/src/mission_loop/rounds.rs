@@ -175,7 +175,10 @@ pub(super) fn assemble(
         plans.push(plan);
     }
     // The round's plans, and those of the agents out of it, which they fly beside them.
-    let refs: Vec<&Plan> = plans.iter().chain(call.out.iter().map(|o| &o.plan)).collect();
+    let refs: Vec<&Plan> = plans
+        .iter()
+        .chain(call.out.iter().map(|o| &o.plan))
+        .collect();
     let safe = check::check_safe(&grid, &refs, map.circles());
     planning.min_separation = safe.min_separation;
     planning.min_obstacle_clearance = safe.min_obstacle_clearance;

@@ -124,6 +124,20 @@
 //! 𝒮, which keeps the invariant; the round in flight restarts among the survivors from the
 //! same start plans.
 //!
+//! **(j) Agents lost, not failed.** An agent the clock loses without a scheduled failure
+//! (its token went: it may be frozen or cut off and still flying) is out of the rounds but
+//! not of the airspace: its plan in 𝒮 stays, continued at every window's start like
+//! everyone's (h), which is its safe part and then hovering for ever (or, lost before its
+//! first plan, its braking start plan (a)). Every later round's order carries that plan
+//! ([`protocol::control::OutPlan`]), and each member plans against it as against a stopped
+//! neighbour (c), with the whole gap; one that hovers through the horizon is instead a disc
+//! of radius r_col in the planner's map (an obstacle, (d)): it does not move, so the
+//! member's own bow U_max·h²/8 is all the margin continuous time needs, and the members'
+//! current plans keep the larger pair margin from it (item 2), so they satisfy the disc's.
+//! The out agent itself plans nothing. When it is taken back, its start plan is that same
+//! continued plan, already in 𝒮, so the round starts in the invariant. (A process that
+//! really died is treated the same way: nobody flies into where it might still be.)
+//!
 //! The test `tests/tests/planner_invariant.rs` checks items 1–3 and the continuous-time
 //! separation after every iteration of every agent over tens of generated scenarios, and
 //! every iterate beside every neighbour's previous one; the hand-over cases have unit tests

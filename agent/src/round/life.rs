@@ -30,10 +30,10 @@
 //! - **Frames of later rounds** wait in a bounded stash for the round they belong to: over a
 //!   reliable transport nothing then needs re-sending when agents start a round at different
 //!   moments. Every frame is decoded once.
-//! - **Leaving.** A stop or failure command, or the orchestrator's or its own token gone,
-//!   ends the life: a stop or failure command as asked ([`Event::Exit`]); the orchestrator's
-//!   or its own token gone as an error ([`Event::Stranded`]: the mission clock, or the
-//!   agent's membership, is gone); so does a round it cannot decide ([`Event::Failed`]).
+//! - **Leaving.** A stop or failure command, or the orchestrator's token gone, ends the
+//!   life: a stop or failure command as asked ([`Event::Exit`]); the orchestrator's token
+//!   gone as an error ([`Event::Stranded`]: the mission clock is gone); so does a round it
+//!   cannot decide ([`Event::Failed`]). Its own token gone does not: it is out (above).
 //! - **Blips are not failures.** With a grace ([`Settings::graces`]: the process driver's;
 //!   kept in `round::tokens`),
 //!   a token that goes counts as gone only if it has not come back
@@ -116,8 +116,8 @@ pub enum Event {
     Failed { tag: RoundTag, reason: String },
     /// The agent leaves as told (stopped, or failed by the orchestrator).
     Exit(String),
-    /// The agent cannot go on: the orchestrator (the mission's clock) or its own token is
-    /// gone. It leaves with an error.
+    /// The agent cannot go on: the orchestrator (the mission's clock) is gone, or its link
+    /// to its router stayed down beyond the grace. It leaves with an error.
     Stranded(String),
 }
 
@@ -185,7 +185,10 @@ impl Flight {
             if plan.t.first().is_some_and(|&t0| t0 < self.t - 1e-6) {
                 let g = Grid::for_scenario(s, self.t);
                 let c = carry(s, plan, &g).ok_or_else(|| {
-                    format!("the plan in force cannot be continued from t = {} s", self.t)
+                    format!(
+                        "the plan in force cannot be continued from t = {} s",
+                        self.t
+                    )
                 })?;
                 self.plan = Some(c);
             }
@@ -452,7 +455,10 @@ impl AgentLife {
             }
             self.out = true;
         } else {
-            tracing::info!(agent = id, "a token went: the clock will restart the round without it");
+            tracing::info!(
+                agent = id,
+                "a token went: the clock will restart the round without it"
+            );
         }
     }
 
@@ -531,7 +537,11 @@ impl AgentLife {
             return self.end(Event::Failed { tag: o.tag, reason });
         }
         if back.is_some() || self.out {
-            tracing::info!(round = o.tag.round, epoch = o.tag.epoch, "taken back into the rounds");
+            tracing::info!(
+                round = o.tag.round,
+                epoch = o.tag.epoch,
+                "taken back into the rounds"
+            );
         }
         self.out = false;
         let grid = Arc::new(Grid::for_scenario(&s, o.t));
@@ -657,6 +667,7 @@ impl crate::node::Node for AgentLife {
 mod tests {
     use super::*;
     use crate::sim::{self, Network, Topology};
+    use protocol::control::{OutPlan, Rejoin};
 
     const T0: Micros = Micros::ZERO;
 
@@ -797,7 +808,11 @@ mod tests {
         assert_eq!(l.round(), Some(start));
         assert!(l.poll_timeout().is_some_and(|w| w <= t(21 * GRACE)));
         l.handle(t(21 * GRACE), Input::Timeout);
-        assert_eq!(l.round(), Some(start), "counted, but the clock drops members");
+        assert_eq!(
+            l.round(),
+            Some(start),
+            "counted, but the clock drops members"
+        );
         l.handle(t(22 * GRACE), Input::TokenBack(all[3]));
         assert_eq!(l.round(), Some(start));
         // The orchestrator blinks: nothing; it stays away: stranded when the grace ends.
@@ -913,8 +928,66 @@ mod tests {
             bad(0, 0, 0.0, vec![me, me]),
             bad(0, 0, 0.0, (0..10_000_000).collect()),
         ];
-        let n = cases.len() as u64;
-        for c in cases {
+        // Agents out and taken back that do not fit: an out plan of the wrong length, too
+        // fast, not finite or not at rest at its end, an out agent that is a member or
+        // unknown, a rejoined one that is no member or claims a round not before this one.
+        let rest: Vec<AgentId> = all[..all.len() - 1].to_vec();
+        let x = all[all.len() - 1];
+        let states = Grid::for_scenario(&s, 0.0).inner + 1;
+        let plan = |agent, speed: f64, n: usize| OutPlan {
+            agent,
+            p: vec![[0.0, 0.0]; n],
+            v: (0..n)
+                .map(|k| if k + 1 < n { [speed, 0.0] } else { [0.0, 0.0] })
+                .collect(),
+        };
+        let with = |out: Vec<OutPlan>, rejoined: Vec<Rejoin>, members: Vec<AgentId>| {
+            Input::Control(Control::Round {
+                mission: s.mission_id(),
+                round: 0,
+                epoch: 0,
+                t: 0.0,
+                members,
+                late: Vec::new(),
+                out,
+                rejoined,
+            })
+        };
+        let mut nan = plan(x, 0.0, states);
+        nan.p[3][1] = f64::NAN;
+        let mut moving = plan(x, 0.0, states);
+        moving.v[states - 1] = [1.0, 0.0];
+        let extra = [
+            with(vec![plan(x, 0.0, states + 1)], vec![], rest.clone()),
+            with(vec![plan(x, 1e3, states)], vec![], rest.clone()),
+            with(vec![nan], vec![], rest.clone()),
+            with(vec![moving], vec![], rest.clone()),
+            with(vec![plan(me, 0.0, states)], vec![], rest.clone()),
+            with(vec![plan(999_999, 0.0, states)], vec![], rest.clone()),
+            with(
+                vec![plan(x, 0.0, states), plan(x, 0.0, states)],
+                vec![],
+                rest.clone(),
+            ),
+            with(
+                vec![],
+                vec![Rejoin {
+                    agent: x,
+                    since: None,
+                }],
+                rest.clone(),
+            ),
+            with(
+                vec![],
+                vec![Rejoin {
+                    agent: me,
+                    since: Some(0),
+                }],
+                all.clone(),
+            ),
+        ];
+        let n = (cases.len() + extra.len()) as u64;
+        for c in cases.into_iter().chain(extra) {
             l.handle(T0, c);
             assert_eq!(l.round(), None);
         }

@@ -83,9 +83,7 @@ pub fn valid_out(
     for o in out {
         let a = o.agent;
         if !known.contains(&a) || members.contains(&a) || !seen.insert(a) {
-            return Err(format!(
-                "out agent {a} is unknown, a member or named twice"
-            ));
+            return Err(format!("out agent {a} is unknown, a member or named twice"));
         }
         if o.p.len() != states || o.v.len() != states {
             return Err(format!(

@@ -106,7 +106,9 @@ impl Deployment<'_> {
                 self.gone.insert(id);
                 Token::Nothing
             }
-            SampleKind::Put if self.gone.contains(&id) && !self.killed.iter().any(|&(_, k)| k == id) => {
+            SampleKind::Put
+                if self.gone.contains(&id) && !self.killed.iter().any(|&(_, k)| k == id) =>
+            {
                 tracing::info!(
                     agent = id,
                     "a lost agent's token is back: it is taken back at the next round"

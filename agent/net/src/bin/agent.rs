@@ -7,9 +7,10 @@
 //! round's cost row, coalition formation, keep-or-adopt, position allocation and
 //! Algorithm 3, lost members, late plans), driven by [`swarm_agent_net::drive`]: it
 //! publishes its frames and, per round, its report (state, decision, plan, counters, CPU
-//! time per stage) as telemetry. It exits on a stop or failure command, or when the
-//! orchestrator's token or its own is gone (and not back within `--token-grace`), or its
-//! link to a standalone router stays down beyond `--link-grace`.
+//! time per stage) as telemetry. Left out of the rounds (its own token went, or the clock
+//! dropped it), it flies on and waits to be taken back. It exits on a stop or failure
+//! command, or when the orchestrator's token is gone (and not back within
+//! `--token-grace`), or its link to a standalone router stays down beyond `--link-grace`.
 //!
 //! Logs go to stderr through `tracing` (`RUST_LOG`).
 
