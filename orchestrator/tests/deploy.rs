@@ -560,23 +560,25 @@ fn an_agent_killed_mid_mission_is_replaced_by_the_survivors() {
 }
 
 /// An agent process killed from outside (not by the orchestrator) during the mission: the
-/// clock sees its token go, restarts the round without it, and the mission ends well.
+/// clock sees its token go, restarts the round without it, keeps it out (it cannot tell a
+/// dead process from one cut off), and the mission ends well and collision-free.
 #[test]
 fn an_agent_killed_from_outside_is_dropped_and_the_round_restarted() {
     let d = deploy("scenarios/small-12.toml", "deploy-outside", &[]);
     // Wait until agent 7 reached round 1, then SIGKILL its process.
     wait_for_log(&d.dir, 7, "round=1", Duration::from_secs(90));
     signal(agent_pid(d.port, 7), "-9");
-    // Which round the kill lands in depends on timing, and so does the rest of the mission:
-    // collision-freedom is not guaranteed for every such mission (issue 3's known gap), so
-    // it is not asserted here (the scheduled kills of the other tests are deterministic).
-    let f = d.finish_with(Check::ButCollisions);
+    // Which round the kill lands in depends on timing, and so does the rest of the mission;
+    // whatever it is, the others keep clear of where the lost agent may still be.
+    let f = d.finish();
     let events = f.results["events"].as_array().unwrap();
     let lost: Vec<&serde_json::Value> = events.iter().filter(|e| e["kind"] == "lost").collect();
     assert_eq!(lost.len(), 1, "{events:?}");
     assert_eq!(lost[0]["agent"], 7);
+    // Not a failure: it may be flying on (a dead process is taken as one that might be).
     let track = &f.results["agents"].as_array().unwrap()[7];
-    assert!(track["failed_at"].as_f64().is_some());
+    assert!(track["failed_at"].is_null());
+    assert_eq!(f.results["outcome"]["out"], serde_json::json!([7]));
     // Later rounds are among the others only.
     let last = f.results["rounds"].as_array().unwrap().last().unwrap();
     assert!(last["members"].as_array().unwrap().iter().all(|m| m != 7));

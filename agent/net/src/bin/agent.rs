@@ -70,6 +70,9 @@ struct Args {
     link_grace: f64,
 }
 
+/// The grace of the orchestrator's token when the router is inside the orchestrator, s.
+const EMBEDDED_ROUTER_GRACE_S: f64 = 0.5;
+
 fn parse_seconds(v: &str) -> Result<f64, String> {
     let x: f64 = v
         .parse()
@@ -254,13 +257,18 @@ async fn run(args: Args) -> Result<(), String> {
     // missing profiles) only guards against the unforeseen.
     settings.coalition.retransmit_us = Some(RETRANSMIT_US);
     settings.plan_retransmit_us = Some(RETRANSMIT_US);
-    // The orchestrator's token gets the same grace whether its router is inside it or not:
-    // a link to a router inside the orchestrator also goes when this agent was cut off or
-    // frozen beyond the lease (it reconnects, and is taken back), not only when the
-    // orchestrator dies.
+    // The orchestrator's token gets a grace also when its router is inside it: that link
+    // also goes when this agent was frozen beyond the lease, and it reconnects at once
+    // when it runs again (and is taken back). A short one there, so that a dead or frozen
+    // orchestrator is still left within the lease plus 2 s.
+    let orchestrator_grace = if watch_link {
+        args.token_grace
+    } else {
+        args.token_grace.min(EMBEDDED_ROUTER_GRACE_S)
+    };
     settings.graces = Graces::from_secs(
         Some(args.token_grace),
-        Some(args.token_grace),
+        Some(orchestrator_grace),
         args.link_grace,
     );
     let map = Arc::new(ObstacleMap::new(&s.circles()));
