@@ -139,8 +139,6 @@ fn deploy_net(scenario: &str, name: &str, port: u16, net: &[&str], extra: &[&str
 enum Check {
     /// Tasks satisfied, survivors parked, no collision.
     All,
-    /// Tasks satisfied and survivors parked, collisions allowed.
-    ButCollisions,
     /// Only that the deployment succeeded.
     Nothing,
 }
@@ -224,11 +222,9 @@ impl Deployment {
         };
         let (run, results) = (read("run.json"), read("results.json"));
         let o = &results["outcome"];
-        if check != Check::Nothing {
+        if check == Check::All {
             assert_eq!(o["every_task_satisfied"], true, "{}", o["rsi"]);
             assert_eq!(o["all_parked"], true);
-        }
-        if check == Check::All {
             assert_eq!(o["check"]["holds"], true, "{}", o["check"]);
         }
         let left = agents_on(self.port);

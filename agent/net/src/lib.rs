@@ -442,7 +442,10 @@ pub async fn drive(
                 }
             }
         }
-        if life.round().is_none() && !life.has_decided() && Instant::now() > patience.first_round_by
+        if life.round().is_none()
+            && !life.has_decided()
+            && !life.heard_from_clock()
+            && Instant::now() > patience.first_round_by
         {
             return Err("no round from the orchestrator in time".into());
         }

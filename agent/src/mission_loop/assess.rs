@@ -47,7 +47,12 @@ impl Recorder {
         let live: Vec<usize> = (0..fl.len()).filter(|&i| fl[i].alive).collect();
         for &i in &live {
             let f = &fl[i];
-            let task = f.assigned.as_ref().and_then(|a| a.task);
+            // An agent out of the rounds works for no task: the swarm cannot count on it.
+            let task = if f.out {
+                None
+            } else {
+                f.assigned.as_ref().and_then(|a| a.task)
+            };
             let u = f
                 .plan
                 .as_ref()

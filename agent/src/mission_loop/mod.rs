@@ -407,8 +407,7 @@ pub fn run_recorded(
                     });
                 }
             }
-            // One epoch per lost agent: the rule the agents apply themselves when they see
-            // a member's token go mid-round, one loss at a time.
+            // One epoch per lost agent.
             epoch += d.lost.len() as u32;
         };
         let call = RoundCall {
@@ -659,7 +658,9 @@ pub fn first_round(
 }
 
 /// The agents a scheduled failure stops: the listed ones, or `fraction` (rounded, at least
-/// one) of the live agents assigned to the named task, chosen with the scenario seed.
+/// one) of the live agents assigned to the named task, chosen with the scenario seed. Agents
+/// out of the rounds are not among them: the clock cannot reach them (a cut-off agent would
+/// not hear the command), so it keeps them in the airspace and out.
 fn choose_failed(
     s: &Scenario,
     spec: &crate::mission::scenario::FailureSpec,
@@ -669,7 +670,7 @@ fn choose_failed(
     let mut out: Vec<usize> = fl
         .iter()
         .enumerate()
-        .filter(|(_, f)| f.alive && spec.agents.contains(&f.id))
+        .filter(|(_, f)| f.alive && !f.out && spec.agents.contains(&f.id))
         .map(|(i, _)| i)
         .collect();
     if let (Some(name), Some(frac)) = (&spec.task, spec.fraction) {

@@ -131,9 +131,10 @@
 //! first plan, its braking start plan (a)). Every later round's order carries that plan
 //! ([`protocol::control::OutPlan`]), and each member plans against it as against a stopped
 //! neighbour (c), with the whole gap; one that hovers through the horizon is instead a disc
-//! of radius r_col in the planner's map (an obstacle, (d)): it does not move, so the
-//! member's own bow U_max·h²/8 is all the margin continuous time needs, and the members'
-//! current plans keep the larger pair margin from it (item 2), so they satisfy the disc's.
+//! of radius r_col + U_max·h²/8 in the planner's map (an obstacle, (d)), whose planes keep
+//! every step's chord r_col + U_max·h²/4 from it: item 2 for the pair, as when both move
+//! again; the members' current plans keep that margin from it (item 2), so they satisfy the
+//! disc's planes, and the obstacles' guidance leads members round it.
 //! The out agent itself plans nothing. When it is taken back, its start plan is that same
 //! continued plan, already in 𝒮, so the round starts in the invariant. (A process that
 //! really died is treated the same way: nobody flies into where it might still be.)

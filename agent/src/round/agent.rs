@@ -393,14 +393,15 @@ impl crate::node::Node for RoundAgent {
 }
 
 /// The map path planning uses, and the agents out of the round it plans around as
-/// neighbours. An out agent that hovers through the whole horizon is a disc of radius r_col
-/// in the map, an obstacle like the others: its plane at each step keeps the step's chord
-/// r_col + U_max·h²/8 from it, so r_col in continuous time (it does not move, so only the
-/// member's own bow counts), and the guidance and the obstacles' turning rule lead members
-/// round it, which the pair planes of a neighbour that never moves do not. The members'
-/// current plans keep the pair margin from it (r_col + U_max·h²/4, the invariant), so they
-/// satisfy the obstacle's. An out agent still moving is a neighbour that does not move on.
-/// (Coalition formation and position allocation keep the scenario's map.)
+/// neighbours. An out agent that hovers through the whole horizon is a disc of radius
+/// R = r_col + U_max·h²/8 in the map, an obstacle like the others: its plane at each step
+/// keeps the step's chord R + U_max·h²/8 = r_col + U_max·h²/4 from it — the pair margin of
+/// the invariant (item 2), which must hold when the agent is taken back and both move — and
+/// the guidance and the obstacles' turning rule lead members round it, which the pair
+/// planes of a neighbour that never moves do not. The members' current plans keep that
+/// pair margin from it (the invariant), so they satisfy the disc's. An out agent still
+/// moving is a neighbour that does not move on. (Coalition formation and position
+/// allocation keep the scenario's map.)
 fn planning_map(ctx: &Context) -> (Arc<ObstacleMap>, Vec<OutPlan>) {
     let still = |o: &OutPlan| {
         o.p.first()
@@ -410,11 +411,13 @@ fn planning_map(ctx: &Context) -> (Arc<ObstacleMap>, Vec<OutPlan>) {
     if hovering.is_empty() {
         return (ctx.map.clone(), moving.into_iter().cloned().collect());
     }
-    let r_col = ctx.scenario.dynamics.r_col;
+    let d = &ctx.scenario.dynamics;
+    let h = ctx.grid.dt.first().copied().unwrap_or(0.0);
+    let radius = d.r_col + 0.125 * d.u_max * h * h;
     let mut circles = ctx.map.circles().to_vec();
     circles.extend(hovering.iter().map(|o| Circle {
         center: o.p[0],
-        radius: r_col,
+        radius,
     }));
     (
         Arc::new(ObstacleMap::new(&circles)),

@@ -14,8 +14,8 @@
 //!   the members plan around it as around a neighbour that does not move. An agent does not
 //!   restart a round by itself: only the clock's order says which plans members must keep
 //!   clear of, so that every member plans against the same set.
-//! - **Out, then back.** An agent that an order leaves out (or that sees its own token go)
-//!   is out: it stops deciding, keeps flying the plan in force — its safe part, then
+//! - **Out, then back.** An agent that an order leaves out is out: it stops deciding (its
+//!   own token going only marks it so; the clock's order decides), keeps flying the plan in force — its safe part, then
 //!   hovering, continued at every window's start as the clock does — and waits. An order
 //!   that names it again, with the round whose plan the clock says it flew since
 //!   (`rejoined`), takes it back: a decided plan of a later round, which nobody took up, is
@@ -327,6 +327,11 @@ impl AgentLife {
         self.me
     }
 
+    /// Whether any order of the clock fit for this mission came (naming it or not).
+    pub fn heard_from_clock(&self) -> bool {
+        self.latest.is_some()
+    }
+
     /// The round it is in (deciding, or decided and answering), if any.
     pub fn round(&self) -> Option<RoundTag> {
         self.current.as_ref().map(|c| c.order.tag)
@@ -533,7 +538,12 @@ impl AgentLife {
             Some(r) => self.flight.rejoin(&s, r.since),
             None => Ok(()),
         };
-        if let Err(reason) = flown.and_then(|()| self.flight.advance(&s, &o)) {
+        if let Err(reason) = flown {
+            // It cannot be where the clock says (a process started afresh under this id):
+            // it leaves, and the clock keeps it out (a report of this round would be wrong).
+            return self.end(Event::Stranded(format!("cannot be taken back: {reason}")));
+        }
+        if let Err(reason) = self.flight.advance(&s, &o) {
             return self.end(Event::Failed { tag: o.tag, reason });
         }
         if back.is_some() || self.out {
@@ -589,6 +599,8 @@ impl AgentLife {
         let tag = body.tag();
         match &mut self.current {
             Some(c) if tag <= c.order.tag => c.node.handle_message(now, from, body),
+            // Out of the rounds: frames of rounds it is not in are none of its business.
+            None if self.latest.is_some_and(|l| tag <= l) => {}
             _ => self.refused.stash_overflow += self.stash.keep(tag, from, body.clone(), size),
         }
     }
@@ -1120,6 +1132,65 @@ mod tests {
             assert_eq!(l.poll_event(), None);
             assert_eq!(l.poll_transmit(T0), None);
             assert_eq!(l.poll_timeout(), None);
+        }
+    }
+
+    /// Out of the rounds: an agent left out stops deciding and keeps no frames of rounds
+    /// it is not in; one started afresh cannot be taken back as having flown a plan it
+    /// never had, and leaves.
+    #[test]
+    fn an_agent_left_out_drops_their_frames_and_a_fresh_one_cannot_be_taken_back() {
+        let s = scenario();
+        let all = ids(&s);
+        let mut ls = lives(&s);
+        for l in &mut ls {
+            l.handle(T0, order(&s, 0, 0, &all));
+        }
+        let _ = decide(&mut ls, &s);
+        let rest: Vec<AgentId> = all[1..].to_vec();
+        for l in &mut ls {
+            l.handle(T0, order(&s, 1, 0, &rest));
+        }
+        let (first, others) = ls.split_at_mut(1);
+        let me = &mut first[0];
+        assert!(me.out && me.round().is_none(), "left out");
+        // The others' frames of round 1 reach it; none is kept.
+        let mut n = 0;
+        while let Some(body) = others[0].poll_transmit(T0) {
+            let bytes = protocol::encode(s.mission_id(), others[0].id(), &body);
+            me.handle(
+                T0,
+                Input::Frame {
+                    sender: Some(others[0].id()),
+                    bytes: &bytes,
+                },
+            );
+            n += 1;
+        }
+        assert!(n > 0);
+        assert_eq!(me.stash.bytes, 0);
+        assert_eq!(me.refused().stash_overflow, 0);
+        // A fresh life taken back as having flown round 0's plan: it has none.
+        let mut fresh = lives(&s).remove(0);
+        fresh.handle(
+            T0,
+            Input::Control(Control::Round {
+                mission: s.mission_id(),
+                round: 2,
+                epoch: 0,
+                t: 2.0 * s.horizon.replan_every,
+                members: all.clone(),
+                late: Vec::new(),
+                out: Vec::new(),
+                rejoined: vec![Rejoin {
+                    agent: all[0],
+                    since: Some(0),
+                }],
+            }),
+        );
+        match fresh.poll_event() {
+            Some(Event::Stranded(why)) => assert!(why.contains("cannot be taken back"), "{why}"),
+            e => panic!("expected it to leave, got {e:?}"),
         }
     }
 

@@ -17,7 +17,7 @@ use super::record::RoundNet;
 use super::start::{Fleet, Sub};
 
 /// How long the clock takes in further lost tokens before it announces the restart of a
-/// round (the agents still deciding it restart at once by themselves).
+/// round, so that one restart covers losses that come together.
 const LOSS_GRACE: Duration = Duration::from_millis(250);
 
 /// The lockstep clock's side of the deployment: publishes rounds, collects reports,
@@ -31,8 +31,10 @@ pub struct Deployment<'r> {
     pub mission: MissionId,
     pub timeout: Duration,
     pub gone: std::collections::BTreeSet<AgentId>,
-    /// Agents counted as gone (not failed here) whose tokens came back: the mission loop
-    /// takes them back at its next round.
+    /// Agents told to the mission loop as lost (out of the rounds), not yet taken back.
+    pub out: std::collections::BTreeSet<AgentId>,
+    /// Out agents whose tokens came back: the mission loop takes them back at its next
+    /// round.
     pub returned: std::collections::BTreeSet<AgentId>,
     /// Agents whose tokens went and are not yet counted, and the link to the router: the
     /// same rule as every agent's (`agent::round::tokens`), on `clock`, with `graces` (a
@@ -106,9 +108,7 @@ impl Deployment<'_> {
                 self.gone.insert(id);
                 Token::Nothing
             }
-            SampleKind::Put
-                if self.gone.contains(&id) && !self.killed.iter().any(|&(_, k)| k == id) =>
-            {
+            SampleKind::Put if self.out.contains(&id) && self.gone.contains(&id) => {
                 tracing::info!(
                     agent = id,
                     "a lost agent's token is back: it is taken back at the next round"
@@ -116,6 +116,18 @@ impl Deployment<'_> {
                 self.gone.remove(&id);
                 self.returned.insert(id);
                 Token::Nothing
+            }
+            SampleKind::Put
+                if self.gone.contains(&id) && !self.killed.iter().any(|&(_, k)| k == id) =>
+            {
+                // Counted gone, but back before the mission loop heard of it: still a
+                // member, as if it had blinked.
+                tracing::info!(
+                    agent = id,
+                    "a token counted gone came back before it was lost"
+                );
+                self.gone.remove(&id);
+                Token::Back
             }
             SampleKind::Delete if self.returned.remove(&id) => {
                 // Back and gone again before it was taken back.
@@ -204,6 +216,9 @@ impl Decider for Deployment<'_> {
             .copied()
             .filter(|id| self.returned.remove(id))
             .collect();
+        for id in &back {
+            self.out.remove(id);
+        }
         if !back.is_empty() {
             tracing::info!(agents = ?back, "lost agents taken back into the rounds");
         }
@@ -230,8 +245,7 @@ impl Decider for Deployment<'_> {
         // Reports by agent, with the mission time they came in at (real-time clock).
         let mut got: std::collections::BTreeMap<AgentId, (RoundReport, Option<f64>)> =
             Default::default();
-        // Agents that restarted this round by themselves (they saw a member's token go
-        // first) may have reported it before it was announced here.
+        // Reports of this round that came in while an earlier epoch was wound up.
         for (r, at) in std::mem::take(&mut self.early) {
             if r.round == call.index && r.epoch == call.epoch && members.contains(&r.agent) {
                 got.insert(r.agent, (r, at));
@@ -247,6 +261,7 @@ impl Decider for Deployment<'_> {
             .filter(|i| self.gone.contains(i))
             .collect();
         if !gone.is_empty() {
+            self.out.extend(&gone);
             return Ok(Decisions {
                 reports: Vec::new(),
                 wall_ms: 0.0,
@@ -339,10 +354,9 @@ impl Decider for Deployment<'_> {
                             .filter(|id| members.contains(id))
                             .collect();
                         if !lost.is_empty() {
-                            // The members still deciding the round restart it by
-                            // themselves; the announcement (for those already done)
-                            // waits a moment to take in other tokens going at the
-                            // same time, so that one restart covers them all.
+                            // The restart waits a moment to take in other tokens
+                            // going at the same time, so that one restart covers them
+                            // all.
                             let mut lost = lost;
                             let until = tokio::time::Instant::now() + LOSS_GRACE;
                             while let Ok(Ok(s)) = tokio::time::timeout_at(until, self.alive.recv_async()).await {
@@ -373,6 +387,7 @@ impl Decider for Deployment<'_> {
             Ok(Vec::new())
         })?;
         if !lost.is_empty() {
+            self.out.extend(&lost);
             return Ok(Decisions {
                 reports: Vec::new(),
                 wall_ms: t0.elapsed().as_secs_f64() * 1e3,

@@ -21,11 +21,11 @@
 //!
 //! An agent lost without the orchestrator's doing (its liveliness token gone, and not back
 //! within `--token-grace`: routers that restart or die under their clients take tokens
-//! away for a moment, and no grace runs while the orchestrator's own link is down) is dropped
-//! at the start of the window being decided, and that round restarts among the others
-//! (epoch + 1 per lost agent, event `lost`); the agents still deciding the round see the
-//! token go too and restart it by themselves under the same rule, without waiting for the
-//! announcement. With `--clock realtime` mission time runs at `--time-scale` × wall time
+//! away for a moment, and no grace runs while the orchestrator's own link is down) is out:
+//! the round restarts among the others (epoch + 1 per lost agent, event `lost`), whose
+//! orders carry the plan it counts as flying so that they keep clear of it, and it is taken
+//! back at the next round once its token is there again (event `rejoined`;
+//! `agent::mission_loop`). With `--clock realtime` mission time runs at `--time-scale` × wall time
 //! instead: each round is announced when the window before it begins (or at the failure
 //! that restarts it), failures happen at their wall time, and a round whose reports come in
 //! after its window began is recorded as a missed deadline (Assumption 9; event
@@ -276,6 +276,7 @@ pub fn run(a: Args) -> Result<(), String> {
         mission,
         timeout,
         gone: Default::default(),
+        out: Default::default(),
         returned: Default::default(),
         tokens: Default::default(),
         graces: agent::round::tokens::Graces::from_secs(Some(a.token_grace), None, a.link_grace),
