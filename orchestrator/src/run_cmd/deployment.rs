@@ -357,12 +357,16 @@ impl Decider for Deployment<'_> {
                             // The restart waits a moment to take in other tokens
                             // going at the same time, so that one restart covers them
                             // all.
+                            // Out from now: a token back meanwhile is one to take back.
                             let mut lost = lost;
+                            self.out.extend(&lost);
                             let until = tokio::time::Instant::now() + LOSS_GRACE;
                             while let Ok(Ok(s)) = tokio::time::timeout_at(until, self.alive.recv_async()).await {
                                 self.note_token(&s);
                             }
-                            lost.extend(self.newly_gone()?.into_iter().filter(|id| members.contains(id)));
+                            let more: Vec<AgentId> = self.newly_gone()?.into_iter().filter(|id| members.contains(id)).collect();
+                            self.out.extend(&more);
+                            lost.extend(more);
                             tracing::warn!(agents = ?lost, round = call.index, "lost agents' tokens during the round: restarting it without them");
                             return Ok(lost);
                         }
