@@ -514,9 +514,7 @@ impl AgentLife {
                         );
                     }
                     self.out = true;
-                    if let Some(c) = self.current.take() {
-                        self.refused = self.refused.plus(&c.node.refused());
-                    }
+                    self.leave_round();
                 }
             }
             Control::Stop { .. } => self.end(Event::Exit("stopped by the orchestrator".into())),
@@ -529,9 +527,7 @@ impl AgentLife {
 
     /// Starts the round `o` names (taken back first, if the order says so).
     fn begin(&mut self, now: Micros, o: Order) {
-        if let Some(c) = self.current.take() {
-            self.refused = self.refused.plus(&c.node.refused());
-        }
+        self.leave_round();
         let s = self.scenario.clone();
         let back = o.rejoined.iter().find(|r| r.agent == self.me);
         let flown = match back {
@@ -591,6 +587,13 @@ impl AgentLife {
             node,
             decided: false,
         });
+    }
+
+    /// Leaves the current round, if any, keeping what it refused.
+    fn leave_round(&mut self) {
+        if let Some(c) = self.current.take() {
+            self.refused = self.refused.plus(&c.node.refused());
+        }
     }
 
     /// A decoded frame of `size` wire bytes: to the round it belongs to, or kept for a later
@@ -705,17 +708,30 @@ mod tests {
             .collect()
     }
 
-    fn order(s: &Scenario, round: u32, epoch: u32, members: &[AgentId]) -> Input<'static> {
+    /// A round order of the clock, whole.
+    fn round_order(
+        s: &Scenario,
+        (round, epoch, t): (u32, u32, f64),
+        members: Vec<AgentId>,
+        out: Vec<OutPlan>,
+        rejoined: Vec<Rejoin>,
+    ) -> Input<'static> {
         Input::Control(Control::Round {
             mission: s.mission_id(),
             round,
             epoch,
-            t: f64::from(round) * s.horizon.replan_every,
-            members: members.to_vec(),
+            t,
+            members,
             late: Vec::new(),
-            out: Vec::new(),
-            rejoined: Vec::new(),
+            out,
+            rejoined,
         })
+    }
+
+    /// A round order at the round's own time, with nobody out or taken back.
+    fn order(s: &Scenario, round: u32, epoch: u32, members: &[AgentId]) -> Input<'static> {
+        let t = f64::from(round) * s.horizon.replan_every;
+        round_order(s, (round, epoch, t), members.to_vec(), vec![], vec![])
     }
 
     fn ids(s: &Scenario) -> Vec<AgentId> {
@@ -918,16 +934,7 @@ mod tests {
         let all = ids(&s);
         let me = all[0];
         let bad = |round, epoch, t: f64, members: Vec<AgentId>| {
-            Input::Control(Control::Round {
-                mission: s.mission_id(),
-                round,
-                epoch,
-                t,
-                members,
-                late: Vec::new(),
-                out: Vec::new(),
-                rejoined: Vec::new(),
-            })
+            round_order(&s, (round, epoch, t), members, vec![], vec![])
         };
         let dt = s.horizon.replan_every;
         let cases = [
@@ -954,16 +961,7 @@ mod tests {
                 .collect(),
         };
         let with = |out: Vec<OutPlan>, rejoined: Vec<Rejoin>, members: Vec<AgentId>| {
-            Input::Control(Control::Round {
-                mission: s.mission_id(),
-                round: 0,
-                epoch: 0,
-                t: 0.0,
-                members,
-                late: Vec::new(),
-                out,
-                rejoined,
-            })
+            round_order(&s, (0, 0, 0.0), members, out, rejoined)
         };
         let mut nan = plan(x, 0.0, states);
         nan.p[3][1] = f64::NAN;
@@ -1172,21 +1170,14 @@ mod tests {
         assert_eq!(me.refused().stash_overflow, 0);
         // A fresh life taken back as having flown round 0's plan: it has none.
         let mut fresh = lives(&s).remove(0);
+        let back = Rejoin {
+            agent: all[0],
+            since: Some(0),
+        };
+        let t = 2.0 * s.horizon.replan_every;
         fresh.handle(
             T0,
-            Input::Control(Control::Round {
-                mission: s.mission_id(),
-                round: 2,
-                epoch: 0,
-                t: 2.0 * s.horizon.replan_every,
-                members: all.clone(),
-                late: Vec::new(),
-                out: Vec::new(),
-                rejoined: vec![Rejoin {
-                    agent: all[0],
-                    since: Some(0),
-                }],
-            }),
+            round_order(&s, (2, 0, t), all.clone(), vec![], vec![back]),
         );
         match fresh.poll_event() {
             Some(Event::Stranded(why)) => assert!(why.contains("cannot be taken back"), "{why}"),
