@@ -160,10 +160,43 @@ fn agent_log(dir: &std::path::Path, id: u64) -> String {
 
 /// Waits (at most `limit`) until agent `id`'s log in `dir` contains `text`.
 fn wait_for_log(dir: &std::path::Path, id: u64, text: &str, limit: Duration) {
+    wait_for_text(
+        &dir.join("logs").join(format!("agent-{id}.log")),
+        text,
+        limit,
+    );
+}
+
+/// Waits (at most `limit`) until the file at `path` contains `text`.
+fn wait_for_text(path: &std::path::Path, text: &str, limit: Duration) {
     let t0 = Instant::now();
-    while !agent_log(dir, id).contains(text) {
-        assert!(t0.elapsed() < limit, "agent {id} never logged `{text}`");
+    while !std::fs::read_to_string(path)
+        .unwrap_or_default()
+        .contains(text)
+    {
+        assert!(
+            t0.elapsed() < limit,
+            "{} never said `{text}`",
+            path.display()
+        );
         std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// Waits until `child` exits, at most until `limit` after `since`; `what` names it in the
+/// failure.
+fn wait_exit(
+    child: &mut Child,
+    since: Instant,
+    limit: Duration,
+    what: &str,
+) -> std::process::ExitStatus {
+    loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            return st;
+        }
+        assert!(since.elapsed() < limit, "{what} did not exit in {limit:?}");
+        std::thread::sleep(Duration::from_millis(20));
     }
 }
 
@@ -204,17 +237,12 @@ impl Deployment {
     /// [`Self::finish`], with only the checks asked for (no agent process may be left in
     /// any case).
     fn finish_with(mut self, check: Check) -> Finished {
-        let t0 = Instant::now();
-        let status = loop {
-            if let Some(st) = self.guard.0.as_mut().unwrap().try_wait().unwrap() {
-                break st;
-            }
-            assert!(
-                t0.elapsed() < Duration::from_secs(150),
-                "the deployment did not finish in 150 s"
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        };
+        let status = wait_exit(
+            self.guard.0.as_mut().unwrap(),
+            Instant::now(),
+            Duration::from_secs(150),
+            "the deployment",
+        );
         let out = self.guard.0.take().unwrap().wait_with_output().unwrap();
         assert!(status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         let read = |f: &str| -> serde_json::Value {
@@ -803,6 +831,26 @@ impl Netns {
         assert!(st.success());
     }
 
+    /// Once `log` says round 1 is decided, cuts namespace 1's link for `secs` seconds,
+    /// then waits (at most 150 s) for the mission's `orchestrator` to exit.
+    fn cut_after_round_1(
+        &self,
+        log: &std::path::Path,
+        secs: u64,
+        orchestrator: &mut Child,
+    ) -> std::process::ExitStatus {
+        wait_for_text(log, "decided round=1", Duration::from_secs(90));
+        self.set_link(1, false);
+        std::thread::sleep(Duration::from_secs(secs));
+        self.set_link(1, true);
+        wait_exit(
+            orchestrator,
+            Instant::now(),
+            Duration::from_secs(150),
+            "the mission",
+        )
+    }
+
     fn exec(&self, k: usize, program: &std::path::Path) -> Command {
         let mut c = Command::new("ip");
         c.args(["netns", "exec", &self.names[k]]).arg(program);
@@ -891,25 +939,7 @@ fn an_agent_cut_off_beyond_the_lease_rejoins() {
         );
     }
     let read = |name: &str| std::fs::read_to_string(dir.join(name)).unwrap_or_default();
-    let t0 = Instant::now();
-    while !read("agent-0.log").contains("decided round=1") {
-        assert!(t0.elapsed() < Duration::from_secs(90), "round 1 never came");
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    ns.set_link(1, false);
-    std::thread::sleep(Duration::from_secs(14));
-    ns.set_link(1, true);
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(st) = procs.0[1].try_wait().unwrap() {
-            break st;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(150),
-            "the mission did not finish in 150 s"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let status = ns.cut_after_round_1(&dir.join("agent-0.log"), 14, &mut procs.0[1]);
     assert!(status.success(), "{}", read("orchestrator.log"));
     let results: serde_json::Value = serde_json::from_str(&read("results.json")).unwrap();
     let o = &results["outcome"];
@@ -999,29 +1029,7 @@ fn agents_in_another_network_namespace_fly_the_mission() {
     }
     // Mid-mission, the agents' namespace loses its link for 3 s (less than Zenoh's
     // 10 s lease): nobody is lost, and the mission goes on when the link is back.
-    let log0 = dir.join("agent-0.log");
-    let t0 = Instant::now();
-    while !std::fs::read_to_string(&log0)
-        .unwrap_or_default()
-        .contains("decided round=1")
-    {
-        assert!(t0.elapsed() < Duration::from_secs(90), "round 1 never came");
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    ns.set_link(1, false);
-    std::thread::sleep(Duration::from_secs(3));
-    ns.set_link(1, true);
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(st) = procs.0[0].try_wait().unwrap() {
-            break st;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(150),
-            "the deployment across namespaces did not finish in 150 s"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let status = ns.cut_after_round_1(&dir.join("agent-0.log"), 3, &mut procs.0[0]);
     assert!(
         status.success(),
         "{}",
@@ -1057,13 +1065,7 @@ fn agents_in_another_network_namespace_fly_the_mission() {
     // Every agent exits once the orchestrator stops the mission.
     let t1 = Instant::now();
     for c in &mut procs.0[1..] {
-        while c.try_wait().unwrap().is_none() {
-            assert!(
-                t1.elapsed() < Duration::from_secs(20),
-                "an agent did not exit after the stop"
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
+        wait_exit(c, t1, Duration::from_secs(20), "an agent, after the stop,");
     }
 }
 
@@ -1643,16 +1645,12 @@ fn agents_leave_with_an_error_when_the_clock_stalls() {
     let decided_at = Instant::now();
     let patience = Duration::from_secs_f64(timeout + s.horizon.replan_every);
     for (k, c) in procs.0.iter_mut().enumerate() {
-        let status = loop {
-            if let Some(st) = c.try_wait().unwrap() {
-                break st;
-            }
-            assert!(
-                decided_at.elapsed() < patience + Duration::from_secs(10),
-                "agent {k} still waits for the stalled clock"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        };
+        let status = wait_exit(
+            c,
+            decided_at,
+            patience + Duration::from_secs(10),
+            &format!("agent {k}, waiting for the stalled clock,"),
+        );
         assert!(!status.success(), "agent {k} left without an error");
         assert!(logs(ids[k]).contains("stalled"), "{}", logs(ids[k]));
     }
