@@ -236,11 +236,16 @@ impl Deployment {
 
     /// [`Self::finish`], with only the checks asked for (no agent process may be left in
     /// any case).
-    fn finish_with(mut self, check: Check) -> Finished {
+    fn finish_with(self, check: Check) -> Finished {
+        self.finish_within(check, Duration::from_secs(150))
+    }
+
+    /// [`Self::finish_with`], the deployment given `limit` to end.
+    fn finish_within(mut self, check: Check, limit: Duration) -> Finished {
         let status = wait_exit(
             self.guard.0.as_mut().unwrap(),
             Instant::now(),
-            Duration::from_secs(150),
+            limit,
             "the deployment",
         );
         let out = self.guard.0.take().unwrap().wait_with_output().unwrap();
@@ -1663,6 +1668,45 @@ fn agents_leave_with_an_error_when_the_clock_stalls() {
     rt.block_on(async {
         let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
     });
+}
+
+/// Load: 100 agent processes on this machine (the generated 100-agent mission, 3 tasks,
+/// the paper's failure rule), every round run by processes that share the cores with 99
+/// others: no agent is lost that the scenario did not fail, every task is satisfied and
+/// the flight is collision-free. (The 200-agent mission as 200 processes is measured in
+/// docs/deployment.md; it does not fit CI's time.)
+#[test]
+fn a_hundred_agent_processes_lose_nobody_the_scenario_did_not_fail() {
+    let dir = scratch("deploy-load-100");
+    std::fs::create_dir_all(&dir).unwrap();
+    let scenario = dir.join("gen100.toml");
+    let generated = Command::new(env!("CARGO_BIN_EXE_orchestrator"))
+        .args(["generate", "--agents", "100", "--tasks", "3", "--seed", "1"])
+        .args(["--r-comm", "615", "--failure", "--out"])
+        .arg(&scenario)
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(generated.success());
+    let d = deploy(scenario.to_str().unwrap(), "deploy-load-100/run", &[]);
+    let f = d.finish_within(Check::Nothing, Duration::from_secs(600));
+    assert_eq!(f.run["lost"], 0, "{}", f.run);
+    let o = &f.results["outcome"];
+    assert_eq!(o["every_task_satisfied"], true, "{}", o["rsi"]);
+    assert_eq!(o["check"]["holds"], true, "{}", o["check"]);
+    assert!(o.get("out").is_none(), "{}", o["out"]);
+    let events = f.results["events"].as_array().unwrap();
+    assert!(events.iter().all(|e| e["kind"] != "lost"), "{events:?}");
+    eprintln!(
+        "100 agent processes: {} s wall, rounds {:?}",
+        f.run["mission_wall_s"],
+        f.run["rounds"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r["wall_s"].as_f64().unwrap().round())
+            .collect::<Vec<_>>()
+    );
 }
 
 /// A slow agent is not a dead one: an agent process frozen (SIGSTOP) for 4 s in the middle
