@@ -446,7 +446,7 @@ fn forged_and_garbage_input_is_refused_counted_and_changes_nothing() {
                         epoch: 0,
                         t,
                         members,
-                        late: Vec::new(),
+                        deadline_in_s: None,
                         out: Vec::new(),
                         rejoined: Vec::new(),
                     }
@@ -684,9 +684,9 @@ fn an_agent_frozen_beyond_the_lease_is_lost_then_rejoins() {
     assert!(agent_log(&dir, 5).contains("taken back into the rounds"));
 }
 
-/// The realtime clock paces the mission (t_f = 170 s at ×20 takes at least 8.5 s), records late
-/// rounds as missed deadlines, and, when no plan came late, flies the simulator's
-/// trajectories.
+/// The realtime clock paces the mission (t_f = 170 s at ×20 takes at least 8.5 s), counts the
+/// plans its deadlines cut, stays collision-free either way, and, when none was cut, flies
+/// the simulator's trajectories.
 #[test]
 fn the_realtime_clock_paces_the_mission_and_reports_deadlines() {
     let f = deploy(
@@ -694,8 +694,8 @@ fn the_realtime_clock_paces_the_mission_and_reports_deadlines() {
         "deploy-realtime",
         &["--clock", "realtime", "--time-scale", "20", "--compare"],
     )
-    // Late plans (a slow or busy machine) change the mission: the outcome is checked below
-    // only when none came late.
+    // Cut plans (a slow or busy machine) change the mission: arrival is checked below only
+    // when none was cut.
     .finish_with(Check::Nothing);
     assert_eq!(f.run["clock"]["realtime"]["time_scale"], 20.0);
     let t_f = f.results["t_f"].as_f64().unwrap();
@@ -707,25 +707,29 @@ fn the_realtime_clock_paces_the_mission_and_reports_deadlines() {
         .filter(|e| e["kind"] == "deadline_missed")
         .count();
     assert_eq!(f.run["deadlines_missed"].as_u64().unwrap() as usize, late);
-    let late_plans = f.results["events"]
+    let cuts = f.results["events"]
         .as_array()
         .unwrap()
         .iter()
-        .filter(|e| e["kind"] == "late_plan")
+        .filter(|e| e["kind"] == "cut")
         .count();
-    if late_plans == 0 {
+    assert_eq!(f.run["cuts"].as_u64().unwrap() as usize, cuts);
+    // Safe whatever the deadlines cut.
+    let o = &f.results["outcome"];
+    assert_eq!(o["check"]["holds"], true, "{}", o["check"]);
+    if cuts == 0 {
         assert_eq!(f.run["in_process"]["same"], true, "{}", f.run["in_process"]);
-        let o = &f.results["outcome"];
-        assert_eq!(o["check"]["holds"], true, "{}", o["check"]);
         assert_eq!(o["all_parked"], true);
     }
 }
 
-/// At ×400 (a 20 s window in 50 ms) plans come late. Plans are taken up all together: when
-/// any came late, every agent flies the plan it had through that window (the clock checks
-/// the states they report next bit for bit), and the events name every one of them.
+/// At ×400 (a 20 s window in 50 ms) deadlines cut planning short: each agent, by its own
+/// clock and with no word from anyone, flies the latest iterate it has when its window
+/// begins, and the mission stays collision-free in continuous time whatever mix of
+/// iterates that makes; the clock flies each report's plan (and checks the start states
+/// reported next bit for bit), and the events name every agent cut.
 #[test]
-fn late_plans_are_not_flown() {
+fn deadlines_cut_planning_short_and_whatever_they_cut_is_safe() {
     let d = deploy(
         "scenarios/small-8.toml",
         "deploy-late",
@@ -734,36 +738,24 @@ fn late_plans_are_not_flown() {
     let dir = d.dir.clone();
     let f = d.finish_with(Check::Nothing);
     let events = f.results["events"].as_array().unwrap();
-    let late: Vec<&serde_json::Value> =
-        events.iter().filter(|e| e["kind"] == "late_plan").collect();
-    assert!(!late.is_empty(), "no plan came late at ×400: {events:?}");
-    assert!(f.run["deadlines_missed"].as_u64().unwrap() >= 1);
-    // Every member of that round kept its plan, and knew it: it says so in its log.
-    let t = late[0]["t"].as_f64().unwrap();
-    let round = f.results["rounds"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .rfind(|r| r["window_start"].as_f64() == Some(t))
-        .expect("the late round");
-    let members = round["members"].as_array().unwrap();
-    let named: Vec<u64> = late
-        .iter()
-        .filter(|e| e["t"].as_f64() == Some(t))
-        .map(|e| e["agent"].as_u64().unwrap())
-        .collect();
-    assert_eq!(named.len(), members.len(), "{named:?} of {members:?}");
-    // An agent learns it with the next round's announcement: those still alive then.
-    let next = f.results["rounds"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|r| r["window_start"].as_f64() > Some(t))
-        .expect("a later round");
-    for m in next["members"].as_array().unwrap() {
-        let log = agent_log(&dir, m.as_u64().unwrap());
+    let cut: Vec<&serde_json::Value> = events.iter().filter(|e| e["kind"] == "cut").collect();
+    assert!(!cut.is_empty(), "no plan was cut at ×400: {events:?}");
+    assert_eq!(f.run["cuts"].as_u64().unwrap() as usize, cut.len());
+    let o = &f.results["outcome"];
+    assert_eq!(o["check"]["holds"], true, "{}", o["check"]);
+    for r in f.results["rounds"].as_array().unwrap() {
+        let p = &r["planning"];
         assert!(
-            log.contains("came after its window began: flying the one I had"),
+            p["min_separation"].as_f64().unwrap() >= 15.0,
+            "round at t = {}: {p}",
+            r["window_start"]
+        );
+    }
+    // Every agent named knew it by itself: it says so in its log.
+    for e in &cut {
+        let log = agent_log(&dir, e["agent"].as_u64().unwrap());
+        assert!(
+            log.contains("before my plan settled: flying my latest iterate"),
             "{log}"
         );
     }
@@ -1627,7 +1619,7 @@ fn agents_leave_with_an_error_when_the_clock_stalls() {
         epoch: 0,
         t: 0.0,
         members: ids.clone(),
-        late: Vec::new(),
+        deadline_in_s: None,
         out: Vec::new(),
         rejoined: Vec::new(),
     };

@@ -22,11 +22,12 @@ pub enum Control {
         epoch: u32,
         t: f64,
         members: Vec<AgentId>,
-        /// Real-time clock: the agents whose plan of the previous round came in after its
-        /// window began (Assumption 9 violated). They did not take it up and flew their
-        /// plan before it through that window; the decision itself (task, position) holds.
-        #[serde(default, skip_serializing_if = "Vec::is_empty")]
-        late: Vec<AgentId>,
+        /// Real-time clock: wall seconds from this order's publication to its window's
+        /// start, the round's deadline. An agent whose plan has not settled by then flies
+        /// its latest iterate ([`PlanningSummary::cut`]). Absent: no deadline (lockstep, and
+        /// round 0, decided before the clock starts).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        deadline_in_s: Option<f64>,
         /// Agents the clock lost without a scheduled failure that may still be flying: each
         /// with the plan it flies (the safe part of its last plan, then hovering), on this
         /// round's grid. Members plan around them as around neighbours that do not move.
@@ -127,6 +128,10 @@ pub struct PlanningSummary {
     /// Neighbours pressing it (within a few metres of r_col) in its last iteration.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub pressed_by: Vec<AgentId>,
+    /// Its round's deadline came before its plan settled: it stopped there and flies the
+    /// latest iterate it had (iteration `iters`; 0: the plan in force).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub cut: bool,
 }
 
 /// CPU time of one agent in one round per stage, ms (measured by the driver).

@@ -361,7 +361,7 @@ fn real_round() -> &'static Corpus {
                 epoch: 1,
                 t: 60.0,
                 members: ids.clone(),
-                late: vec![ids[0]],
+                deadline_in_s: Some(2.5),
                 out: Vec::new(),
                 rejoined: Vec::new(),
             }

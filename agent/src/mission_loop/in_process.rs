@@ -82,7 +82,7 @@ impl Decider for InProcess {
             epoch: call.epoch,
             t: call.t,
             members: ids.clone(),
-            late: Vec::new(),
+            deadline_in_s: None,
             out: call.out_plans(s),
             rejoined: call.rejoined.to_vec(),
         };
@@ -143,7 +143,6 @@ impl Decider for InProcess {
             reports,
             wall_ms: wall.elapsed().as_secs_f64() * 1e3,
             late_s: None,
-            late: Vec::new(),
             lost: Vec::new(),
         })
     }

@@ -23,9 +23,8 @@
 //! members keep clear of it ([`crate::planner`], case (j)). When the driver has its process
 //! again ([`Decider::back`]) it is a member from the next round on, from where that plan
 //! took it (event `rejoined`); still out at t_f, it is listed in the outcome's `out`. With a real-time
-//! clock a driver may also name agents whose plan came in after its window began: then every
-//! agent flies the plan it had through that window (event `late_plan`), because plans are
-//! proved safe only against the plans of the same round ([`crate::planner`]).
+//! clock an agent whose plan has not settled when its window begins flies its latest iterate
+//! (event `cut`, [`crate::round::life`]): its report's plan is what it flies.
 //!
 //! **Failures.** At a scheduled failure time the chosen agents stop and leave the network:
 //! they are removed from the airspace and from every later check (they are no obstacle).
@@ -179,11 +178,6 @@ pub struct Decisions {
     /// With a real-time clock: how many mission seconds after the window's start the last
     /// report came (the plan missed its deadline, Assumption 9).
     pub late_s: Option<f64>,
-    /// With a real-time clock: the agents whose own report came after the window began.
-    /// Their new plan was not there when they had to fly: they fly the plan they had
-    /// through the window (the decision itself, task and position, holds), and the next
-    /// round plans from where that took them.
-    pub late: Vec<AgentId>,
     /// Members the driver lost during the round without a scheduled failure (their
     /// processes died): the round is restarted without them and `reports` is ignored.
     pub lost: Vec<AgentId>,
@@ -437,28 +431,13 @@ pub fn run_recorded(
             tolerance,
             &mut events
         ));
-        // Plans are taken up all together: when any came after the window began, every
-        // agent keeps the plan it had (already on this window's grid) through the window,
-        // so that no new plan is flown beside an old one it was not planned against.
-        let late = !decisions.late.is_empty();
+        // Each report's plan is what its agent flies (a cut one its latest iterate).
         for ((a, plan), r) in record.assignment.iter().zip(plans).zip(&decisions.reports) {
             if let Some(f) = fl.iter_mut().find(|f| f.id == a.agent) {
                 f.assigned = Some(a.clone());
                 f.last_round = Some((t, f.p, r.planning.pressed_by.clone()));
-                if late && f.plan.is_some() {
-                    events.push(Event {
-                        t,
-                        agent: Some(a.agent),
-                        kind: EventKind::LatePlan,
-                        detail: format!(
-                            "the plans for the window from t = {t} s came after the window began (Assumption 9; {} late): every agent flew the plan it had through the window",
-                            decisions.late.len()
-                        ),
-                    });
-                } else {
-                    f.plan = Some(plan);
-                    f.flown_round = Some(index);
-                }
+                f.plan = Some(plan);
+                f.flown_round = Some(index);
             }
         }
         progress(Progress {

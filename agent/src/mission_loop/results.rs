@@ -159,10 +159,11 @@ pub enum EventKind {
     Failure,
     /// The driver lost the agent while a round was decided (not scheduled).
     Lost,
-    /// The round was decided after its window began (real-time clock, Assumption 9).
+    /// The round's last report came after its window began (real-time clock, Assumption 9).
     DeadlineMissed,
-    /// Plans of the round came late: the agent flew the plan it had through the window.
-    LatePlan,
+    /// The round's deadline came before the agent's plan settled (real-time clock): it
+    /// flies its latest iterate.
+    Cut,
     /// Path planning stopped at the iteration bound before its plan settled.
     Bound,
     /// A solve failed; the agent kept its plan (Alg. 3, lines 7–12).

@@ -124,7 +124,17 @@ pub(super) fn assemble(
         planning.converged += usize::from(out.converged);
         planning.solves += out.solves;
         planning.rejected += out.rejected;
-        if !out.converged {
+        if out.cut {
+            events.push(Event {
+                t,
+                agent: Some(id),
+                kind: EventKind::Cut,
+                detail: format!(
+                    "the window began before its plan settled: it flies its latest iterate (iteration {}), which is safe beside whatever iterates its neighbours stopped at",
+                    out.iters
+                ),
+            });
+        } else if !out.converged {
             events.push(Event {
                 t,
                 agent: Some(id),

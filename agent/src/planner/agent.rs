@@ -207,6 +207,20 @@ impl PlannerAgent {
         self.id
     }
 
+    /// The round's deadline has come (real-time clock: its window begins): the agent stops
+    /// where it is and flies its latest iterate, which it publishes as its last (its
+    /// neighbours then treat it as stopped). Safe beside whatever its neighbours fly: see
+    /// the module docs of [`super`], (h).
+    pub fn cut(&mut self) {
+        if self.done {
+            return;
+        }
+        self.done = true;
+        self.out.converged = false;
+        self.out.cut = true;
+        self.publish(false);
+    }
+
     /// The agent's result, once it stopped.
     pub fn outcome(&self) -> Option<&AgentOutcome> {
         self.done.then_some(&self.out)

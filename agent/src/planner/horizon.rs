@@ -345,16 +345,17 @@ pub(crate) mod tests {
         assert_safe("the restarted round", &g1, &again, &s);
     }
 
-    /// A late round (plans taken up all together): every agent keeps flying its previous
-    /// plan through the next window and beyond, which brakes and hovers within its safe
-    /// part; the round after plans from there, safely.
+    /// A round whose deadline came before any agent planned (real-time clock): every agent
+    /// keeps flying its previous plan through the next window and beyond, which brakes and
+    /// hovers within its safe part; the round after plans from there, safely. (Cuts at
+    /// other moments: `agents_cut_at_random_moments_hold_plans_that_are_safe_together`.)
     #[test]
-    fn a_late_round_keeps_every_previous_plan_safe() {
+    fn a_round_cut_before_anyone_planned_keeps_every_previous_plan_safe() {
         let s = settings(ASAP);
         let (a, b) = ring(8, 150.0);
         let (g0, plans, _) = first_round(&a, &b, &s);
-        // Round 1 came late: its plans are not flown; at t = 40 everyone is where its plan
-        // of round 0 (continued, braking, hovering) put it.
+        // Round 1 was cut before it planned: at t = 40 everyone is where its plan of round 0
+        // (continued, braking, hovering) put it.
         let g1 = grid_at(20.0);
         let kept: Vec<Plan> = plans
             .iter()
@@ -389,5 +390,165 @@ pub(crate) mod tests {
             assert!(!out.converged, "bound {bound}: converged anyway");
             assert_safe(&format!("bound {bound}"), &g0, &plans, &s);
         }
+    }
+
+    use crate::node::{Micros, Node};
+    use crate::planner::agent::PlannerAgent;
+    use crate::planner::swarm::AgentOutcome;
+    use protocol::Body;
+    use std::sync::Arc;
+
+    /// A planner agent cut at a given simulated time ([`PlannerAgent::cut`]), as its
+    /// round's deadline does.
+    struct Cutting {
+        inner: PlannerAgent,
+        at: u64,
+    }
+
+    impl Cutting {
+        fn due(&mut self, now: Micros) {
+            if now.as_us() >= self.at {
+                self.inner.cut();
+            }
+        }
+    }
+
+    impl Node for Cutting {
+        fn id(&self) -> protocol::AgentId {
+            self.inner.id()
+        }
+        fn handle_message(&mut self, now: Micros, from: protocol::AgentId, msg: &Body) {
+            self.due(now);
+            self.inner.handle_message(now, from, msg)
+        }
+        fn handle_bytes(&mut self, now: Micros, bytes: &[u8]) {
+            self.due(now);
+            self.inner.handle_bytes(now, bytes)
+        }
+        fn handle_timeout(&mut self, now: Micros) {
+            self.due(now);
+            self.inner.handle_timeout(now)
+        }
+        fn poll_transmit(&mut self, now: Micros) -> Option<Body> {
+            self.inner.poll_transmit(now)
+        }
+        fn poll_timeout(&self) -> Option<Micros> {
+            let cut = (self.inner.outcome().is_none()).then_some(Micros::ZERO + self.at);
+            self.inner.poll_timeout().into_iter().chain(cut).min()
+        }
+        fn is_done(&self) -> bool {
+            self.inner.outcome().is_some()
+        }
+    }
+
+    /// Eight agents of a ring crossing at its centre, planned by distributed agents over
+    /// a network with random delays, each stopped at a random moment by its own deadline:
+    /// whatever iterates they stop at (none, some, all the way) are safe together in
+    /// continuous time and keep the invariant. (Flying the plan in force instead of the
+    /// latest iterate when cut breaks this.)
+    #[test]
+    fn agents_cut_at_random_moments_hold_plans_that_are_safe_together() {
+        use crate::planner::agent::{Member, PlanningRound};
+        use crate::planner::corridor::{pair_margin, Margins};
+        use crate::sim::{self, Network, Topology};
+        use rand::{Rng, SeedableRng};
+        let s = settings(ASAP);
+        let (a, b) = ring(8, 120.0);
+        let grid = Arc::new(grid_at(0.0));
+        let map = Arc::new(ObstacleMap::new(&[]));
+        let starts: Vec<Plan> = a.iter().map(|&p| Plan::hover(&grid, p)).collect();
+        let members: Vec<Member> = starts
+            .iter()
+            .enumerate()
+            .map(|(i, p)| Member {
+                id: i as u32,
+                p0: p.p[0],
+            })
+            .collect();
+        let tag = protocol::RoundTag { round: 0, epoch: 0 };
+        let agents = |cuts: &[u64]| -> Vec<Cutting> {
+            starts
+                .iter()
+                .zip(&b)
+                .zip(cuts)
+                .enumerate()
+                .map(|(i, ((st, &g), &at))| Cutting {
+                    inner: PlannerAgent::new(
+                        PlanningRound {
+                            tag,
+                            mission: 7,
+                            grid: grid.clone(),
+                            map: map.clone(),
+                            settings: s,
+                            retransmit_us: None,
+                        },
+                        AgentInput::new(&grid, &map, i as u32, st.clone(), g),
+                        &members,
+                        &[],
+                    ),
+                    at,
+                })
+                .collect()
+        };
+        let net = |seed| Network {
+            delay_us: (200, 5000),
+            ..Network::ideal(7, seed)
+        };
+        let mut whole = agents(&[u64::MAX; 8]);
+        let end = sim::run(
+            &mut whole,
+            &Topology::Complete,
+            &net(0),
+            10_000_000_000,
+            10_000_000,
+        )
+        .end_us;
+        let full: Vec<u32> = whole
+            .iter()
+            .map(|c| c.inner.outcome().unwrap().iters)
+            .collect();
+        assert!(full.iter().all(|&k| k >= 3), "too easy a round: {full:?}");
+        let m = Margins {
+            r_col: s.r_col,
+            delta: 0.0,
+            v_max: s.v_max,
+            u_max: s.u_max,
+        };
+        let mut spread = 0;
+        for seed in 1..=24u64 {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let cuts: Vec<u64> = (0..8).map(|_| rng.random_range(0..end + end / 4)).collect();
+            let mut run = agents(&cuts);
+            sim::run(
+                &mut run,
+                &Topology::Complete,
+                &net(seed),
+                10_000_000_000,
+                10_000_000,
+            );
+            let outs: Vec<&AgentOutcome> = run
+                .iter()
+                .map(|c| c.inner.outcome().expect("stopped"))
+                .collect();
+            let iters: Vec<u32> = outs.iter().map(|o| o.iters).collect();
+            if iters.iter().max() > iters.iter().min() {
+                spread += 1;
+            }
+            let refs: Vec<&Plan> = outs.iter().map(|o| &o.plan).collect();
+            let rep = check_safe(&grid, &refs, &[]);
+            assert!(
+                rep.holds(s.r_col, s.v_max, s.u_max, 1e-6),
+                "seed {seed}, iterations {iters:?}: {rep:?}"
+            );
+            for (i, x) in refs.iter().enumerate() {
+                for y in &refs[i + 1..] {
+                    assert!(
+                        pair_margin(&grid, x, y, &m) >= -1e-9,
+                        "seed {seed}, iterations {iters:?}"
+                    );
+                }
+            }
+        }
+        assert!(spread >= 12, "the cuts hardly differed: {spread} of 24");
     }
 }

@@ -110,15 +110,28 @@
 //! [`swarm::Settings::max_iters`]) keeps its current iterate, which is in the invariant;
 //! neighbours that go on treat it as fixed (c).
 //!
-//! **(h) Rounds hand over.** Plans are taken up all together at the start of the window they
-//! were planned for. The next round's start plan of each agent is its current safe part,
+//! **(h) Rounds hand over.** Each agent takes up its plan at the start of the window it was
+//! planned for. The next round's start plan of each agent is its current safe part,
 //! continued ([`plan::Plan::continued`]): the same fine steps from the new start, then
 //! hovering at rest; so 𝒮 at the next round's start is the current 𝒮 from that moment on,
 //! and keeps 2 and 3 — for pairs that were not neighbours by (f), applied to the previous
-//! round. When any plan of a round comes after its window began (Assumption 9 failing, in
-//! the deployment), every agent keeps the plan it had through that window
-//! ([`crate::mission_loop`]): no new plan is flown beside an old one it was not planned
-//! against, and the next round starts from the kept plans.
+//! round.
+//!
+//! *Deadlines* (the real-time clock: Assumption 9 may fail). An agent whose plan has not
+//! settled when its window begins stops there ([`agent::PlannerAgent::cut`]): it flies its
+//! latest iterate, publishes it as its last and iterates no more; before planning, its
+//! latest iterate is iteration 0, the plan in force. Each agent does this by its own clock,
+//! with no agreement, so the members of a round fly a mix of iterates. Any such mix is in
+//! the invariant. Agent i computes iterate k + 1 only from every neighbour's iterate k (or
+//! its last). So when i stops at k_i and a neighbour j at k_j, not being stopped for the
+//! other's sake, then |k_i − k_j| ≤ 1: j computed k_j from i's k_j − 1, and i computed k_i
+//! from j's k_i − 1. Both equal: (b). One ahead, say k_j = k_i + 1: j's iterate was
+//! planned from i's iterate k_i, which i then flies, and (b) covers a new plan beside the
+//! neighbour's previous one. Otherwise one of them, say i, stopped first and published its
+//! iterate as last, and j planned every later iterate against it as against a stopped
+//! neighbour: (c). Either way the two iterates flown keep item 2; item 3 and 1 hold for
+//! every iterate by (d) and (e). Flying the plan in force instead of the latest iterate
+//! would not do: an iterate is safe only beside neighbours' iterates one step from it.
 //!
 //! **(i) Failures.** A failed agent leaves the airspace. The survivors' plans are a subset of
 //! 𝒮, which keeps the invariant; the round in flight restarts among the survivors from the

@@ -546,6 +546,8 @@ pub struct AgentOutcome {
     pub error: Option<SolveError>,
     /// Neighbours pressing it in its last iteration.
     pub pressed_by: Vec<AgentId>,
+    /// Its round's deadline stopped it ([`super::agent::PlannerAgent::cut`]).
+    pub cut: bool,
 }
 
 impl AgentOutcome {
@@ -559,6 +561,7 @@ impl AgentOutcome {
             converged: false,
             error: None,
             pressed_by: Vec::new(),
+            cut: false,
         }
     }
 

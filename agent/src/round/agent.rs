@@ -42,6 +42,8 @@ pub struct RoundAgent {
     last_now: Micros,
     error: Option<String>,
     stats: Stats,
+    /// The round's deadline came ([`RoundAgent::cut`]).
+    cut: bool,
 }
 
 impl RoundAgent {
@@ -102,7 +104,19 @@ impl RoundAgent {
             last_now: Micros::ZERO,
             error: None,
             stats: Stats::default(),
+            cut: false,
         })
+    }
+
+    /// The round's deadline has come (real-time clock): planning stops at the latest
+    /// iterate ([`PlannerAgent::cut`]). Before planning, coalition formation and position
+    /// allocation still finish (the decision is the same whenever it comes), and planning
+    /// then stops at once, on the plan in force (or what one iteration made of it).
+    pub fn cut(&mut self) {
+        self.cut = true;
+        if let Some(p) = &mut self.planner {
+            p.cut();
+        }
     }
 
     /// Shares coalition tables between agents of one process ([`CoalitionAgent::with_table_cache`]).
@@ -247,6 +261,9 @@ impl RoundAgent {
                 for (from, body) in std::mem::take(&mut self.early) {
                     planner.handle_message(now, from, &body);
                 }
+                if self.cut {
+                    planner.cut();
+                }
                 self.planner = Some(planner);
             }
             _ => {}
@@ -354,6 +371,7 @@ impl RoundAgent {
                 error: out.error.as_ref().map(|e| e.to_string()),
                 neighbours: self.neighbours() as u32,
                 pressed_by: out.pressed_by.clone(),
+                cut: out.cut,
             },
             coalition_frames: stats.coalition_sent,
             planning_frames: stats.planning_sent,

@@ -24,9 +24,13 @@
 //! - **Flight.** Before a round it flies the plan in force from where it last was to the
 //!   window's start (the exact discretisation the plan was computed with,
 //!   [`fly_step`]). A decided round's plan and memory come into force only when a later round
-//!   is announced — unless the clock says some plan of that round came after its window began
-//!   (real-time clock): then every agent flies the plan it had through that window, so that
-//!   no new plan is flown beside an old one it was not planned against.
+//!   is announced.
+//! - **Deadlines** (real-time clock). An order may carry its round's deadline, the moment
+//!   its window begins. If the round has not settled by then, the agent stops planning where
+//!   it is ([`RoundAgent::cut`]) and its latest iterate is its plan (before planning: the
+//!   plan in force, once coalition formation and position allocation are done). Every agent
+//!   does so by its own clock, with no agreement needed: whatever iterates the members stop
+//!   at are safe together (the planner's docs, (h)).
 //! - **Frames of later rounds** wait in a bounded stash for the round they belong to: over a
 //!   reliable transport nothing then needs re-sending when agents start a round at different
 //!   moments. Every frame is decoded once.
@@ -138,10 +142,8 @@ struct Flight {
 }
 
 impl Flight {
-    /// Makes the decided round in force once a later round is announced (its plan too,
-    /// unless the clock says some plan came late: then the plan before it, on the grid from
-    /// `self.t`, if there is one), and flies the plan in force from `self.t` to the order's
-    /// window start.
+    /// Makes the decided round (its plan and memory) in force once a later round is
+    /// announced, and flies the plan in force from `self.t` to the order's window start.
     fn advance(&mut self, s: &Scenario, order: &Order) -> Result<(), String> {
         if self
             .pending
@@ -152,19 +154,8 @@ impl Flight {
                 return Ok(());
             };
             self.memory = Some(m);
-            let kept = (!order.late.is_empty())
-                .then(|| self.previous(s, &Grid::for_scenario(s, self.t)))
-                .flatten();
-            if kept.is_some() {
-                tracing::warn!(
-                    round = tag.round,
-                    late = order.late.len(),
-                    "plans of the round came after its window began: flying the one I had"
-                );
-            } else {
-                self.in_force = Some(tag.round);
-            }
-            self.plan = Some(kept.unwrap_or(p));
+            self.in_force = Some(tag.round);
+            self.plan = Some(p);
         }
         let dt = s.horizon.dt_inner;
         let steps = ((order.t - self.t) / dt).round();
@@ -206,8 +197,7 @@ impl Flight {
 
     /// Taken back into the rounds: the clock says it flew round `since`'s plan since it was
     /// out. A decided plan of a later round was taken up by nobody and is dropped; one of
-    /// round `since` comes into force (whatever the order says of late plans: the clock
-    /// flew it). The memory of the rounds before goes (the round starts afresh).
+    /// round `since` comes into force. The memory of the rounds before goes (the round starts afresh).
     fn rejoin(&mut self, s: &Scenario, since: Option<u32>) -> Result<(), String> {
         match self.pending.take() {
             Some((tag, _, p)) if Some(tag.round) == since => {
@@ -248,6 +238,8 @@ struct Current {
     order: Order,
     node: RoundAgent,
     decided: bool,
+    /// The round's deadline (real-time clock), until it has come.
+    deadline: Option<Micros>,
 }
 
 /// One agent's life from round to round (see the module docs).
@@ -384,6 +376,17 @@ impl AgentLife {
         for id in due.lost {
             self.lose(id);
         }
+        if let Some(c) = self.current.as_mut().filter(|c| !c.decided) {
+            if c.deadline.is_some_and(|d| now >= d) {
+                tracing::info!(
+                    round = c.order.tag.round,
+                    epoch = c.order.tag.epoch,
+                    "the round's window began before my plan settled: flying my latest iterate"
+                );
+                c.deadline = None;
+                c.node.cut();
+            }
+        }
         match input {
             Input::Control(c) => self.handle_control(now, c),
             Input::TokenGone(id) => {
@@ -447,8 +450,13 @@ impl AgentLife {
             return None;
         }
         let node = self.current.as_ref().and_then(|c| c.node.poll_timeout());
+        let deadline = self
+            .current
+            .as_ref()
+            .filter(|c| !c.decided)
+            .and_then(|c| c.deadline);
         let tokens = self.tokens.next(&self.settings.graces);
-        node.into_iter().chain(tokens).min()
+        node.into_iter().chain(deadline).chain(tokens).min()
     }
 
     /// Agent `id`'s token went and stayed away: the clock will drop it from the rounds (and
@@ -477,13 +485,17 @@ impl AgentLife {
                 epoch,
                 t,
                 members,
-                late,
+                deadline_in_s,
                 out,
                 rejoined,
                 ..
             } => {
                 let valid = valid_round(&self.scenario, round, epoch, t, &members)
-                    .and_then(|()| valid_out(&self.scenario, round, t, &members, &out, &rejoined));
+                    .and_then(|()| valid_out(&self.scenario, round, t, &members, &out, &rejoined))
+                    .and_then(|()| match deadline_in_s {
+                        Some(d) if !d.is_finite() => Err(format!("a deadline of {d} s")),
+                        _ => Ok(()),
+                    });
                 if let Err(why) = valid {
                     self.refused.invalid_control += 1;
                     tracing::warn!(round, epoch, t, "refused a round order: {why}");
@@ -499,7 +511,7 @@ impl AgentLife {
                         tag,
                         t,
                         members,
-                        late,
+                        deadline_in_s,
                         out: out.into(),
                         rejoined,
                     };
@@ -582,10 +594,14 @@ impl AgentLife {
             node.handle_message(now, from, &body);
         }
         tracing::debug!(round = o.tag.round, epoch = o.tag.epoch, t = o.t, "round");
+        let deadline = o
+            .deadline_in_s
+            .map(|d| now + (d.clamp(0.0, 1e9) * 1e6) as u64);
         self.current = Some(Current {
             order: o,
             node,
             decided: false,
+            deadline,
         });
     }
 
@@ -722,7 +738,7 @@ mod tests {
             epoch,
             t,
             members,
-            late: Vec::new(),
+            deadline_in_s: None,
             out,
             rejoined,
         })
@@ -753,6 +769,114 @@ mod tests {
                 l.report(StageTimes::default(), 0).expect("a report")
             })
             .collect()
+    }
+
+    /// Deadlines drawn at random over the round (with random delivery delays) cut each agent
+    /// at its own moment — in coalition formation, at iteration 0, midway or not at all —
+    /// with no word between them: the plans they stop at are safe together in continuous
+    /// time and keep the invariant, however the cuts fall.
+    #[test]
+    fn deadlines_cut_each_agent_on_its_own_and_any_mix_of_iterates_is_safe() {
+        use crate::planner::check::check_safe;
+        use crate::planner::corridor::{pair_margin, Margins};
+        use rand::{Rng, SeedableRng};
+        let text = include_str!("../../../scenarios/small-8.toml");
+        let s = Arc::new(Scenario::from_toml(text, "small-8.toml").expect("small-8"));
+        let all = ids(&s);
+        let net = |seed| Network {
+            delay_us: (200, 5000),
+            ..Network::ideal(s.mission_id(), seed)
+        };
+        // How long the round takes undisturbed (simulated µs).
+        let mut ls = lives(&s);
+        for l in &mut ls {
+            l.handle(T0, order(&s, 0, 0, &all));
+        }
+        let end = sim::run(
+            &mut ls,
+            &Topology::Complete,
+            &net(0),
+            3_600_000_000,
+            100_000_000,
+        )
+        .end_us;
+        let grid = Grid::for_scenario(&s, 0.0);
+        let d = s.dynamics;
+        let m = Margins {
+            r_col: d.r_col,
+            delta: 0.0,
+            v_max: d.v_max,
+            u_max: d.u_max,
+        };
+        let (mut whole, mut at_start, mut midway) = (0, 0, 0);
+        for seed in 0..16u64 {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let mut ls = lives(&s);
+            for l in &mut ls {
+                let deadline = rng.random_range(0.0..1.3 * end as f64) / 1e6;
+                l.handle(
+                    T0,
+                    Input::Control(Control::Round {
+                        mission: s.mission_id(),
+                        round: 0,
+                        epoch: 0,
+                        t: 0.0,
+                        members: all.clone(),
+                        deadline_in_s: Some(deadline),
+                        out: Vec::new(),
+                        rejoined: Vec::new(),
+                    }),
+                );
+            }
+            sim::run(
+                &mut ls,
+                &Topology::Complete,
+                &net(seed),
+                3_600_000_000,
+                100_000_000,
+            );
+            let reports: Vec<RoundReport> = ls
+                .iter_mut()
+                .map(|l| {
+                    assert!(
+                        matches!(l.poll_event(), Some(Event::Decided(_))),
+                        "seed {seed}"
+                    );
+                    l.report(StageTimes::default(), 0).expect("a report")
+                })
+                .collect();
+            let plans: Vec<Plan> = reports
+                .iter()
+                .map(|r| Plan::from_wire(r.plan.as_ref().expect("a plan")).expect("a plan"))
+                .collect();
+            for r in &reports {
+                match (r.planning.cut, r.planning.iters) {
+                    (false, _) => whole += 1,
+                    (true, 0) => at_start += 1,
+                    (true, _) => midway += 1,
+                }
+            }
+            let refs: Vec<&Plan> = plans.iter().collect();
+            let rep = check_safe(&grid, &refs, &s.circles());
+            assert!(
+                rep.holds(d.r_col, d.v_max, d.u_max, 1e-6),
+                "seed {seed}: {rep:?} ({:?})",
+                reports
+                    .iter()
+                    .map(|r| (r.planning.cut, r.planning.iters))
+                    .collect::<Vec<_>>()
+            );
+            for (i, a) in plans.iter().enumerate() {
+                for b in &plans[i + 1..] {
+                    assert!(pair_margin(&grid, a, b, &m) >= -1e-9, "seed {seed}");
+                }
+            }
+        }
+        // The draws cut agents at every kind of moment.
+        assert!(
+            whole > 0 && at_start > 0 && midway > 0,
+            "{whole} {at_start} {midway}"
+        );
     }
 
     #[test]

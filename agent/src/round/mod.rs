@@ -7,7 +7,7 @@
 //! |---|---|
 //! | [`agent`] | [`RoundAgent`]: one round of one agent as a state machine |
 //! | [`rules`] | the pure rules every member applies alike: keep or adopt, untangling, position allocation of a coalition |
-//! | [`life`] | [`AgentLife`]: the agent's life from round to round (orders of the clock, flight to each window, late plans, restarts, frames of later rounds), one input enum |
+//! | [`life`] | [`AgentLife`]: the agent's life from round to round (orders of the clock, flight to each window, deadlines, restarts, frames of later rounds), one input enum |
 //!
 //! Both drivers run the same machines: the in-process mission loop
 //! ([`crate::mission_loop`], every agent's [`AgentLife`] in one [`crate::sim::run`] per

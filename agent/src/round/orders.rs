@@ -17,8 +17,9 @@ pub struct Order {
     /// The window's start (mission time, s).
     pub t: f64,
     pub members: Vec<AgentId>,
-    /// Agents whose plan of the previous round came late (real-time clock).
-    pub late: Vec<AgentId>,
+    /// Real-time clock: the round's deadline, wall seconds after the order came (its
+    /// window's start; see [`protocol::control::Control::Round`]).
+    pub deadline_in_s: Option<f64>,
     /// Agents out of the round that may still be flying, with their plans.
     pub out: Arc<[OutPlan]>,
     /// Agents taken back in this round, with the round whose plan each has flown since.

@@ -54,8 +54,6 @@ pub struct Deployment<'r> {
     /// `realtime`: mission seconds per wall second, and the wall time of t = 0 (set when
     /// round 0, decided before the start, is in).
     pub realtime: Option<(f64, Option<Instant>)>,
-    /// The agents late in the last round decided (told with the next round).
-    pub late: Vec<AgentId>,
     /// SIGINT or SIGTERM: every wait gives up.
     pub interrupt: Interrupt,
     /// What each agent said it refused from the network, as of its latest report.
@@ -228,14 +226,22 @@ impl Decider for Deployment<'_> {
     fn decide(&mut self, s: &Scenario, call: &RoundCall) -> Result<Decisions, MissionError> {
         let members: Vec<AgentId> = call.live.iter().map(|a| a.id).collect();
         let (mission, timeout) = (self.mission, self.timeout);
-        let control = Control::Round {
+        // Real time: the order says how long until its window begins, as of when it is
+        // published (each agent stops planning then, by its own clock).
+        let clock = match self.realtime {
+            Some((scale, Some(t0))) => Some((scale, t0)),
+            _ => None,
+        };
+        let out_plans = call.out_plans(s);
+        let control = || Control::Round {
             mission,
             round: call.index,
             epoch: call.epoch,
             t: call.t,
             members: members.clone(),
-            late: self.late.clone(),
-            out: call.out_plans(s),
+            deadline_in_s: clock
+                .map(|(scale, t0)| (call.t / scale - t0.elapsed().as_secs_f64()).max(0.0)),
+            out: out_plans.clone(),
             rejoined: call.rejoined.to_vec(),
         };
         // Real time: the round is computed while the window before it is flown.
@@ -266,7 +272,6 @@ impl Decider for Deployment<'_> {
                 reports: Vec::new(),
                 wall_ms: 0.0,
                 late_s: None,
-                late: Vec::new(),
                 lost: gone,
                 blinked: std::mem::take(&mut self.blinked),
             });
@@ -275,7 +280,7 @@ impl Decider for Deployment<'_> {
             let session = self.session.clone();
             let announce = || async {
                 session
-                    .put(keys::control(mission), control.to_json())
+                    .put(keys::control(mission), control().to_json())
                     .congestion_control(CongestionControl::Block)
                     .await
                     .map_err(|e| driver(format!("publishing round {}: {e}", call.index)))
@@ -396,20 +401,13 @@ impl Decider for Deployment<'_> {
                 reports: Vec::new(),
                 wall_ms: t0.elapsed().as_secs_f64() * 1e3,
                 late_s: None,
-                late: Vec::new(),
                 lost,
                 blinked: std::mem::take(&mut self.blinked),
             });
         }
         let wall_s = t0.elapsed().as_secs_f64();
-        // Real time: an agent whose report came after the window began did not have its
-        // plan when it had to fly (round 0 is decided before the clock starts).
-        let late: Vec<AgentId> = got
-            .iter()
-            .filter(|(_, (_, at))| at.is_some_and(|at| at > call.t))
-            .map(|(&id, _)| id)
-            .collect();
-        // How long after the window began the last report came.
+        // How long after the window began the last report came (round 0 is decided before
+        // the clock starts).
         let late_s = got
             .values()
             .filter_map(|(_, at)| *at)
@@ -453,17 +451,13 @@ impl Decider for Deployment<'_> {
             tracing::warn!(
                 round = call.index,
                 late_s = l,
-                late_agents = late.len(),
-                "the round missed its deadline: every agent flies its previous plan through the window"
+                "the round's last report came after its window began"
             );
         }
-        // The next round's announcements say who was late (every agent then keeps its plan).
-        self.late = late.clone();
         Ok(Decisions {
             reports,
             wall_ms: wall_s * 1e3,
             late_s,
-            late,
             lost: Vec::new(),
             blinked: std::mem::take(&mut self.blinked),
         })

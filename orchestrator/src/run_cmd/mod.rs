@@ -27,14 +27,13 @@
 //! back at the next round once its token is there again (event `rejoined`;
 //! `agent::mission_loop`). With `--clock realtime` mission time runs at `--time-scale` × wall time
 //! instead: each round is announced when the window before it begins (or at the failure
-//! that restarts it), failures happen at their wall time, and a round whose reports come in
-//! after its window began is recorded as a missed deadline (Assumption 9; event
-//! `deadline_missed`, counted in run.json). When any agent's report came late, that agent had
-//! no new plan when the window began, and a new plan is proved safe only beside the plans
-//! of its own round: so every agent flies the plan it had through that window (event
-//! `late_plan`; the next round's announcement says so, and every reported start state of
-//! that round is checked like any other). Late plans change the mission, as they would for
-//! real, but never its safety.
+//! that restarts it) with its deadline (how long until its window begins), failures happen
+//! at their wall time. An agent whose plan has not settled when the window begins, by its
+//! own clock, stops planning there and flies its latest iterate (event `cut`, counted in
+//! run.json), which is safe beside whatever iterates the others stopped at
+//! (`agent::planner`, (h)); a round whose last report comes after its window began is
+//! recorded as a missed deadline (Assumption 9; event `deadline_missed`). Cut plans change
+//! the mission, as they would for real, but never its safety.
 
 mod acl;
 mod deployment;
@@ -114,9 +113,8 @@ pub struct Args {
     /// The mission clock: `lockstep` advances mission time only when every live agent has
     /// reported the round (results independent of CPU speed); `realtime` runs mission time
     /// at --time-scale × wall time, announces each round when its window's predecessor
-    /// begins (or at the failure that restarts it), and records every round decided after
-    /// its window began as a missed deadline (Assumption 9); when any plan came late, every
-    /// agent flies its previous plan through that window.
+    /// begins (or at the failure that restarts it), with its deadline: an agent whose plan
+    /// has not settled when the window begins flies its latest iterate (event `cut`).
     #[arg(long, value_enum, default_value_t = ClockMode::Lockstep)]
     pub clock: ClockMode,
     /// Mission seconds per wall second in `realtime` (e.g. 4: a 180 s mission in 45 s).
@@ -124,7 +122,7 @@ pub struct Args {
     pub time_scale: f64,
     /// Also fly the mission in the in-process simulator and compare partitions, positions
     /// and trajectories with the deployment's (written to run.json; a difference is an
-    /// error, unless a real-time plan came late and was not flown).
+    /// error, unless a real-time deadline cut some agent's planning short).
     #[arg(long)]
     pub compare: bool,
     /// Refuse a mission whose estimated memory (flown samples, every agent's copy of its
@@ -286,7 +284,6 @@ pub fn run(a: Args) -> Result<(), String> {
         rounds: Vec::new(),
         killed: Vec::new(),
         realtime: (a.clock == ClockMode::Realtime).then_some((a.time_scale, None)),
-        late: Vec::new(),
         early: Vec::new(),
         refused: Default::default(),
         interrupt,
@@ -348,6 +345,7 @@ pub fn run(a: Args) -> Result<(), String> {
             .filter(|e| e.kind == EventKind::LinkLost)
             .count(),
         lost: events.iter().filter(|e| e.kind == EventKind::Lost).count(),
+        cuts: events.iter().filter(|e| e.kind == EventKind::Cut).count(),
         rejoined: events
             .iter()
             .filter(|e| e.kind == EventKind::Rejoined)
@@ -422,14 +420,14 @@ pub fn run(a: Args) -> Result<(), String> {
     );
     if let Some(c) = comparison {
         println!("same as the in-process simulator: {}", c.same);
-        let late_plans = results
+        let cuts = results
             .events
             .iter()
-            .filter(|e| e.kind == EventKind::LatePlan)
+            .filter(|e| e.kind == EventKind::Cut)
             .count();
-        if late_plans > 0 {
+        if cuts > 0 {
             println!(
-                "({late_plans} late plans were not flown, so the missions may differ: see the `late_plan` events)"
+                "({cuts} plans were cut short by their deadline, so the missions may differ: see the `cut` events)"
             );
         } else if !c.same {
             return Err(format!(

@@ -18,8 +18,10 @@ pub struct RunRecord {
     /// The router's endpoint the agents connected to.
     pub endpoint: String,
     pub clock: Clock,
-    /// Rounds decided after their window began (real-time clock).
+    /// Rounds whose last report came after their window began (real-time clock).
     pub deadlines_missed: usize,
+    /// Agent-rounds whose planning the deadline cut short (real-time clock: events `cut`).
+    pub cuts: usize,
     /// Tokens that went and came back within the grace (links that blinked).
     pub links_lost: usize,
     /// Agents lost without a scheduled failure (events `lost`), and agents taken back after
