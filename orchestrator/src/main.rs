@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 mod allocate_cmd;
 mod bench;
 mod check_cmd;
+mod collect_cmd;
 mod generate_cmd;
 mod keys_cmd;
 mod progress;
@@ -45,6 +46,10 @@ enum Cmd {
     /// process per agent, and flies the whole mission across the processes with a lockstep
     /// clock (failures by SIGKILL); writes the same files as `sim` plus DIR/run.json.
     Run(run_cmd::Args),
+    /// Assembles a mission's results (the same files as `sim` and `run`) from its agents'
+    /// flight records (`agent --record DIR`; `run --spawn` keeps them in DIR/records): for
+    /// a real-time mission whose ground station died and whose agents finished it alone.
+    Collect(collect_cmd::Args),
     /// Redraws the figures and summary.md of a mission directory from its results.json
     /// (and timings.json).
     Report {
@@ -76,6 +81,7 @@ fn main() -> ExitCode {
         Cmd::Allocate(a) => allocate_cmd::run(a),
         Cmd::Sim(a) => sim_cmd::run(a),
         Cmd::Run(a) => run_cmd::run(a),
+        Cmd::Collect(a) => collect_cmd::run(a),
         Cmd::Report { dir } => report::draw(&dir),
         Cmd::Check(a) => check_cmd::run(a),
         Cmd::Generate(a) => generate_cmd::run(a),

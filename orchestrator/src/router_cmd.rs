@@ -6,7 +6,8 @@
 //! else: routers find each other only through the endpoints they are given. With
 //! `--secure DIR --scenario S` every link is QUIC with mutual TLS (the `router` certificate
 //! of `orchestrator keys`) and the router enforces the mission's access-control policy,
-//! the same as the orchestrator's embedded router. It runs until SIGINT or SIGTERM.
+//! the same as the orchestrator's embedded router. It runs until SIGINT or SIGTERM (or the
+//! end of its `--lifetime`).
 
 use std::path::PathBuf;
 
@@ -35,6 +36,10 @@ pub struct Args {
     /// The mission whose policy a secure router enforces (its scenario file).
     #[arg(long, value_name = "SCENARIO")]
     pub scenario: Option<PathBuf>,
+    /// Stop by itself after this many seconds (`run --clock realtime --spawn` starts its
+    /// router so, to outlive the mission's end by a margin and no more).
+    #[arg(long, value_name = "S")]
+    pub lifetime: Option<f64>,
 }
 
 pub fn run(a: Args) -> Result<(), String> {
@@ -71,7 +76,16 @@ pub fn run(a: Args) -> Result<(), String> {
             session.zid(),
             a.listen.join(", ")
         );
-        interrupt.wait().await;
+        match a.lifetime {
+            Some(s) => {
+                let s = std::time::Duration::from_secs_f64(s.clamp(0.0, 1e7));
+                tokio::select! {
+                    _ = interrupt.wait() => {}
+                    _ = tokio::time::sleep(s) => tracing::info!("its lifetime is over"),
+                }
+            }
+            None => interrupt.wait().await,
+        }
         tracing::info!("router stopping");
         let _ = tokio::time::timeout(std::time::Duration::from_secs(2), session.close()).await;
         Ok(())

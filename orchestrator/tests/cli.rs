@@ -308,3 +308,40 @@ fn kill_random_of_every_agent_is_refused() {
     assert!(err.contains("would kill every agent"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
 }
+
+/// `collect` given what is not a mission's flight records says which file and why, and
+/// panics on none of it.
+#[test]
+fn collect_refuses_what_is_not_a_flight_record() {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("collect-bad");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let fail = |args: &[&str]| -> String {
+        let out = bin().args(args).output().unwrap();
+        assert!(!out.status.success(), "{args:?} succeeded");
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(!err.contains("panicked"), "{err}");
+        err
+    };
+    let d = dir.to_str().unwrap();
+    assert!(fail(&["collect", d]).contains("holds no flight record"));
+    let garbage = dir.join("agent-0.json");
+    std::fs::write(&garbage, "{\"schema\": 1, \"agent\": 0}").unwrap();
+    let err = fail(&["collect", d]);
+    assert!(
+        err.contains("agent-0.json") && err.contains("not a flight record"),
+        "{err}"
+    );
+    // A record whose mission id is not that of the mission it holds.
+    let scenario = std::fs::read_to_string(repo("scenarios/small-4.toml")).unwrap();
+    let record = serde_json::json!({
+        "schema": 1,
+        "agent": 0,
+        "mission": "0000000000000000",
+        "scenario": scenario,
+        "reports": [],
+    });
+    std::fs::write(&garbage, record.to_string()).unwrap();
+    let err = fail(&["collect", d]);
+    assert!(err.contains("is not that of the mission it holds"), "{err}");
+}

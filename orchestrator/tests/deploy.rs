@@ -447,6 +447,7 @@ fn forged_and_garbage_input_is_refused_counted_and_changes_nothing() {
                         t,
                         members,
                         deadline_in_s: None,
+                        time_scale: None,
                         out: Vec::new(),
                         rejoined: Vec::new(),
                     }
@@ -759,6 +760,94 @@ fn deadlines_cut_planning_short_and_whatever_they_cut_is_safe() {
             "{log}"
         );
     }
+}
+
+/// Processes whose command line is `orchestrator router` on this port (read from /proc).
+fn routers_on(port: u16) -> Vec<u32> {
+    let needle = format!("127.0.0.1:{port}");
+    std::fs::read_dir("/proc")
+        .expect("/proc is readable")
+        .flatten()
+        .filter_map(|e| {
+            let raw = std::fs::read(e.path().join("cmdline")).ok()?;
+            let cmd: Vec<String> = raw
+                .split(|&b| b == 0)
+                .map(|x| String::from_utf8_lossy(x).into_owned())
+                .collect();
+            let router = cmd.get(1).is_some_and(|c| c == "router");
+            (router && cmd.iter().any(|a| a.ends_with(&needle)))
+                .then(|| e.file_name().to_str()?.parse().ok())
+                .flatten()
+        })
+        .collect()
+}
+
+/// Real time: the ground station dies mid-mission (SIGKILL once round 3, for the window
+/// from t = 60 s, is decided; ×4 clock) and the agents fly the rest of the mission's
+/// schedule alone: every survivor parks at t_f and exits as the mission is over (its
+/// flight record says so), none is left after t_f plus 5 s, and `orchestrator collect`
+/// assembles from their records a results.json that passes the same checks as a mission
+/// the orchestrator saw to the end.
+#[test]
+fn the_agents_finish_a_realtime_mission_without_their_ground_station() {
+    let mut d = deploy(
+        "scenarios/small-8.toml",
+        "deploy-alone",
+        &["--clock", "realtime", "--time-scale", "4"],
+    );
+    let t0 = Instant::now();
+    while !(0..8).any(|id| agent_log(&d.dir, id).contains("decided round=3")) {
+        assert!(
+            t0.elapsed() < Duration::from_secs(90),
+            "round 3 never decided"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut child = d.guard.0.take().unwrap();
+    signal(child.id(), "-KILL");
+    let _ = child.wait();
+    // Its router outlives it until its lifetime ends; the test ends it.
+    let routers: Vec<KillOnDrop> = routers_on(d.port).into_iter().map(KillOnDrop).collect();
+    assert_eq!(routers.len(), 1, "the router it started is not running");
+    // At most (170 − 40) / 4 = 32.5 s of the mission were left.
+    let took = wait_no_agents(d.port, Duration::from_secs(38));
+    let records = d.dir.join("records");
+    let mut alone = 0;
+    for id in 0..8 {
+        let r: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(records.join(format!("agent-{id}.json"))).unwrap(),
+        )
+        .unwrap();
+        let end = r["end"].as_str().unwrap_or_default();
+        if end.contains("failed by the orchestrator") || r["reports"].as_array().unwrap().len() < 4
+        {
+            continue;
+        }
+        assert!(end.contains("the mission is over"), "agent {id}: {end}");
+        assert!(r["on_its_own_from"].as_f64().is_some(), "agent {id}: {r}");
+        alone += 1;
+    }
+    assert!(alone >= 6, "only {alone} agents flew on alone");
+    let out = Command::new(env!("CARGO_BIN_EXE_orchestrator"))
+        .args(["collect", records.to_str().unwrap()])
+        .args(["--out", d.dir.join("collected").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let results: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(d.dir.join("collected").join("results.json")).unwrap(),
+    )
+    .unwrap();
+    let o = &results["outcome"];
+    assert_eq!(o["every_task_satisfied"], true, "{}", o["rsi"]);
+    assert_eq!(o["all_parked"], true, "{o}");
+    assert_eq!(o["check"]["holds"], true, "{}", o["check"]);
+    assert!(d.dir.join("collected").join("summary.md").exists());
+    eprintln!("{alone} agents finished alone; the last left {took:?} after the orchestrator died");
 }
 
 /// Network namespaces and a veth pair of the test's own, removed on drop (the processes in
@@ -1160,8 +1249,11 @@ fn read_partial(dir: &std::path::Path) -> serde_json::Value {
     p
 }
 
-/// However the orchestrator stops — SIGINT or SIGTERM at start-up or mid-round, or SIGKILL
-/// — no agent process it spawned is left 2 s later; interrupted, it says so.
+/// However the orchestrator stops — SIGINT or SIGTERM at start-up, mid-round or (real time)
+/// while it waits for the next window, or SIGKILL in lockstep — no agent process it spawned
+/// is left 2 s later, nor the router it started in real time; interrupted, it says so.
+/// (A SIGKILL in real time is what the agents fly through:
+/// `the_agents_finish_a_realtime_mission_without_their_ground_station`.)
 #[test]
 fn no_agent_outlives_its_orchestrator() {
     for (signal_name, when) in [
@@ -1170,9 +1262,15 @@ fn no_agent_outlives_its_orchestrator() {
         ("-INT", "mid-round"),
         ("-TERM", "mid-round"),
         ("-KILL", "mid-round"),
+        // Real time (×2): between rounds it sleeps until the next window; its agents and
+        // the router it started must go too.
+        ("-INT", "real-time"),
+        ("-TERM", "real-time"),
     ] {
         let name = format!("deploy-stop{signal_name}-{when}");
-        let mut d = deploy("scenarios/small-12.toml", &name, &[]);
+        let realtime = ["--clock", "realtime", "--time-scale", "2"];
+        let extra: &[&str] = if when == "real-time" { &realtime } else { &[] };
+        let mut d = deploy("scenarios/small-12.toml", &name, extra);
         if when == "start-up" {
             // Some agents are up, not all have their tokens yet (or just so).
             let t0 = Instant::now();
@@ -1187,6 +1285,14 @@ fn no_agent_outlives_its_orchestrator() {
         signal(child.id(), signal_name);
         let status = child.wait().unwrap();
         let took = wait_no_agents(d.port, Duration::from_secs(2));
+        let routers = routers_on(d.port);
+        for &pid in &routers {
+            let _ = KillOnDrop(pid);
+        }
+        assert!(
+            routers.is_empty(),
+            "{signal_name} at {when}: its router is left"
+        );
         let mut err = String::new();
         if let Some(mut e) = child.stderr.take() {
             let _ = std::io::Read::read_to_string(&mut e, &mut err);
@@ -1620,6 +1726,7 @@ fn agents_leave_with_an_error_when_the_clock_stalls() {
         t: 0.0,
         members: ids.clone(),
         deadline_in_s: None,
+        time_scale: None,
         out: Vec::new(),
         rejoined: Vec::new(),
     };

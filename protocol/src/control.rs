@@ -28,6 +28,10 @@ pub enum Control {
         /// round 0, decided before the clock starts).
         #[serde(default, skip_serializing_if = "Option::is_none")]
         deadline_in_s: Option<f64>,
+        /// Real-time clock: mission seconds per wall second. With it an agent can run the
+        /// mission's schedule on its own clock once the ground station is gone.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        time_scale: Option<f64>,
         /// Agents the clock lost without a scheduled failure that may still be flying: each
         /// with the plan it flies (the safe part of its last plan, then hovering), on this
         /// round's grid. Members plan around them as around neighbours that do not move.
@@ -142,6 +146,31 @@ pub struct StageTimes {
     pub coalition_ms: f64,
     pub position_ms: f64,
     pub planning_ms: f64,
+}
+
+/// The schema of [`FlightRecord`].
+pub const FLIGHT_RECORD_SCHEMA: u32 = 1;
+
+/// One agent's own record of the mission it flies (`agent --record DIR` writes it as
+/// `agent-<id>.json`, again after every round it decides and when it ends): what
+/// `orchestrator collect` assembles a mission's results from when the ground station did not
+/// see it to the end.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FlightRecord {
+    pub schema: u32,
+    pub agent: AgentId,
+    /// The mission's id, 16 hex digits.
+    pub mission: String,
+    /// The mission as served (TOML).
+    pub scenario: String,
+    /// Every round it decided, in order (restarted epochs included).
+    pub reports: Vec<RoundReport>,
+    /// The mission time from which it ran the schedule itself, the ground station gone.
+    #[serde(default)]
+    pub on_its_own_from: Option<f64>,
+    /// How its life ended (absent while it flies).
+    #[serde(default)]
+    pub end: Option<String>,
 }
 
 /// One agent's whole decision of one round, published on [`crate::keys::telemetry`] when

@@ -362,6 +362,7 @@ fn real_round() -> &'static Corpus {
                 t: 60.0,
                 members: ids.clone(),
                 deadline_in_s: Some(2.5),
+                time_scale: Some(4.0),
                 out: Vec::new(),
                 rejoined: Vec::new(),
             }

@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 
 use agent::node::{Micros, STAGES};
 use agent::round::{self, AgentLife, Event, Input};
-use protocol::control::{Control, StageTimes, Telemetry};
+use protocol::control::{Control, FlightRecord, RoundReport, StageTimes, Telemetry};
 use protocol::{keys, AgentId, MissionId, RoundTag};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::{Sample, SampleKind};
@@ -357,6 +357,67 @@ pub async fn publish(session: &zenoh::Session, t: &Telemetry) -> Result<(), Stri
         .map_err(|e| e.to_string())
 }
 
+/// The agent's flight record on disk (`agent --record DIR`), written whole after every
+/// change (to a temporary file first, then renamed over the old one: a reader never sees
+/// half of it).
+pub struct Recorder {
+    path: std::path::PathBuf,
+    rec: FlightRecord,
+}
+
+impl Recorder {
+    /// Starts agent `agent`'s record of the mission `scenario` (its TOML) in `dir`.
+    pub fn new(
+        dir: &std::path::Path,
+        agent: AgentId,
+        mission: MissionId,
+        scenario: String,
+    ) -> Result<Recorder, String> {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        let r = Recorder {
+            path: dir.join(format!("agent-{agent}.json")),
+            rec: FlightRecord {
+                schema: protocol::control::FLIGHT_RECORD_SCHEMA,
+                agent,
+                mission: format!("{mission:016x}"),
+                scenario,
+                reports: Vec::new(),
+                on_its_own_from: None,
+                end: None,
+            },
+        };
+        r.save()?;
+        Ok(r)
+    }
+
+    fn save(&self) -> Result<(), String> {
+        let text = serde_json::to_string(&self.rec).map_err(|e| e.to_string())?;
+        let tmp = self.path.with_extension("json.tmp");
+        std::fs::write(&tmp, text)
+            .and_then(|()| std::fs::rename(&tmp, &self.path))
+            .map_err(|e| format!("cannot write {}: {e}", self.path.display()))
+    }
+
+    /// A round decided.
+    fn round(&mut self, r: &RoundReport, on_its_own_from: Option<f64>) {
+        self.rec.reports.push(r.clone());
+        self.rec.on_its_own_from = on_its_own_from;
+        if let Err(e) = self.save() {
+            tracing::warn!("{e}");
+        }
+    }
+
+    /// The life ended, as `why` says.
+    pub fn end(&mut self, why: &str, on_its_own_from: Option<f64>) {
+        self.rec.end = Some(why.to_string());
+        self.rec.on_its_own_from = on_its_own_from;
+        if let Err(e) = self.save() {
+            tracing::warn!("{e}");
+        }
+    }
+}
+
 /// How long an agent process waits for the mission's clock.
 #[derive(Debug, Clone, Copy)]
 pub struct Patience {
@@ -377,7 +438,8 @@ pub async fn drive(
     life: &mut AgentLife,
     links: &Links,
     patience: Patience,
-) -> Result<(), String> {
+    mut record: Option<&mut Recorder>,
+) -> Result<String, String> {
     let id = life.id();
     let own = keys::agent_frames(mission, id);
     let clock = Clock::start();
@@ -424,6 +486,9 @@ pub async fn drive(
                         iters = report.planning.iters,
                         "decided"
                     );
+                    if let Some(r) = record.as_deref_mut() {
+                        r.round(&report, life.on_its_own_from());
+                    }
                     publish(session, &Telemetry::Round(Box::new(report))).await?;
                 }
                 Event::Failed { tag, reason } => {
@@ -433,7 +498,7 @@ pub async fn drive(
                 Event::Exit(why) => {
                     tracing::info!("exiting: {why}");
                     leave(session).await;
-                    return Ok(());
+                    return Ok(why);
                 }
                 Event::Stranded(why) => {
                     tracing::error!("exiting: {why}");

@@ -83,6 +83,7 @@ impl Decider for InProcess {
             t: call.t,
             members: ids.clone(),
             deadline_in_s: None,
+            time_scale: None,
             out: call.out_plans(s),
             rejoined: call.rejoined.to_vec(),
         };

@@ -34,10 +34,13 @@
 //! - **Frames of later rounds** wait in a bounded stash for the round they belong to: over a
 //!   reliable transport nothing then needs re-sending when agents start a round at different
 //!   moments. Every frame is decoded once.
-//! - **Leaving.** A stop or failure command, or the orchestrator's token gone, ends the
-//!   life: a stop or failure command as asked ([`Event::Exit`]); the orchestrator's token
-//!   gone as an error ([`Event::Stranded`]: the mission clock is gone); so does a round it
-//!   cannot decide ([`Event::Failed`]). Its own token gone does not: it is out (above).
+//! - **Leaving.** A stop or failure command ends the life as asked ([`Event::Exit`]); a
+//!   round it cannot decide as an error ([`Event::Failed`]). The orchestrator's token gone
+//!   ends it as an error ([`Event::Stranded`]: the mission clock is gone) in lockstep and
+//!   before the real-time clock runs; once it runs (an order carried a deadline and the
+//!   time scale), the agent runs the mission's schedule itself
+//!   (`AgentLife::run_schedule`) and ends at t_f ([`Event::Exit`]). Its own token gone
+//!   does not end it: it is out (above).
 //! - **Blips are not failures.** With a grace ([`Settings::graces`]: the process driver's;
 //!   kept in `round::tokens`),
 //!   a token that goes counts as gone only if it has not come back
@@ -61,7 +64,7 @@
 use std::collections::VecDeque;
 use std::sync::Arc;
 
-use protocol::control::{Control, Refused, RoundReport, StageTimes};
+use protocol::control::{Control, OutPlan, Refused, RoundReport, StageTimes};
 use protocol::{AgentId, Body, DecodeError, MissionId, RoundTag};
 
 use super::orders::{valid_out, valid_round, Order};
@@ -268,6 +271,12 @@ pub struct AgentLife {
     pub reaches_all: bool,
     /// Coalition tables shared with the other agents of the same process (memory only).
     pub table_cache: Option<TableCache>,
+    /// The latest round order (naming it or not) and, with the real-time clock, when its
+    /// window begins on this agent's clock and the time scale.
+    last: Option<(Order, Option<(Micros, f64)>)>,
+    /// The ground station is gone and it runs the mission's schedule itself, since the
+    /// mission time given.
+    autonomous: Option<f64>,
 }
 
 impl AgentLife {
@@ -312,11 +321,18 @@ impl AgentLife {
             refused: Refused::default(),
             reaches_all: true,
             table_cache: None,
+            last: None,
+            autonomous: None,
         })
     }
 
     pub fn id(&self) -> AgentId {
         self.me
+    }
+
+    /// The mission time from which it runs the schedule itself (the ground station gone).
+    pub fn on_its_own_from(&self) -> Option<f64> {
+        self.autonomous
     }
 
     /// Whether any order of the clock fit for this mission came (naming it or not).
@@ -373,6 +389,12 @@ impl AgentLife {
         if let Some(why) = due.stranded {
             return self.end(Event::Stranded(why));
         }
+        if due.orchestrator_gone {
+            self.orchestrator_lost(now);
+            if self.ended {
+                return;
+            }
+        }
         for id in due.lost {
             self.lose(id);
         }
@@ -401,7 +423,7 @@ impl AgentLife {
             }
             Input::OrchestratorGone => {
                 if self.tokens.orchestrator_gone(&self.settings.graces, now) {
-                    self.end(Event::Stranded(ORCHESTRATOR_GONE.into()));
+                    self.orchestrator_lost(now);
                 }
             }
             Input::Link { up } => {
@@ -428,6 +450,7 @@ impl AgentLife {
             }
         }
         self.check_decided();
+        self.run_schedule(now);
     }
 
     /// Next frame to publish on the agent's own key.
@@ -456,7 +479,12 @@ impl AgentLife {
             .filter(|c| !c.decided)
             .and_then(|c| c.deadline);
         let tokens = self.tokens.next(&self.settings.graces);
-        node.into_iter().chain(deadline).chain(tokens).min()
+        let schedule = self.autonomous.and_then(|_| self.next_on_schedule());
+        node.into_iter()
+            .chain(deadline)
+            .chain(tokens)
+            .chain(schedule)
+            .min()
     }
 
     /// Agent `id`'s token went and stayed away: the clock will drop it from the rounds (and
@@ -486,14 +514,18 @@ impl AgentLife {
                 t,
                 members,
                 deadline_in_s,
+                time_scale,
                 out,
                 rejoined,
                 ..
             } => {
                 let valid = valid_round(&self.scenario, round, epoch, t, &members)
                     .and_then(|()| valid_out(&self.scenario, round, t, &members, &out, &rejoined))
-                    .and_then(|()| match deadline_in_s {
-                        Some(d) if !d.is_finite() => Err(format!("a deadline of {d} s")),
+                    .and_then(|()| match (deadline_in_s, time_scale) {
+                        (Some(d), _) if !d.is_finite() => Err(format!("a deadline of {d} s")),
+                        (_, Some(x)) if !(x.is_finite() && x > 0.0) => {
+                            Err(format!("a time scale of {x}"))
+                        }
                         _ => Ok(()),
                     });
                 if let Err(why) = valid {
@@ -506,15 +538,19 @@ impl AgentLife {
                     return;
                 }
                 self.latest = Some(tag);
-                if members.contains(&self.me) {
-                    let order = Order {
-                        tag,
-                        t,
-                        members,
-                        deadline_in_s,
-                        out: out.into(),
-                        rejoined,
-                    };
+                let order = Order {
+                    tag,
+                    t,
+                    members,
+                    deadline_in_s,
+                    out: out.into(),
+                    rejoined,
+                };
+                let clock = deadline_in_s
+                    .zip(time_scale)
+                    .map(|(d, x)| (now + secs_us(d), x));
+                self.last = Some((order.clone(), clock));
+                if order.members.contains(&self.me) {
                     self.begin(now, order);
                 } else {
                     // Out of the rounds: it stops deciding and flies on.
@@ -534,6 +570,89 @@ impl AgentLife {
                 self.end(Event::Exit("failed by the orchestrator".into()))
             }
             Control::Fail { .. } => {}
+        }
+    }
+
+    /// The orchestrator's token is gone for good. Once the real-time clock runs (an order
+    /// with a deadline came) the agent flies the mission's schedule on its own clock:
+    /// [`AgentLife::run_schedule`]. Otherwise (lockstep, a simulation meaningless without
+    /// its clock; or before the clock started) it cannot go on.
+    fn orchestrator_lost(&mut self, now: Micros) {
+        if self.autonomous.is_some() {
+            return;
+        }
+        let Some((o, Some(_))) = &self.last else {
+            return self.end(Event::Stranded(ORCHESTRATOR_GONE.into()));
+        };
+        tracing::warn!(
+            round = o.tag.round,
+            "{ORCHESTRATOR_GONE}: flying the mission's schedule on my own clock until t_f"
+        );
+        self.autonomous = Some(o.t);
+        self.run_schedule(now);
+    }
+
+    /// When the schedule's next step is due (running it alone): the next round's
+    /// announcement at the latest round's window start, or the mission's end at t_f.
+    fn next_on_schedule(&self) -> Option<Micros> {
+        let (o, Some((at, scale))) = self.last.as_ref()? else {
+            return None;
+        };
+        let h = &self.scenario.horizon;
+        if o.t + h.replan_every < h.t_f - 1e-6 {
+            Some(*at)
+        } else {
+            Some(*at + secs_us((h.t_f - o.t) / scale))
+        }
+    }
+
+    /// Running the schedule alone: at each window's start (once the round for it is
+    /// decided) it announces the next round to itself, as the clock would have — the same
+    /// members and out agents as the clock's last order (their plans continued), epoch 0,
+    /// its deadline at that round's window start — so every member announces the same
+    /// order. At t_f it ends ([`Event::Exit`]). What it does not do: drop a member lost
+    /// meanwhile (the round then waits for it until its deadline, and its neighbours fly
+    /// the plans they had: safe, but they make no progress), or take an out agent back.
+    fn run_schedule(&mut self, now: Micros) {
+        if self.autonomous.is_none() || self.ended {
+            return;
+        }
+        let Some(due) = self.next_on_schedule() else {
+            return;
+        };
+        if now < due || self.current.as_ref().is_some_and(|c| !c.decided) {
+            return;
+        }
+        let Some((o, Some((at, scale)))) = self.last.clone() else {
+            return;
+        };
+        let h = self.scenario.horizon;
+        let t = o.t + h.replan_every;
+        if t >= h.t_f - 1e-6 {
+            let since = self.autonomous.unwrap_or(t);
+            return self.end(Event::Exit(format!(
+                "the mission is over (t_f = {} s; I ran its schedule myself from t = {since} s)",
+                h.t_f
+            )));
+        }
+        let window = at + secs_us(h.replan_every / scale);
+        let steps = (h.replan_every / h.dt_inner).round() as usize;
+        let order = Order {
+            tag: RoundTag {
+                round: o.tag.round + 1,
+                epoch: 0,
+            },
+            t,
+            members: o.members.clone(),
+            deadline_in_s: Some(window.as_us().saturating_sub(now.as_us()) as f64 * 1e-6),
+            out: o.out.iter().map(|p| shifted(p, steps)).collect(),
+            rejoined: Vec::new(),
+        };
+        tracing::info!(round = order.tag.round, t, "announced the round to myself");
+        self.latest = Some(order.tag);
+        self.last = Some((order.clone(), Some((window, scale))));
+        if order.members.contains(&self.me) {
+            self.begin(now, order);
         }
     }
 
@@ -594,9 +713,7 @@ impl AgentLife {
             node.handle_message(now, from, &body);
         }
         tracing::debug!(round = o.tag.round, epoch = o.tag.epoch, t = o.t, "round");
-        let deadline = o
-            .deadline_in_s
-            .map(|d| now + (d.clamp(0.0, 1e9) * 1e6) as u64);
+        let deadline = o.deadline_in_s.map(|d| now + secs_us(d));
         self.current = Some(Current {
             order: o,
             node,
@@ -657,6 +774,31 @@ impl AgentLife {
     }
 }
 
+/// `s` seconds in µs (negative or non-finite: none).
+fn secs_us(s: f64) -> u64 {
+    if s.is_finite() && s > 0.0 {
+        (s.min(1e9) * 1e6) as u64
+    } else {
+        0
+    }
+}
+
+/// An out agent's plan (safe states on a round's inner grid, at rest at the end) on the
+/// grid `steps` fine steps later: the same states from there, then hovering.
+fn shifted(o: &OutPlan, steps: usize) -> OutPlan {
+    let n = o.p.len();
+    let at = |v: &[[f64; 2]], k: usize| v.get(k.min(n.saturating_sub(1))).copied();
+    OutPlan {
+        agent: o.agent,
+        p: (0..n).filter_map(|k| at(&o.p, k + steps)).collect(),
+        v: (0..n)
+            .filter_map(|k| {
+                at(&o.v, k + steps).map(|v| if k + steps >= n { [0.0, 0.0] } else { v })
+            })
+            .collect(),
+    }
+}
+
 /// An [`AgentLife`] in the simulator: frames in, frames out, done once its round is decided.
 impl crate::node::Node for AgentLife {
     fn id(&self) -> AgentId {
@@ -698,7 +840,7 @@ impl crate::node::Node for AgentLife {
 mod tests {
     use super::*;
     use crate::sim::{self, Network, Topology};
-    use protocol::control::{OutPlan, Rejoin};
+    use protocol::control::Rejoin;
 
     const T0: Micros = Micros::ZERO;
 
@@ -739,6 +881,7 @@ mod tests {
             t,
             members,
             deadline_in_s: None,
+            time_scale: None,
             out,
             rejoined,
         })
@@ -823,6 +966,7 @@ mod tests {
                         t: 0.0,
                         members: all.clone(),
                         deadline_in_s: Some(deadline),
+                        time_scale: None,
                         out: Vec::new(),
                         rejoined: Vec::new(),
                     }),
@@ -1254,6 +1398,89 @@ mod tests {
             assert_eq!(l.poll_event(), None);
             assert_eq!(l.poll_transmit(T0), None);
             assert_eq!(l.poll_timeout(), None);
+        }
+    }
+
+    /// The ground station gone once the real-time clock runs: no agent leaves; at the
+    /// window's start each announces to itself the next round the clock would have (the
+    /// same members, epoch 0, its deadline at the next window), they decide it among
+    /// themselves, and at t_f each ends. Gone before the clock ran (round 0 has no
+    /// deadline), it is an error, as in lockstep.
+    #[test]
+    fn without_the_orchestrator_the_agents_run_the_schedule_to_t_f() {
+        let s = scenario();
+        let all = ids(&s);
+        let at = |secs: f64| Micros::ZERO + (secs * 1e6) as u64;
+        let scale = 4.0;
+        let window = s.horizon.replan_every / scale;
+        let realtime = |round: u32, deadline: f64| {
+            Input::Control(Control::Round {
+                mission: s.mission_id(),
+                round,
+                epoch: 0,
+                t: f64::from(round) * s.horizon.replan_every,
+                members: all.clone(),
+                deadline_in_s: Some(deadline),
+                time_scale: Some(scale),
+                out: Vec::new(),
+                rejoined: Vec::new(),
+            })
+        };
+        // Before the clock runs: stranded.
+        let mut early = lives(&s).remove(0);
+        early.handle(T0, order(&s, 0, 0, &all));
+        early.handle(T0, Input::OrchestratorGone);
+        assert!(matches!(early.poll_event(), Some(Event::Stranded(_))));
+        let mut ls = lives(&s);
+        for l in &mut ls {
+            l.handle(T0, order(&s, 0, 0, &all));
+        }
+        decide(&mut ls, &s);
+        for l in &mut ls {
+            l.handle(T0, realtime(1, window));
+        }
+        decide(&mut ls, &s);
+        for l in &mut ls {
+            l.handle(at(1.0), Input::OrchestratorGone);
+            assert_eq!(l.poll_event(), None, "it does not leave");
+            assert_eq!(l.on_its_own_from(), Some(s.horizon.replan_every));
+            // The next step of the schedule: round 2 at round 1's window start.
+            assert_eq!(l.poll_timeout(), Some(at(window)));
+            l.handle(at(window), Input::Timeout);
+            assert_eq!(l.round(), Some(RoundTag { round: 2, epoch: 0 }));
+        }
+        // They decide it among themselves (frames only: no clock), and every report is
+        // the round the clock would have ordered.
+        let reports = decide(&mut ls, &s);
+        for r in &reports {
+            assert_eq!((r.round, r.epoch, &r.members), (2, 0, &all));
+            assert_eq!(r.t, 2.0 * s.horizon.replan_every);
+        }
+        // Round by round to t_f, then each ends.
+        let rounds = (s.horizon.t_f / s.horizon.replan_every).ceil() as u32;
+        let mut now = window;
+        for round in 3..rounds {
+            now += window;
+            for l in &mut ls {
+                l.handle(at(now), Input::Timeout);
+                assert_eq!(l.round(), Some(RoundTag { round, epoch: 0 }));
+            }
+            decide(&mut ls, &s);
+        }
+        // Round 1's window begins 5 s (20 s of mission time at ×4) after its order: mission
+        // time t is at t / 4 s.
+        let end = s.horizon.t_f / scale;
+        for l in &mut ls {
+            let due = l.poll_timeout().expect("the mission's end");
+            assert!(
+                (due.as_us() as f64 * 1e-6 - end).abs() < 1e-3,
+                "{due:?} against {end}"
+            );
+            l.handle(due, Input::Timeout);
+            match l.poll_event() {
+                Some(Event::Exit(why)) => assert!(why.contains("the mission is over"), "{why}"),
+                e => panic!("expected the end at t_f, got {e:?}"),
+            }
         }
     }
 

@@ -51,6 +51,8 @@ pub struct Tokens {
 pub struct Due {
     /// The process cannot go on: why.
     pub stranded: Option<String>,
+    /// The orchestrator's token stayed away beyond its grace (it is counted gone once).
+    pub orchestrator_gone: bool,
     /// Agents now counted as failed.
     pub lost: Vec<AgentId>,
 }
@@ -131,8 +133,8 @@ impl Tokens {
         }
         let grace = g.orchestrator.unwrap_or(0);
         if self.orchestrator.is_some_and(|since| since + grace <= now) {
-            due.stranded = Some(super::life::ORCHESTRATOR_GONE.into());
-            return due;
+            self.orchestrator = None;
+            due.orchestrator_gone = true;
         }
         let grace = g.agents.unwrap_or(0);
         self.missing.retain(|&id, &mut since| {

@@ -233,6 +233,7 @@ impl Decider for Deployment<'_> {
             _ => None,
         };
         let out_plans = call.out_plans(s);
+        let time_scale = self.realtime.map(|(scale, _)| scale);
         let control = || Control::Round {
             mission,
             round: call.index,
@@ -241,6 +242,7 @@ impl Decider for Deployment<'_> {
             members: members.clone(),
             deadline_in_s: clock
                 .map(|(scale, t0)| (call.t / scale - t0.elapsed().as_secs_f64()).max(0.0)),
+            time_scale,
             out: out_plans.clone(),
             rejoined: call.rejoined.to_vec(),
         };

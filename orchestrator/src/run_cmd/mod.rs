@@ -33,7 +33,10 @@
 //! run.json), which is safe beside whatever iterates the others stopped at
 //! (`agent::planner`, (h)); a round whose last report comes after its window began is
 //! recorded as a missed deadline (Assumption 9; event `deadline_missed`). Cut plans change
-//! the mission, as they would for real, but never its safety.
+//! the mission, as they would for real, but never its safety. In real time the agents need
+//! this process only to watch, fail and collect: if it dies they run the schedule
+//! themselves to t_f, and `collect` assembles the results from their flight records
+//! (with `--spawn` its router is then a process of its own, `start::router`).
 
 mod acl;
 mod deployment;
@@ -114,7 +117,10 @@ pub struct Args {
     /// reported the round (results independent of CPU speed); `realtime` runs mission time
     /// at --time-scale × wall time, announces each round when its window's predecessor
     /// begins (or at the failure that restarts it), with its deadline: an agent whose plan
-    /// has not settled when the window begins flies its latest iterate (event `cut`).
+    /// has not settled when the window begins flies its latest iterate (event `cut`). In
+    /// real time the agents fly on without this process (with --spawn its router is a
+    /// process of its own): if it dies, `orchestrator collect DIR/records` gives the
+    /// results.
     #[arg(long, value_enum, default_value_t = ClockMode::Lockstep)]
     pub clock: ClockMode,
     /// Mission seconds per wall second in `realtime` (e.g. 4: a 180 s mission in 45 s).
@@ -184,6 +190,16 @@ fn random_failure(s: &Scenario, k: usize, t: f64) -> FailureSpec {
     }
 }
 
+/// Whether `run` starts a router process of its own: real time with agents of its own and
+/// no router given (a secure deployment keeps its router inside).
+fn own_router(a: &Args) -> bool {
+    a.clock == ClockMode::Realtime && a.spawn && a.connect.is_empty() && a.secure.is_none()
+}
+
+/// How long a router `run` started for a real-time mission outlives the mission's end at
+/// the latest, s.
+const ROUTER_MARGIN_S: f64 = 10.0;
+
 pub fn run(a: Args) -> Result<(), String> {
     let rt = runtime::async_runtime()?;
     let interrupt = Interrupt::install(&rt);
@@ -217,13 +233,25 @@ pub fn run(a: Args) -> Result<(), String> {
             return Err(format!("{flag} {v}: expected seconds between 0 and 86400"));
         }
     }
-    let given = match &a.connect[..] {
+    // Real time with agents of its own: the router is a process of its own, so that the
+    // agents fly on when this one dies; it ends when the mission is over (plus a margin).
+    let _router = if own_router(&a) {
+        let lifetime = a.timeout + s.horizon.t_f / a.time_scale + ROUTER_MARGIN_S;
+        Some(start::router(&a.listen, lifetime, &a.out)?)
+    } else {
+        None
+    };
+    let connect: Vec<String> = match (&_router, &a.connect[..]) {
+        (Some(_), _) => vec![a.listen.clone()],
+        (None, c) => c.to_vec(),
+    };
+    let given = match &connect[..] {
         [] => std::slice::from_ref(&a.listen),
         c => c,
     };
     let endpoints = runtime::endpoints(given, a.secure.is_some());
     let endpoint = endpoints.join(",");
-    let cfg = match (a.connect.is_empty(), &a.secure) {
+    let cfg = match (connect.is_empty(), &a.secure) {
         (false, Some(dir)) => {
             // The routers (`orchestrator router --secure`) enforce the mission's policy.
             let cfg = runtime::config(Mode::Client, &[], &endpoints, a.zenoh_config.as_deref())?;
@@ -280,7 +308,7 @@ pub fn run(a: Args) -> Result<(), String> {
         graces: agent::round::tokens::Graces::from_secs(Some(a.token_grace), None, a.link_grace),
         clock: agent_net::Clock::start(),
         blinked: Vec::new(),
-        link_checked: (!a.connect.is_empty()).then(Instant::now),
+        link_checked: (!connect.is_empty()).then(Instant::now),
         rounds: Vec::new(),
         killed: Vec::new(),
         realtime: (a.clock == ClockMode::Realtime).then_some((a.time_scale, None)),

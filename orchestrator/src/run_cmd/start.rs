@@ -31,8 +31,37 @@ impl Drop for Fleet {
 
 pub type Sub = Subscriber<FifoChannelHandler<Sample>>;
 
+/// A router process of this orchestrator's own (real time: it outlives a crashed
+/// orchestrator, until its `--lifetime` ends); stopped when dropped (any other exit).
+pub struct RouterChild(Child);
+
+impl Drop for RouterChild {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Starts `orchestrator router --listen listen --lifetime lifetime` (its log in
+/// out/logs/router.log), not tied to this process.
+pub fn router(listen: &str, lifetime: f64, out: &std::path::Path) -> Result<RouterChild, String> {
+    let bin = std::env::current_exe().map_err(|e| e.to_string())?;
+    let log = std::fs::File::create(out.join("logs").join("router.log"))
+        .map_err(|e| format!("cannot create the router's log: {e}"))?;
+    let child = Command::new(&bin)
+        .args(["router", "--listen", listen])
+        .args(["--lifetime", &format!("{lifetime:.0}")])
+        .stdin(Stdio::null())
+        .stdout(log.try_clone().map_err(|e| e.to_string())?)
+        .stderr(log)
+        .spawn()
+        .map_err(|e| format!("cannot start the router ({}): {e}", bin.display()))?;
+    tracing::info!(listen, lifetime, pid = child.id(), "router started");
+    Ok(RouterChild(child))
+}
+
 /// The spawned process gets SIGKILL when this process dies, however it dies (Linux
-/// `PR_SET_PDEATHSIG`): no agent outlives its orchestrator. (The spawning thread is the
+/// `PR_SET_PDEATHSIG`): no agent of a lockstep mission outlives its orchestrator. (The spawning thread is the
 /// main one, whose end is the process's.)
 fn die_with_parent(cmd: &mut Command) {
     use std::os::unix::process::CommandExt;
@@ -65,9 +94,18 @@ pub async fn start(
 ) -> Result<Started, String> {
     let mission = s.mission_id();
     let endpoint = endpoints.join(", ");
-    let session = zenoh::open(cfg)
-        .await
-        .map_err(|e| format!("cannot open the Zenoh session on {endpoint}: {e}"))?;
+    // A router started just now may not listen yet: retry until the time-out.
+    let opening = Instant::now() + Duration::from_secs_f64(a.timeout);
+    let session = loop {
+        match zenoh::open(cfg.clone()).await {
+            Ok(s) => break s,
+            Err(e) if Instant::now() < opening && super::own_router(a) => {
+                tracing::debug!("router not reachable yet ({e}); retrying")
+            }
+            Err(e) => return Err(format!("cannot open the Zenoh session on {endpoint}: {e}")),
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
     tracing::info!(%endpoint, mission = %format!("{mission:016x}"), "orchestrator up");
 
     // Subscribers and the token first: agents can only join once the mission is served,
@@ -131,7 +169,12 @@ pub async fn start(
             let log = std::fs::File::create(a.out.join("logs").join(format!("agent-{id}.log")))
                 .map_err(|e| format!("cannot create the log of agent {id}: {e}"))?;
             let mut cmd = Command::new(&bin);
-            die_with_parent(&mut cmd);
+            // A simulation is meaningless without its clock: its agents die with it. In
+            // real time they fly on without the ground station, and end at t_f.
+            if a.clock == super::ClockMode::Lockstep {
+                die_with_parent(&mut cmd);
+            }
+            cmd.arg("--record").arg(a.out.join("records"));
             if let Some(dir) = &a.secure {
                 cmd.arg("--secure").arg(dir);
             }

@@ -5,12 +5,14 @@
 //! the same sans-IO machine the in-process simulator runs
 //! ([`agent::round::AgentLife`]: the clock's orders, flight to each window, every
 //! round's cost row, coalition formation, keep-or-adopt, position allocation and
-//! Algorithm 3, lost members, late plans), driven by [`swarm_agent_net::drive`]: it
+//! Algorithm 3, lost members, deadlines), driven by [`swarm_agent_net::drive`]: it
 //! publishes its frames and, per round, its report (state, decision, plan, counters, CPU
-//! time per stage) as telemetry. Left out of the rounds (its own token went, or the clock
-//! dropped it), it flies on and waits to be taken back. It exits on a stop or failure
-//! command, or when the orchestrator's token is gone (and not back within
-//! `--token-grace`), or its link to a standalone router stays down beyond `--link-grace`.
+//! time per stage) as telemetry, and keeps its flight record (`--record`). Left out of the
+//! rounds (its own token went, or the clock dropped it), it flies on and waits to be taken
+//! back. It exits on a stop or failure command; when the orchestrator's token is gone (and
+//! not back within `--token-grace`) on the lockstep clock, or before the real-time clock
+//! started (once it runs, the agent flies the mission's schedule itself and exits at t_f);
+//! or when its link to a standalone router stays down beyond `--link-grace`.
 //!
 //! Logs go to stderr through `tracing` (`RUST_LOG`).
 
@@ -25,7 +27,9 @@ use agent::round::tokens::Graces;
 use agent::round::{AgentLife, Settings};
 use clap::Parser;
 use protocol::{keys, AgentId};
-use swarm_agent_net::{self as runtime, FrameQueue, Incoming, Links, Mode, Patience, FRAME_QUEUE};
+use swarm_agent_net::{
+    self as runtime, FrameQueue, Incoming, Links, Mode, Patience, Recorder, FRAME_QUEUE,
+};
 
 /// Control and liveliness messages queued at most.
 const CONTROL_QUEUE: usize = 4_096;
@@ -68,6 +72,11 @@ struct Args {
     /// orchestrator) may be down before it leaves with an error, s.
     #[arg(long, default_value_t = agent::round::LINK_GRACE_US as f64 * 1e-6, value_parser = parse_seconds)]
     link_grace: f64,
+    /// Keep this agent's flight record in `DIR/agent-<id>.json` (every round it decides,
+    /// and how it ended), written again after each round: `orchestrator collect DIR`
+    /// assembles the mission's results from the records of all agents.
+    #[arg(long, value_name = "DIR")]
+    record: Option<PathBuf>,
 }
 
 /// The grace of the orchestrator's token when the router is inside the orchestrator, s.
@@ -94,7 +103,7 @@ fn main() -> ExitCode {
         }
     };
     match rt.block_on(run(args)) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(_) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");
             ExitCode::FAILURE
@@ -165,7 +174,7 @@ fn parse_mission(v: &str) -> Result<u64, String> {
     })
 }
 
-async fn run(args: Args) -> Result<(), String> {
+async fn run(args: Args) -> Result<String, String> {
     let deadline = Instant::now() + Duration::from_secs_f64(args.timeout);
     let cfg = match &args.secure {
         Some(dir) => {
@@ -271,6 +280,10 @@ async fn run(args: Args) -> Result<(), String> {
         Some(orchestrator_grace),
         args.link_grace,
     );
+    let mut recorder = match &args.record {
+        Some(dir) => Some(Recorder::new(dir, args.id, mission, s.to_toml())?),
+        None => None,
+    };
     let map = Arc::new(ObstacleMap::new(&s.circles()));
     let replan_every = s.horizon.replan_every;
     let mut life = AgentLife::new(Arc::new(s), map, settings, args.id, FRAME_QUEUE)?;
@@ -284,5 +297,21 @@ async fn run(args: Args) -> Result<(), String> {
         first_round_by: deadline,
         next_round_within: Duration::from_secs_f64(args.timeout + replan_every),
     };
-    swarm_agent_net::drive(&session, mission, &mut life, &links, patience).await
+    let ended = swarm_agent_net::drive(
+        &session,
+        mission,
+        &mut life,
+        &links,
+        patience,
+        recorder.as_mut(),
+    )
+    .await;
+    if let Some(r) = &mut recorder {
+        let why = match &ended {
+            Ok(why) => why.clone(),
+            Err(e) => format!("error: {e}"),
+        };
+        r.end(&why, life.on_its_own_from());
+    }
+    ended
 }
