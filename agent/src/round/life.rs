@@ -479,7 +479,22 @@ impl AgentLife {
             .filter(|c| !c.decided)
             .and_then(|c| c.deadline);
         let tokens = self.tokens.next(&self.settings.graces);
-        let schedule = self.autonomous.and_then(|_| self.next_on_schedule());
+        // With the round undecided, the schedule moves on when it is decided (an input
+        // does that) or given up, half a window after it is due.
+        let schedule = self
+            .autonomous
+            .and_then(|_| self.next_on_schedule())
+            .map(|due| {
+                let h = &self.scenario.horizon;
+                match (&self.current, &self.last) {
+                    (Some(c), Some((o, Some((_, scale)))))
+                        if !c.decided && o.t + h.replan_every < h.t_f - 1e-6 =>
+                    {
+                        due + secs_us(0.5 * self.scenario.horizon.replan_every / scale)
+                    }
+                    _ => due,
+                }
+            });
         node.into_iter()
             .chain(deadline)
             .chain(tokens)
@@ -574,9 +589,11 @@ impl AgentLife {
     }
 
     /// The orchestrator's token is gone for good. Once the real-time clock runs (an order
-    /// with a deadline came) the agent flies the mission's schedule on its own clock:
-    /// [`AgentLife::run_schedule`]. Otherwise (lockstep, a simulation meaningless without
-    /// its clock; or before the clock started) it cannot go on.
+    /// with a deadline came), and if its router is not the orchestrator
+    /// ([`Settings::outlives_orchestrator`]), the agent flies the mission's schedule on its
+    /// own clock: [`AgentLife::run_schedule`]. Otherwise (lockstep, a simulation
+    /// meaningless without its clock; before the clock started; the router gone with the
+    /// orchestrator) it cannot go on.
     fn orchestrator_lost(&mut self, now: Micros) {
         if self.autonomous.is_some() {
             return;
@@ -584,6 +601,12 @@ impl AgentLife {
         let Some((o, Some(_))) = &self.last else {
             return self.end(Event::Stranded(ORCHESTRATOR_GONE.into()));
         };
+        if !self.settings.outlives_orchestrator {
+            // Its router was the orchestrator: the others are out of reach too.
+            return self.end(Event::Stranded(format!(
+                "{ORCHESTRATOR_GONE}, and the router with it"
+            )));
+        }
         tracing::warn!(
             round = o.tag.round,
             "{ORCHESTRATOR_GONE}: flying the mission's schedule on my own clock until t_f"
@@ -620,13 +643,13 @@ impl AgentLife {
         let Some(due) = self.next_on_schedule() else {
             return;
         };
-        if now < due || self.current.as_ref().is_some_and(|c| !c.decided) {
-            return;
-        }
         let Some((o, Some((at, scale)))) = self.last.clone() else {
             return;
         };
         let h = self.scenario.horizon;
+        if now < due {
+            return;
+        }
         let t = o.t + h.replan_every;
         if t >= h.t_f - 1e-6 {
             let since = self.autonomous.unwrap_or(t);
@@ -634,6 +657,19 @@ impl AgentLife {
                 "the mission is over (t_f = {} s; I ran its schedule myself from t = {since} s)",
                 h.t_f
             )));
+        }
+        // A round cut before planning still finishes coalition formation: it is waited
+        // for, up to half a window; one that cannot be decided (a member is gone) is
+        // dropped, and the agent flies the plan it has.
+        if let Some(c) = self.current.as_ref().filter(|c| !c.decided) {
+            if now < due + secs_us(0.5 * h.replan_every / scale) {
+                return;
+            }
+            tracing::warn!(
+                round = c.order.tag.round,
+                "the round was not decided half a window after its deadline: dropped, flying the plan I have"
+            );
+            self.leave_round();
         }
         let window = at + secs_us(h.replan_every / scale);
         let steps = (h.replan_every / h.dt_inner).round() as usize;
@@ -1426,6 +1462,13 @@ mod tests {
                 rejoined: Vec::new(),
             })
         };
+        let lives = |s: &Arc<Scenario>| -> Vec<AgentLife> {
+            let mut ls = lives(s);
+            for l in &mut ls {
+                l.settings.outlives_orchestrator = true;
+            }
+            ls
+        };
         // Before the clock runs: stranded.
         let mut early = lives(&s).remove(0);
         early.handle(T0, order(&s, 0, 0, &all));
@@ -1456,21 +1499,48 @@ mod tests {
             assert_eq!((r.round, r.epoch, &r.members), (2, 0, &all));
             assert_eq!(r.t, 2.0 * s.horizon.replan_every);
         }
-        // Round by round to t_f, then each ends.
+        // A member gone meanwhile (nobody drops it alone): the others cannot decide round 3
+        // and give it up half a window after its deadline, flying the plans they have.
+        ls.pop().expect("four lives");
+        for l in &mut ls {
+            l.handle(at(2.0 * window), Input::Timeout);
+            assert_eq!(l.round(), Some(RoundTag { round: 3, epoch: 0 }));
+        }
+        // (The simulator's time runs to just after that round's start, not beyond.)
+        sim::run(
+            &mut ls,
+            &Topology::Complete,
+            &Network::ideal(s.mission_id(), s.seed),
+            (2.0 * window * 1e6) as u64 + 1_000_000,
+            100_000_000,
+        );
+        for l in &mut ls {
+            assert_eq!(l.poll_event(), None, "decided without a member");
+            l.handle(at(3.0 * window), Input::Timeout);
+            assert_eq!(
+                l.round(),
+                Some(RoundTag { round: 3, epoch: 0 }),
+                "before it gives up"
+            );
+            assert_eq!(l.poll_timeout(), Some(at(3.5 * window)));
+            l.handle(at(3.5 * window), Input::Timeout);
+            assert_eq!(l.round(), Some(RoundTag { round: 4, epoch: 0 }), "given up");
+        }
+        // So it goes round by round (each begun half a window after its predecessor's
+        // window began) to t_f, where each ends.
         let rounds = (s.horizon.t_f / s.horizon.replan_every).ceil() as u32;
-        let mut now = window;
-        for round in 3..rounds {
-            now += window;
+        for round in 5..rounds {
             for l in &mut ls {
-                l.handle(at(now), Input::Timeout);
+                l.handle(at((f64::from(round) - 0.5) * window), Input::Timeout);
                 assert_eq!(l.round(), Some(RoundTag { round, epoch: 0 }));
             }
-            decide(&mut ls, &s);
         }
         // Round 1's window begins 5 s (20 s of mission time at ×4) after its order: mission
         // time t is at t / 4 s.
         let end = s.horizon.t_f / scale;
         for l in &mut ls {
+            // The last round's deadline, then t_f.
+            l.handle(at(f64::from(rounds - 1) * window), Input::Timeout);
             let due = l.poll_timeout().expect("the mission's end");
             assert!(
                 (due.as_us() as f64 * 1e-6 - end).abs() < 1e-3,

@@ -107,6 +107,10 @@ pub struct Settings {
     /// How long tokens that go and the link to the router may be away ([`tokens::Graces`]);
     /// none for tokens in the simulator.
     pub graces: tokens::Graces,
+    /// Whether its link to the other agents outlives the orchestrator (its router is
+    /// another process): only then can it fly the schedule on alone when the orchestrator
+    /// dies in real time ([`life`]). Off in the simulator.
+    pub outlives_orchestrator: bool,
 }
 
 impl Settings {
@@ -125,6 +129,7 @@ impl Settings {
                 orchestrator: None,
                 link: LINK_GRACE_US,
             },
+            outlives_orchestrator: false,
         }
     }
 }

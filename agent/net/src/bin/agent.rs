@@ -275,6 +275,7 @@ async fn run(args: Args) -> Result<String, String> {
     } else {
         args.token_grace.min(EMBEDDED_ROUTER_GRACE_S)
     };
+    settings.outlives_orchestrator = watch_link;
     settings.graces = Graces::from_secs(
         Some(args.token_grace),
         Some(orchestrator_grace),
