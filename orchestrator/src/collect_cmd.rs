@@ -118,6 +118,23 @@ pub fn run(a: Args) -> Result<(), String> {
             r.end.as_deref().unwrap_or("(still flying when written)")
         );
     }
+    // Scheduled failures after the ground station died were never injected: those agents
+    // flew on.
+    let mut s = s;
+    if let Some(alone) = records
+        .iter()
+        .filter_map(|(_, r)| r.on_its_own_from)
+        .reduce(f64::min)
+    {
+        let before = s.failures.len();
+        s.failures.retain(|f| f.at < alone);
+        if s.failures.len() < before {
+            tracing::info!(
+                dropped = before - s.failures.len(),
+                "scheduled failures after t = {alone} s (the ground station gone) were not injected"
+            );
+        }
+    }
     let bar = crate::progress::Rounds::new();
     let mut show = |p: Progress| bar.show(p);
     let flown = mission_loop::run_recorded(&s, &mut replay, mission_loop::TOLERANCE, &mut show);
@@ -153,6 +170,28 @@ impl Replay {
 }
 
 impl Decider for Replay {
+    /// Out agents with a report of the round for the window from `t` were taken back.
+    fn back(&mut self, out: &[AgentId], t: f64) -> Vec<AgentId> {
+        let round = self
+            .by_round
+            .values()
+            .flat_map(|g| g.values())
+            .find(|r| (r.t - t).abs() < 1e-6)
+            .map(|r| r.round);
+        let Some(round) = round else {
+            return Vec::new();
+        };
+        let reported: std::collections::BTreeSet<AgentId> = self
+            .by_round
+            .range((round, 0)..(round + 1, 0))
+            .flat_map(|(_, g)| g.keys().copied())
+            .collect();
+        out.iter()
+            .copied()
+            .filter(|a| reported.contains(a))
+            .collect()
+    }
+
     fn decide(&mut self, _s: &Scenario, call: &RoundCall) -> Result<Decisions, MissionError> {
         let got = self.by_round.get(&(call.index, call.epoch));
         let mut reports = Vec::with_capacity(call.live.len());
@@ -172,21 +211,29 @@ impl Decider for Replay {
                 blinked: Vec::new(),
             });
         }
-        // Agents without a record of this round that went on to a later epoch without
-        // them: the clock lost them.
+        // The round went on to a later epoch among fewer members: the clock lost the
+        // others (the loop restarts it one epoch per lost agent).
         let next = (call.index, call.epoch + 1)..(call.index + 1, 0);
-        let went_on = self
+        let later = self
             .by_round
             .range(next)
-            .any(|(_, g)| !g.is_empty() && missing.iter().all(|m| !g.contains_key(m)));
-        if went_on {
-            return Ok(Decisions {
-                reports: Vec::new(),
-                wall_ms: 0.0,
-                late_s: None,
-                lost: missing,
-                blinked: Vec::new(),
-            });
+            .find_map(|(_, g)| g.values().next().map(|r| r.members.clone()));
+        if let Some(members) = later {
+            let lost: Vec<AgentId> = call
+                .live
+                .iter()
+                .map(|a| a.id)
+                .filter(|id| !members.contains(id))
+                .collect();
+            if !lost.is_empty() {
+                return Ok(Decisions {
+                    reports: Vec::new(),
+                    wall_ms: 0.0,
+                    late_s: None,
+                    lost,
+                    blinked: Vec::new(),
+                });
+            }
         }
         Err(MissionError::Driver(format!(
             "no flight record holds round {} (epoch {}, t = {} s) of agents {missing:?}",

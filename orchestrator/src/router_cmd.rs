@@ -6,8 +6,8 @@
 //! else: routers find each other only through the endpoints they are given. With
 //! `--secure DIR --scenario S` every link is QUIC with mutual TLS (the `router` certificate
 //! of `orchestrator keys`) and the router enforces the mission's access-control policy,
-//! the same as the orchestrator's embedded router. It runs until SIGINT or SIGTERM (or the
-//! end of its `--lifetime`).
+//! the same as the orchestrator's embedded router. It runs until SIGINT or SIGTERM (or,
+//! with `--until-idle S`, until no mission's token has been there for S seconds).
 
 use std::path::PathBuf;
 
@@ -36,10 +36,49 @@ pub struct Args {
     /// The mission whose policy a secure router enforces (its scenario file).
     #[arg(long, value_name = "SCENARIO")]
     pub scenario: Option<PathBuf>,
-    /// Stop by itself after this many seconds (`run --clock realtime --spawn` starts its
-    /// router so, to outlive the mission's end by a margin and no more).
+    /// Stop by itself once no mission's liveliness token (an agent's or an orchestrator's)
+    /// has been there for S seconds, after one was (`run --clock realtime --spawn` starts its
+    /// router so: it outlives a crashed orchestrator while the agents fly on, and ends
+    /// after the last of them).
     #[arg(long, value_name = "S")]
-    pub lifetime: Option<f64>,
+    pub until_idle: Option<f64>,
+}
+
+/// Returns once no liveliness token under the project's root has been there for `idle`,
+/// after one was.
+async fn until_idle(session: &zenoh::Session, idle: std::time::Duration) -> Result<(), String> {
+    use zenoh::sample::SampleKind;
+    let tokens = session
+        .liveliness()
+        .declare_subscriber(protocol::keys::every_token())
+        .history(true)
+        .await
+        .map_err(|e| e.to_string())?;
+    let mut live = std::collections::BTreeSet::new();
+    let mut seen = false;
+    loop {
+        let wait = if seen && live.is_empty() {
+            idle
+        } else {
+            std::time::Duration::from_secs(86_400)
+        };
+        match tokio::time::timeout(wait, tokens.recv_async()).await {
+            Err(_) => return Ok(()),
+            Ok(Err(_)) => return Err("the liveliness subscription closed".into()),
+            Ok(Ok(sample)) => {
+                let key = sample.key_expr().to_string();
+                match sample.kind() {
+                    SampleKind::Put => {
+                        seen = true;
+                        live.insert(key);
+                    }
+                    SampleKind::Delete => {
+                        live.remove(&key);
+                    }
+                }
+            }
+        }
+    }
 }
 
 pub fn run(a: Args) -> Result<(), String> {
@@ -76,12 +115,15 @@ pub fn run(a: Args) -> Result<(), String> {
             session.zid(),
             a.listen.join(", ")
         );
-        match a.lifetime {
+        match a.until_idle {
             Some(s) => {
-                let s = std::time::Duration::from_secs_f64(s.clamp(0.0, 1e7));
+                let idle = std::time::Duration::from_secs_f64(s.clamp(0.0, 1e7));
                 tokio::select! {
                     _ = interrupt.wait() => {}
-                    _ = tokio::time::sleep(s) => tracing::info!("its lifetime is over"),
+                    r = until_idle(&session, idle) => match r {
+                        Ok(()) => tracing::info!("no token left for {s} s: stopping"),
+                        Err(e) => return Err(e),
+                    },
                 }
             }
             None => interrupt.wait().await,

@@ -70,6 +70,15 @@ fn agents_on(port: u16) -> Vec<String> {
 
 /// The same with their process ids.
 fn agent_pids(port: u16) -> Vec<(u32, String)> {
+    // A zombie has an empty command line; only live agent processes count.
+    processes_on(port, |cmd| {
+        cmd.first().is_some_and(|c| c.ends_with("/agent"))
+    })
+}
+
+/// Live processes whose command line `is` says and that name this port (read from /proc,
+/// Linux), with their ids.
+fn processes_on(port: u16, is: impl Fn(&[String]) -> bool) -> Vec<(u32, String)> {
     let needle = format!("127.0.0.1:{port}");
     let mut out = Vec::new();
     for e in std::fs::read_dir("/proc")
@@ -83,9 +92,7 @@ fn agent_pids(port: u16) -> Vec<(u32, String)> {
             .split(|&b| b == 0)
             .map(|x| String::from_utf8_lossy(x).into_owned())
             .collect();
-        // A zombie has an empty command line; only live agent processes count.
-        let is_agent = cmd.first().is_some_and(|c| c.ends_with("/agent"));
-        if is_agent && cmd.iter().any(|a| a.ends_with(&needle)) {
+        if is(&cmd) && cmd.iter().any(|a| a.ends_with(&needle)) {
             if let Some(pid) = e.file_name().to_str().and_then(|p| p.parse().ok()) {
                 out.push((pid, cmd.join(" ")));
             }
@@ -762,30 +769,19 @@ fn deadlines_cut_planning_short_and_whatever_they_cut_is_safe() {
     }
 }
 
-/// Processes whose command line is `orchestrator router` on this port (read from /proc).
+/// Processes `orchestrator router` on this port.
 fn routers_on(port: u16) -> Vec<u32> {
-    let needle = format!("127.0.0.1:{port}");
-    std::fs::read_dir("/proc")
-        .expect("/proc is readable")
-        .flatten()
-        .filter_map(|e| {
-            let raw = std::fs::read(e.path().join("cmdline")).ok()?;
-            let cmd: Vec<String> = raw
-                .split(|&b| b == 0)
-                .map(|x| String::from_utf8_lossy(x).into_owned())
-                .collect();
-            let router = cmd.get(1).is_some_and(|c| c == "router");
-            (router && cmd.iter().any(|a| a.ends_with(&needle)))
-                .then(|| e.file_name().to_str()?.parse().ok())
-                .flatten()
-        })
+    processes_on(port, |cmd| cmd.get(1).is_some_and(|c| c == "router"))
+        .into_iter()
+        .map(|(pid, _)| pid)
         .collect()
 }
 
 /// Real time: the ground station dies mid-mission (SIGKILL once round 3, for the window
 /// from t = 60 s, is decided; ×4 clock) and the agents fly the rest of the mission's
 /// schedule alone: every survivor parks at t_f and exits as the mission is over (its
-/// flight record says so), none is left after t_f plus 5 s, and `orchestrator collect`
+/// flight record says so), none is left after t_f plus 5 s nor the router 10 s after the
+/// last, and `orchestrator collect`
 /// assembles from their records a results.json that passes the same checks as a mission
 /// the orchestrator saw to the end.
 #[test]
@@ -806,11 +802,21 @@ fn the_agents_finish_a_realtime_mission_without_their_ground_station() {
     let mut child = d.guard.0.take().unwrap();
     signal(child.id(), "-KILL");
     let _ = child.wait();
-    // Its router outlives it until its lifetime ends; the test ends it.
+    // Its router outlives it while the agents fly (killed by the test if it stays).
     let routers: Vec<KillOnDrop> = routers_on(d.port).into_iter().map(KillOnDrop).collect();
     assert_eq!(routers.len(), 1, "the router it started is not running");
     // At most (170 − 40) / 4 = 32.5 s of the mission were left.
     let took = wait_no_agents(d.port, Duration::from_secs(38));
+    // The router ends 5 s after the last token went.
+    let t0 = Instant::now();
+    while !routers_on(d.port).is_empty() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "the router outlived the mission"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    drop(routers);
     let records = d.dir.join("records");
     let mut alone = 0;
     for id in 0..8 {

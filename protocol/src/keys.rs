@@ -48,6 +48,11 @@ pub fn all_alive(mission: MissionId) -> String {
     format!("{ROOT}/{mission:016x}/alive/*")
 }
 
+/// Every liveliness token of every mission (the orchestrators' and the agents').
+pub fn every_token() -> String {
+    format!("{ROOT}/**")
+}
+
 /// The orchestrator's liveliness token: agents exit when it is gone.
 pub fn orchestrator_alive(mission: MissionId) -> String {
     format!("{ROOT}/{mission:016x}/orchestrator")

@@ -375,18 +375,30 @@ impl Recorder {
     ) -> Result<Recorder, String> {
         std::fs::create_dir_all(dir)
             .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
-        let r = Recorder {
-            path: dir.join(format!("agent-{agent}.json")),
-            rec: FlightRecord {
-                schema: protocol::control::FLIGHT_RECORD_SCHEMA,
-                agent,
-                mission: format!("{mission:016x}"),
-                scenario,
-                reports: Vec::new(),
-                on_its_own_from: None,
-                end: None,
-            },
+        let path = dir.join(format!("agent-{agent}.json"));
+        let mut rec = FlightRecord {
+            schema: protocol::control::FLIGHT_RECORD_SCHEMA,
+            agent,
+            mission: format!("{mission:016x}"),
+            scenario,
+            reports: Vec::new(),
+            on_its_own_from: None,
+            end: None,
         };
+        // A process started again under this id goes on with its predecessor's record of
+        // the same mission (its rounds are the mission's too).
+        let before = std::fs::read_to_string(&path)
+            .ok()
+            .and_then(|t| serde_json::from_str::<FlightRecord>(&t).ok())
+            .filter(|b| b.agent == agent && b.mission == rec.mission && b.scenario == rec.scenario);
+        if let Some(b) = before {
+            tracing::info!(
+                rounds = b.reports.len(),
+                "going on with this agent's record"
+            );
+            rec.reports = b.reports;
+        }
+        let r = Recorder { path, rec };
         r.save()?;
         Ok(r)
     }
@@ -403,6 +415,24 @@ impl Recorder {
     fn round(&mut self, r: &RoundReport, on_its_own_from: Option<f64>) {
         self.rec.reports.push(r.clone());
         self.rec.on_its_own_from = on_its_own_from;
+        if let Err(e) = self.save() {
+            tracing::warn!("{e}");
+        }
+    }
+
+    /// Round `tag`'s plan was not flown but `plan` ([`agent::round::Event::PlanDropped`]).
+    fn plan_dropped(&mut self, tag: RoundTag, plan: protocol::control::Trajectory) {
+        if let Some(r) = self
+            .rec
+            .reports
+            .iter_mut()
+            .rfind(|r| r.round == tag.round && r.epoch == tag.epoch)
+        {
+            r.plan = Some(plan);
+            r.planning.cut = true;
+            r.planning.converged = false;
+            r.planning.iters = 0;
+        }
         if let Err(e) = self.save() {
             tracing::warn!("{e}");
         }
@@ -504,6 +534,11 @@ pub async fn drive(
                     tracing::error!("exiting: {why}");
                     leave(session).await;
                     return Err(why);
+                }
+                Event::PlanDropped { tag, plan } => {
+                    if let Some(r) = record.as_deref_mut() {
+                        r.plan_dropped(tag, plan);
+                    }
                 }
             }
         }

@@ -119,6 +119,10 @@ impl Decider for InProcess {
                 Some(Event::Decided(_)) => {}
                 Some(Event::Failed { reason, .. }) => return Err(agent_error(id, reason)),
                 Some(Event::Exit(why) | Event::Stranded(why)) => return Err(agent_error(id, why)),
+                // Only without an orchestrator, which the simulator never loses.
+                Some(Event::PlanDropped { .. }) => {
+                    return Err(agent_error(id, "went on without the clock".into()))
+                }
                 None => {
                     let stage = match life.settled() {
                         None => "coalition formation",

@@ -137,6 +137,36 @@ impl PlannerAgent {
         members: &[Member],
         out: &[OutPlan],
     ) -> PlannerAgent {
+        let mut a = Self::build(round, input, members, out);
+        a.publish(false);
+        a.advance();
+        a
+    }
+
+    /// The agent of [`PlannerAgent::new`] built after its round's deadline: it publishes its
+    /// iteration 0 as its last and iterates no more ([`PlannerAgent::cut`]).
+    pub fn stopped(
+        round: PlanningRound,
+        input: AgentInput,
+        members: &[Member],
+        out: &[OutPlan],
+    ) -> PlannerAgent {
+        let mut a = Self::build(round, input, members, out);
+        if a.done {
+            // Parked: its plan is its last anyway.
+            a.publish(false);
+        } else {
+            a.cut();
+        }
+        a
+    }
+
+    fn build(
+        round: PlanningRound,
+        input: AgentInput,
+        members: &[Member],
+        out: &[OutPlan],
+    ) -> PlannerAgent {
         let PlanningRound {
             tag,
             mission,
@@ -181,7 +211,7 @@ impl PlannerAgent {
         let mut out = AgentOutcome::start(&input);
         let parked = input.parked();
         out.converged = parked;
-        let mut a = PlannerAgent {
+        PlannerAgent {
             id,
             tag,
             grid,
@@ -197,10 +227,7 @@ impl PlannerAgent {
             retransmit_us,
             next_retransmit: None,
             stats: Stats::default(),
-        };
-        a.publish(false);
-        a.advance();
-        a
+        }
     }
 
     pub fn id(&self) -> AgentId {

@@ -361,7 +361,7 @@ pub(crate) mod tests {
             .iter()
             .map(|p| p.continued(&g0, &g1).expect("aligned"))
             .collect();
-        assert_safe("kept through the late window", &g1, &kept, &s);
+        assert_safe("kept through the cut window", &g1, &kept, &s);
         let g2 = grid_at(40.0);
         let at_40: Vec<Plan> = kept
             .iter()

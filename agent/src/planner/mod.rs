@@ -10,7 +10,8 @@
 //! least r_col apart and every agent outside every obstacle (Eq. 54–55), **in continuous
 //! time**: on the true motion p + v·τ + ½u·τ² between samples. This holds after every SCP
 //! iteration of every agent, whatever the order in which messages arrive, when agents fail,
-//! when a round's plans come late, and when the iteration bound stops an agent early.
+//! when a round's deadline cuts planning short, and when the iteration bound stops an agent
+//! early.
 //! (Up to floating-point rounding of the arithmetic below, about 1e-12 m.)
 //!
 //! It does not promise that every agent reaches its goal by t_f: that is liveness, measured

@@ -111,7 +111,7 @@ impl RoundAgent {
     /// The round's deadline has come (real-time clock): planning stops at the latest
     /// iterate ([`PlannerAgent::cut`]). Before planning, coalition formation and position
     /// allocation still finish (the decision is the same whenever it comes), and planning
-    /// then stops at once, on the plan in force (or what one iteration made of it).
+    /// then stops at once, on the plan in force ([`PlannerAgent::stopped`]).
     pub fn cut(&mut self) {
         self.cut = true;
         if let Some(p) = &mut self.planner {
@@ -257,12 +257,14 @@ impl RoundAgent {
                     settings: self.ctx.settings.plan,
                     retransmit_us: self.ctx.settings.plan_retransmit_us,
                 };
-                let mut planner = PlannerAgent::new(round, input, &members, &moving);
+                // Past the deadline it plans nothing: iteration 0 is its plan.
+                let mut planner = if self.cut {
+                    PlannerAgent::stopped(round, input, &members, &moving)
+                } else {
+                    PlannerAgent::new(round, input, &members, &moving)
+                };
                 for (from, body) in std::mem::take(&mut self.early) {
                     planner.handle_message(now, from, &body);
-                }
-                if self.cut {
-                    planner.cut();
                 }
                 self.planner = Some(planner);
             }

@@ -64,7 +64,7 @@
 use std::collections::VecDeque;
 use std::sync::Arc;
 
-use protocol::control::{Control, OutPlan, Refused, RoundReport, StageTimes};
+use protocol::control::{Control, OutPlan, Refused, RoundReport, StageTimes, Trajectory};
 use protocol::{AgentId, Body, DecodeError, MissionId, RoundTag};
 
 use super::orders::{valid_out, valid_round, Order};
@@ -126,6 +126,10 @@ pub enum Event {
     /// The agent cannot go on: the orchestrator (the mission's clock) is gone, or its link
     /// to its router stayed down beyond the grace. It leaves with an error.
     Stranded(String),
+    /// Going on alone, it does not fly the plan of round `tag` (decided, taken up by no
+    /// order) but `plan`, its plan in force on that round's grid; the decision itself holds.
+    /// Its record of that round must say so.
+    PlanDropped { tag: RoundTag, plan: Trajectory },
 }
 
 /// The agent's own flight: its state at `t`, the plan in force (on the grid from `t`), and
@@ -277,6 +281,8 @@ pub struct AgentLife {
     /// The ground station is gone and it runs the mission's schedule itself, since the
     /// mission time given.
     autonomous: Option<f64>,
+    /// Going on alone: the round of the clock's last order, whose plan it does not fly.
+    unordered: Option<u32>,
 }
 
 impl AgentLife {
@@ -323,6 +329,7 @@ impl AgentLife {
             table_cache: None,
             last: None,
             autonomous: None,
+            unordered: None,
         })
     }
 
@@ -398,17 +405,7 @@ impl AgentLife {
         for id in due.lost {
             self.lose(id);
         }
-        if let Some(c) = self.current.as_mut().filter(|c| !c.decided) {
-            if c.deadline.is_some_and(|d| now >= d) {
-                tracing::info!(
-                    round = c.order.tag.round,
-                    epoch = c.order.tag.epoch,
-                    "the round's window began before my plan settled: flying my latest iterate"
-                );
-                c.deadline = None;
-                c.node.cut();
-            }
-        }
+        self.check_deadline(now);
         match input {
             Input::Control(c) => self.handle_control(now, c),
             Input::TokenGone(id) => {
@@ -534,6 +531,11 @@ impl AgentLife {
                 rejoined,
                 ..
             } => {
+                if self.autonomous.is_some() {
+                    // Alone it stays: its flight since is its own (the clock counts it out).
+                    tracing::debug!(round, epoch, "a round order after I went on alone: ignored");
+                    return;
+                }
                 let valid = valid_round(&self.scenario, round, epoch, t, &members)
                     .and_then(|()| valid_out(&self.scenario, round, t, &members, &out, &rejoined))
                     .and_then(|()| match (deadline_in_s, time_scale) {
@@ -563,7 +565,7 @@ impl AgentLife {
                 };
                 let clock = deadline_in_s
                     .zip(time_scale)
-                    .map(|(d, x)| (now + secs_us(d), x));
+                    .map(|(d, x)| (signed_after(now, d), x));
                 self.last = Some((order.clone(), clock));
                 if order.members.contains(&self.me) {
                     self.begin(now, order);
@@ -584,7 +586,12 @@ impl AgentLife {
             Control::Fail { agents, .. } if agents.contains(&self.me) => {
                 self.end(Event::Exit("failed by the orchestrator".into()))
             }
-            Control::Fail { .. } => {}
+            Control::Fail { agents, .. } => {
+                // Every agent hears the same command: the schedule alone leaves them out.
+                if let Some((o, _)) = &mut self.last {
+                    o.members.retain(|m| !agents.contains(m));
+                }
+            }
         }
     }
 
@@ -611,8 +618,66 @@ impl AgentLife {
             round = o.tag.round,
             "{ORCHESTRATOR_GONE}: flying the mission's schedule on my own clock until t_f"
         );
-        self.autonomous = Some(o.t);
+        self.autonomous = Some(self.mission_time(now).unwrap_or(o.t));
+        self.unordered = Some(o.tag.round);
+        self.drop_unordered_plan();
         self.run_schedule(now);
+    }
+
+    /// Going on alone, the plan of the round of the clock's last order is not flown (no
+    /// order took it up): the clock, if it is alive and only out of reach, counts this
+    /// agent out flying its plan in force, and every agent that goes on alone does the
+    /// same, whether it decided that round before or after it went on alone — so all fly
+    /// iteration 0 of that round, which the planner's case (h) covers. The decision (task,
+    /// position) holds.
+    fn drop_unordered_plan(&mut self) {
+        let Some(round) = self.unordered else {
+            return;
+        };
+        if !self
+            .flight
+            .pending
+            .as_ref()
+            .is_some_and(|(tag, _, _)| tag.round == round)
+        {
+            return;
+        }
+        let Some((tag, memory, _)) = self.flight.pending.take() else {
+            return;
+        };
+        self.flight.memory = Some(memory);
+        let Some(t) = self
+            .current
+            .as_ref()
+            .filter(|c| c.order.tag == tag)
+            .map(|c| c.order.t)
+        else {
+            return;
+        };
+        let s = self.scenario.clone();
+        let kept = self.flight.previous(&s, &Grid::for_scenario(&s, t));
+        tracing::info!(
+            round = tag.round,
+            "going on alone: flying my plan in force through that round's window, not its new plan"
+        );
+        match kept {
+            Some(plan) => self.events.push_back(Event::PlanDropped {
+                tag,
+                plan: plan.to_wire(),
+            }),
+            None => self.end(Event::Stranded(format!(
+                "{ORCHESTRATOR_GONE}, and my plan in force cannot be continued"
+            ))),
+        }
+    }
+
+    /// Mission time at `now` on the real-time clock as the latest order gave it.
+    fn mission_time(&self, now: Micros) -> Option<f64> {
+        let (o, Some((at, scale))) = self.last.as_ref()? else {
+            return None;
+        };
+        let ahead = at.as_us() as f64 - now.as_us() as f64;
+        Some(o.t - ahead * 1e-6 * scale)
     }
 
     /// When the schedule's next step is due (running it alone): the next round's
@@ -634,8 +699,10 @@ impl AgentLife {
     /// members and out agents as the clock's last order (their plans continued), epoch 0,
     /// its deadline at that round's window start — so every member announces the same
     /// order. At t_f it ends ([`Event::Exit`]). What it does not do: drop a member lost
-    /// meanwhile (the round then waits for it until its deadline, and its neighbours fly
-    /// the plans they had: safe, but they make no progress), or take an out agent back.
+    /// meanwhile (no round can then be decided: each is given up half a window after its
+    /// deadline, and the agent flies the plan it has: safe, without progress), or take an
+    /// out agent back. Orders of a clock that comes back are ignored: the clock counted
+    /// this agent out, flying the plan in force it had when it went on alone.
     fn run_schedule(&mut self, now: Micros) {
         if self.autonomous.is_none() || self.ended {
             return;
@@ -673,6 +740,7 @@ impl AgentLife {
         }
         let window = at + secs_us(h.replan_every / scale);
         let steps = (h.replan_every / h.dt_inner).round() as usize;
+        let len = Grid::for_scenario(&self.scenario, t).inner + 1;
         let order = Order {
             tag: RoundTag {
                 round: o.tag.round + 1,
@@ -681,7 +749,7 @@ impl AgentLife {
             t,
             members: o.members.clone(),
             deadline_in_s: Some(window.as_us().saturating_sub(now.as_us()) as f64 * 1e-6),
-            out: o.out.iter().map(|p| shifted(p, steps)).collect(),
+            out: o.out.iter().map(|p| shifted(p, steps, len)).collect(),
             rejoined: Vec::new(),
         };
         tracing::info!(round = order.tag.round, t, "announced the round to myself");
@@ -749,7 +817,7 @@ impl AgentLife {
             node.handle_message(now, from, &body);
         }
         tracing::debug!(round = o.tag.round, epoch = o.tag.epoch, t = o.t, "round");
-        let deadline = o.deadline_in_s.map(|d| now + secs_us(d));
+        let deadline = o.deadline_in_s.map(|d| signed_after(now, d));
         self.current = Some(Current {
             order: o,
             node,
@@ -774,6 +842,21 @@ impl AgentLife {
             // Out of the rounds: frames of rounds it is not in are none of its business.
             None if self.latest.is_some_and(|l| tag <= l) => {}
             _ => self.refused.stash_overflow += self.stash.keep(tag, from, body.clone(), size),
+        }
+    }
+
+    /// The round's deadline has come and its plan has not settled: it is cut there.
+    fn check_deadline(&mut self, now: Micros) {
+        if let Some(c) = self.current.as_mut().filter(|c| !c.decided) {
+            if c.deadline.is_some_and(|d| now >= d) {
+                tracing::info!(
+                    round = c.order.tag.round,
+                    epoch = c.order.tag.epoch,
+                    "the round's window began before my plan settled: flying my latest iterate"
+                );
+                c.deadline = None;
+                c.node.cut();
+            }
         }
     }
 
@@ -802,6 +885,7 @@ impl AgentLife {
             _ => tracing::warn!(round = tag.round, "no plan in this round"),
         }
         self.events.push_back(Event::Decided(tag));
+        self.drop_unordered_plan();
     }
 
     fn end(&mut self, e: Event) {
@@ -819,19 +903,35 @@ fn secs_us(s: f64) -> u64 {
     }
 }
 
-/// An out agent's plan (safe states on a round's inner grid, at rest at the end) on the
-/// grid `steps` fine steps later: the same states from there, then hovering.
-fn shifted(o: &OutPlan, steps: usize) -> OutPlan {
-    let n = o.p.len();
-    let at = |v: &[[f64; 2]], k: usize| v.get(k.min(n.saturating_sub(1))).copied();
+/// `s` seconds after `now` (before it, for negative `s`; saturating at 0).
+fn signed_after(now: Micros, s: f64) -> Micros {
+    if s >= 0.0 {
+        now + secs_us(s)
+    } else {
+        Micros::ZERO + now.as_us().saturating_sub(secs_us(-s))
+    }
+}
+
+/// An out agent's plan (safe states on a round's inner grid, at rest at the end) on a grid
+/// `steps` fine steps later with `len` states: the same states from there, then hovering
+/// where it ended.
+fn shifted(o: &OutPlan, steps: usize, len: usize) -> OutPlan {
+    let n = o.p.len().min(o.v.len());
+    let (p, v) = if n == 0 {
+        (Vec::new(), Vec::new())
+    } else {
+        (0..len)
+            .map(|k| {
+                let i = (k + steps).min(n - 1);
+                let v = if k + steps >= n { [0.0, 0.0] } else { o.v[i] };
+                (o.p[i], v)
+            })
+            .unzip()
+    };
     OutPlan {
         agent: o.agent,
-        p: (0..n).filter_map(|k| at(&o.p, k + steps)).collect(),
-        v: (0..n)
-            .filter_map(|k| {
-                at(&o.v, k + steps).map(|v| if k + steps >= n { [0.0, 0.0] } else { v })
-            })
-            .collect(),
+        p,
+        v,
     }
 }
 
@@ -842,6 +942,7 @@ impl crate::node::Node for AgentLife {
     }
     fn handle_message(&mut self, now: Micros, from: AgentId, msg: &Body) {
         if !self.ended {
+            self.check_deadline(now);
             self.deliver(now, from, msg, 0);
             self.check_decided();
         }
@@ -929,6 +1030,54 @@ mod tests {
         round_order(s, (round, epoch, t), members.to_vec(), vec![], vec![])
     }
 
+    /// `order` on the real-time clock: with its deadline and (for a schedule an agent can
+    /// run alone) the time scale.
+    fn on_clock(mut order: Input<'static>, deadline: f64, scale: Option<f64>) -> Input<'static> {
+        if let Input::Control(Control::Round {
+            deadline_in_s,
+            time_scale,
+            ..
+        }) = &mut order
+        {
+            *deadline_in_s = Some(deadline);
+            *time_scale = scale;
+        }
+        order
+    }
+
+    /// An out agent's plan moved on to a later, shorter grid: the same states from the
+    /// shift on, then at rest where it ended.
+    #[test]
+    fn an_out_plan_moves_on_and_then_hovers() {
+        let o = OutPlan {
+            agent: 3,
+            p: (0..6).map(|k| [f64::from(k), 0.0]).collect(),
+            v: vec![
+                [1.0, 0.0],
+                [1.0, 0.0],
+                [1.0, 0.0],
+                [1.0, 0.0],
+                [1.0, 0.0],
+                [0.0, 0.0],
+            ],
+        };
+        let s = shifted(&o, 4, 4);
+        assert_eq!(s.agent, 3);
+        assert_eq!(s.p, vec![[4.0, 0.0], [5.0, 0.0], [5.0, 0.0], [5.0, 0.0]]);
+        assert_eq!(s.v, vec![[1.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]);
+        assert!(shifted(
+            &OutPlan {
+                agent: 1,
+                p: vec![],
+                v: vec![]
+            },
+            2,
+            5
+        )
+        .p
+        .is_empty());
+    }
+
     fn ids(s: &Scenario) -> Vec<AgentId> {
         s.agents.iter().map(|a| a.id).collect()
     }
@@ -993,20 +1142,7 @@ mod tests {
             let mut ls = lives(&s);
             for l in &mut ls {
                 let deadline = rng.random_range(0.0..1.3 * end as f64) / 1e6;
-                l.handle(
-                    T0,
-                    Input::Control(Control::Round {
-                        mission: s.mission_id(),
-                        round: 0,
-                        epoch: 0,
-                        t: 0.0,
-                        members: all.clone(),
-                        deadline_in_s: Some(deadline),
-                        time_scale: None,
-                        out: Vec::new(),
-                        rejoined: Vec::new(),
-                    }),
-                );
+                l.handle(T0, on_clock(order(&s, 0, 0, &all), deadline, None));
             }
             sim::run(
                 &mut ls,
@@ -1449,19 +1585,8 @@ mod tests {
         let at = |secs: f64| Micros::ZERO + (secs * 1e6) as u64;
         let scale = 4.0;
         let window = s.horizon.replan_every / scale;
-        let realtime = |round: u32, deadline: f64| {
-            Input::Control(Control::Round {
-                mission: s.mission_id(),
-                round,
-                epoch: 0,
-                t: f64::from(round) * s.horizon.replan_every,
-                members: all.clone(),
-                deadline_in_s: Some(deadline),
-                time_scale: Some(scale),
-                out: Vec::new(),
-                rejoined: Vec::new(),
-            })
-        };
+        let realtime =
+            |round: u32, deadline: f64| on_clock(order(&s, round, 0, &all), deadline, Some(scale));
         let lives = |s: &Arc<Scenario>| -> Vec<AgentLife> {
             let mut ls = lives(s);
             for l in &mut ls {
@@ -1485,8 +1610,17 @@ mod tests {
         decide(&mut ls, &s);
         for l in &mut ls {
             l.handle(at(1.0), Input::OrchestratorGone);
+            // It does not leave; round 1's plan, which no order took up, it does not fly.
+            match l.poll_event() {
+                Some(Event::PlanDropped { tag, plan }) => {
+                    assert_eq!(tag, RoundTag { round: 1, epoch: 0 });
+                    assert_eq!(plan.t[0], s.horizon.replan_every);
+                }
+                e => panic!("expected round 1's plan dropped, got {e:?}"),
+            }
             assert_eq!(l.poll_event(), None, "it does not leave");
-            assert_eq!(l.on_its_own_from(), Some(s.horizon.replan_every));
+            // 1 s of wall time is 4 s of mission time before round 1's window at t = 20 s.
+            assert_eq!(l.on_its_own_from(), Some(4.0));
             // The next step of the schedule: round 2 at round 1's window start.
             assert_eq!(l.poll_timeout(), Some(at(window)));
             l.handle(at(window), Input::Timeout);

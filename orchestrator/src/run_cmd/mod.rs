@@ -196,9 +196,9 @@ fn own_router(a: &Args) -> bool {
     a.clock == ClockMode::Realtime && a.spawn && a.connect.is_empty() && a.secure.is_none()
 }
 
-/// How long a router `run` started for a real-time mission outlives the mission's end at
-/// the latest, s.
-const ROUTER_MARGIN_S: f64 = 10.0;
+/// How long a router `run` started for a real-time mission waits after the last token of
+/// the mission went, s.
+const ROUTER_IDLE_S: f64 = 5.0;
 
 pub fn run(a: Args) -> Result<(), String> {
     let rt = runtime::async_runtime()?;
@@ -235,13 +235,12 @@ pub fn run(a: Args) -> Result<(), String> {
     }
     // Real time with agents of its own: the router is a process of its own, so that the
     // agents fly on when this one dies; it ends when the mission is over (plus a margin).
-    let _router = if own_router(&a) {
-        let lifetime = a.timeout + s.horizon.t_f / a.time_scale + ROUTER_MARGIN_S;
-        Some(start::router(&a.listen, lifetime, &a.out)?)
+    let mut router = if own_router(&a) {
+        Some(start::router(&a.listen, ROUTER_IDLE_S, &a.out)?)
     } else {
         None
     };
-    let connect: Vec<String> = match (&_router, &a.connect[..]) {
+    let connect: Vec<String> = match (&router, &a.connect[..]) {
         (Some(_), _) => vec![a.listen.clone()],
         (None, c) => c.to_vec(),
     };
@@ -276,7 +275,7 @@ pub fn run(a: Args) -> Result<(), String> {
     let mut fleet = Fleet(Vec::new());
     let setup = rt.block_on(async {
         tokio::select! {
-            r = start(&a, &s, &text, cfg, &endpoints, &mut fleet) => r,
+            r = start(&a, &s, &text, cfg, &endpoints, &mut fleet, router.as_mut()) => r,
             _ = interrupt.wait() => Err(INTERRUPTED.into()),
         }
     });

@@ -32,7 +32,8 @@ impl Drop for Fleet {
 pub type Sub = Subscriber<FifoChannelHandler<Sample>>;
 
 /// A router process of this orchestrator's own (real time: it outlives a crashed
-/// orchestrator, until its `--lifetime` ends); stopped when dropped (any other exit).
+/// orchestrator, until the mission's last token went); stopped when dropped (any other
+/// exit).
 pub struct RouterChild(Child);
 
 impl Drop for RouterChild {
@@ -42,22 +43,35 @@ impl Drop for RouterChild {
     }
 }
 
-/// Starts `orchestrator router --listen listen --lifetime lifetime` (its log in
-/// out/logs/router.log), not tied to this process.
-pub fn router(listen: &str, lifetime: f64, out: &std::path::Path) -> Result<RouterChild, String> {
+/// Starts `orchestrator router --listen listen --until-idle idle` (its log in
+/// out/logs/router.log), not tied to this process: it ends `idle` seconds after the last
+/// token of the mission went.
+pub fn router(listen: &str, idle: f64, out: &std::path::Path) -> Result<RouterChild, String> {
     let bin = std::env::current_exe().map_err(|e| e.to_string())?;
     let log = std::fs::File::create(out.join("logs").join("router.log"))
         .map_err(|e| format!("cannot create the router's log: {e}"))?;
     let child = Command::new(&bin)
         .args(["router", "--listen", listen])
-        .args(["--lifetime", &format!("{lifetime:.0}")])
+        .args(["--until-idle", &idle.to_string()])
         .stdin(Stdio::null())
         .stdout(log.try_clone().map_err(|e| e.to_string())?)
         .stderr(log)
         .spawn()
         .map_err(|e| format!("cannot start the router ({}): {e}", bin.display()))?;
-    tracing::info!(listen, lifetime, pid = child.id(), "router started");
+    tracing::info!(listen, idle, pid = child.id(), "router started");
     Ok(RouterChild(child))
+}
+
+impl RouterChild {
+    /// An error if the router has already ended (it could not listen, say).
+    pub fn check(&mut self) -> Result<(), String> {
+        match self.0.try_wait() {
+            Ok(Some(st)) => Err(format!(
+                "the router this orchestrator started ended ({st}): see logs/router.log"
+            )),
+            _ => Ok(()),
+        }
+    }
 }
 
 /// The spawned process gets SIGKILL when this process dies, however it dies (Linux
@@ -91,6 +105,7 @@ pub async fn start(
     cfg: zenoh::Config,
     endpoints: &[String],
     fleet: &mut Fleet,
+    mut router: Option<&mut RouterChild>,
 ) -> Result<Started, String> {
     let mission = s.mission_id();
     let endpoint = endpoints.join(", ");
@@ -99,7 +114,10 @@ pub async fn start(
     let session = loop {
         match zenoh::open(cfg.clone()).await {
             Ok(s) => break s,
-            Err(e) if Instant::now() < opening && super::own_router(a) => {
+            Err(e) if Instant::now() < opening && router.is_some() => {
+                if let Some(r) = router.as_mut() {
+                    r.check()?;
+                }
                 tracing::debug!("router not reachable yet ({e}); retrying")
             }
             Err(e) => return Err(format!("cannot open the Zenoh session on {endpoint}: {e}")),
