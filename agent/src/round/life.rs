@@ -634,15 +634,11 @@ impl AgentLife {
         let Some(round) = self.unordered else {
             return;
         };
-        if !self
+        let Some((tag, memory, _)) = self
             .flight
             .pending
-            .as_ref()
-            .is_some_and(|(tag, _, _)| tag.round == round)
-        {
-            return;
-        }
-        let Some((tag, memory, _)) = self.flight.pending.take() else {
+            .take_if(|(tag, _, _)| tag.round == round)
+        else {
             return;
         };
         self.flight.memory = Some(memory);
