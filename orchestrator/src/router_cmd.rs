@@ -82,6 +82,13 @@ async fn until_idle(session: &zenoh::Session, idle: std::time::Duration) -> Resu
 }
 
 pub fn run(a: Args) -> Result<(), String> {
+    if let Some(s) = a.until_idle {
+        if !(s.is_finite() && (0.0..=1e7).contains(&s)) {
+            return Err(format!(
+                "--until-idle {s}: expected seconds between 0 and 10000000"
+            ));
+        }
+    }
     let rt = runtime::async_runtime()?;
     let interrupt = Interrupt::install(&rt);
     let secure = a.secure.is_some();
