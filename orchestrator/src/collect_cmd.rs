@@ -119,18 +119,21 @@ pub fn run(a: Args) -> Result<(), String> {
         );
     }
     // Scheduled failures after the ground station died were never injected: those agents
-    // flew on.
+    // flew on. (Moved past t_f rather than removed: a failure's index seeds its choice.)
     let mut s = s;
     if let Some(alone) = records
         .iter()
         .filter_map(|(_, r)| r.on_its_own_from)
         .reduce(f64::min)
     {
-        let before = s.failures.len();
-        s.failures.retain(|f| f.at < alone);
-        if s.failures.len() < before {
+        let mut dropped = 0;
+        for f in s.failures.iter_mut().filter(|f| f.at >= alone) {
+            f.at = s.horizon.t_f + 1.0;
+            dropped += 1;
+        }
+        if dropped > 0 {
             tracing::info!(
-                dropped = before - s.failures.len(),
+                dropped,
                 "scheduled failures after t = {alone} s (the ground station gone) were not injected"
             );
         }
@@ -139,12 +142,14 @@ pub fn run(a: Args) -> Result<(), String> {
     let mut show = |p: Progress| bar.show(p);
     let flown = mission_loop::run_recorded(&s, &mut replay, mission_loop::TOLERANCE, &mut show);
     drop(bar);
-    let (results, timings) = flown.map_err(|stopped| {
+    let (mut results, timings) = flown.map_err(|stopped| {
         format!(
             "the records do not make up the whole mission: {}",
             stopped.error
         )
     })?;
+    // The mission as flown is the one the records hold.
+    results.mission_id = mission.clone();
     crate::sim_cmd::write_outputs(&a.out, &results, &timings)?;
     println!(
         "{} flight records; {}",

@@ -7,7 +7,8 @@
 //! `--secure DIR --scenario S` every link is QUIC with mutual TLS (the `router` certificate
 //! of `orchestrator keys`) and the router enforces the mission's access-control policy,
 //! the same as the orchestrator's embedded router. It runs until SIGINT or SIGTERM (or,
-//! with `--until-idle S`, until no mission's token has been there for S seconds).
+//! with `--until-idle S`, until no mission's token has been there for S seconds after one
+//! was).
 
 use std::path::PathBuf;
 
@@ -37,15 +38,18 @@ pub struct Args {
     #[arg(long, value_name = "SCENARIO")]
     pub scenario: Option<PathBuf>,
     /// Stop by itself once no mission's liveliness token (an agent's or an orchestrator's)
-    /// has been there for S seconds, after one was (`run --clock realtime --spawn` starts its
-    /// router so: it outlives a crashed orchestrator while the agents fly on, and ends
-    /// after the last of them).
+    /// has been there for S seconds, after one was, or when none came within 5 minutes
+    /// (`run --clock realtime --spawn` starts its router so: it outlives a crashed
+    /// orchestrator while the agents fly on, and ends after the last of them).
     #[arg(long, value_name = "S")]
     pub until_idle: Option<f64>,
 }
 
+/// How long a router with `--until-idle` waits for a first token.
+const NO_MISSION: std::time::Duration = std::time::Duration::from_secs(300);
+
 /// Returns once no liveliness token under the project's root has been there for `idle`,
-/// after one was.
+/// after one was (or none came within [`NO_MISSION`]).
 async fn until_idle(session: &zenoh::Session, idle: std::time::Duration) -> Result<(), String> {
     use zenoh::sample::SampleKind;
     let tokens = session
@@ -57,7 +61,10 @@ async fn until_idle(session: &zenoh::Session, idle: std::time::Duration) -> Resu
     let mut live = std::collections::BTreeSet::new();
     let mut seen = false;
     loop {
-        let wait = if seen && live.is_empty() {
+        let wait = if !seen {
+            // A mission that never comes (its orchestrator died before it began).
+            NO_MISSION.max(idle)
+        } else if live.is_empty() {
             idle
         } else {
             std::time::Duration::from_secs(86_400)

@@ -386,11 +386,17 @@ impl Recorder {
             end: None,
         };
         // A process started again under this id goes on with its predecessor's record of
-        // the same mission (its rounds are the mission's too).
+        // the same mission, if that one did not end (its rounds are the mission's too); a
+        // record of a life that ended is an earlier mission's, and is replaced.
         let before = std::fs::read_to_string(&path)
             .ok()
             .and_then(|t| serde_json::from_str::<FlightRecord>(&t).ok())
-            .filter(|b| b.agent == agent && b.mission == rec.mission && b.scenario == rec.scenario);
+            .filter(|b| {
+                b.agent == agent
+                    && b.mission == rec.mission
+                    && b.scenario == rec.scenario
+                    && b.end.is_none()
+            });
         if let Some(b) = before {
             tracing::info!(
                 rounds = b.reports.len(),

@@ -427,7 +427,7 @@ impl AgentLife {
                 self.tokens.link(now, up);
             }
             Input::OrchestratorBack => {
-                if self.tokens.orchestrator_back() {
+                if self.tokens.orchestrator_back() && self.autonomous.is_none() {
                     tracing::info!("the orchestrator's token came back within the grace");
                     if let Some(c) = self.current.as_ref().filter(|c| c.decided) {
                         self.events.push_back(Event::Decided(c.order.tag));
@@ -625,11 +625,11 @@ impl AgentLife {
     }
 
     /// Going on alone, the plan of the round of the clock's last order is not flown (no
-    /// order took it up): the clock, if it is alive and only out of reach, counts this
-    /// agent out flying its plan in force, and every agent that goes on alone does the
-    /// same, whether it decided that round before or after it went on alone — so all fly
-    /// iteration 0 of that round, which the planner's case (h) covers. The decision (task,
-    /// position) holds.
+    /// order took it up): every agent that goes on alone does the same, whether it decided
+    /// that round before or after it went on alone — so all fly iteration 0 of that round,
+    /// which the planner's case (h) covers. The decision (task, position) holds. (A clock
+    /// that is alive but out of reach may count the agent as flying that plan: a split
+    /// outside the guarantee, see docs/deployment.md.)
     fn drop_unordered_plan(&mut self) {
         let Some(round) = self.unordered else {
             return;
@@ -642,14 +642,8 @@ impl AgentLife {
             return;
         };
         self.flight.memory = Some(memory);
-        let Some(t) = self
-            .current
-            .as_ref()
-            .filter(|c| c.order.tag == tag)
-            .map(|c| c.order.t)
-        else {
-            return;
-        };
+        // The round's window start, as the order gave it (where `advance` flew to).
+        let t = self.flight.t;
         let s = self.scenario.clone();
         let kept = self.flight.previous(&s, &Grid::for_scenario(&s, t));
         tracing::info!(
@@ -697,10 +691,19 @@ impl AgentLife {
     /// order. At t_f it ends ([`Event::Exit`]). What it does not do: drop a member lost
     /// meanwhile (no round can then be decided: each is given up half a window after its
     /// deadline, and the agent flies the plan it has: safe, without progress), or take an
-    /// out agent back. Orders of a clock that comes back are ignored: the clock counted
-    /// this agent out, flying the plan in force it had when it went on alone.
+    /// out agent back. Round orders of a clock that comes back are ignored (its flight since
+    /// is its own); a stop or failure command still ends it.
     fn run_schedule(&mut self, now: Micros) {
         if self.autonomous.is_none() || self.ended {
+            return;
+        }
+        // The driver must take the decided round's report (and publish its last frames)
+        // before the next round replaces it: the next call moves on.
+        if self
+            .events
+            .iter()
+            .any(|e| matches!(e, Event::Decided(_) | Event::PlanDropped { .. }))
+        {
             return;
         }
         let Some(due) = self.next_on_schedule() else {

@@ -223,6 +223,8 @@ pub fn run(a: Args) -> Result<(), String> {
     // The agents get the mission as flown (with --kill-random's failure): one mission id.
     let text = s.to_toml();
     let mission = s.mission_id();
+    // Flight records are this run's alone (an agent goes on with a record it finds).
+    let _ = std::fs::remove_dir_all(a.out.join("records"));
     std::fs::create_dir_all(a.out.join("logs"))
         .map_err(|e| format!("cannot create {}: {e}", a.out.display()))?;
     for (flag, v) in [
@@ -234,7 +236,7 @@ pub fn run(a: Args) -> Result<(), String> {
         }
     }
     // Real time with agents of its own: the router is a process of its own, so that the
-    // agents fly on when this one dies; it ends when the mission is over (plus a margin).
+    // agents fly on when this one dies; it ends after the mission's last token.
     let mut router = if own_router(&a) {
         Some(start::router(&a.listen, ROUTER_IDLE_S, &a.out)?)
     } else {
