@@ -32,6 +32,15 @@ impl Micros {
     }
 }
 
+/// `s` seconds in µs (negative or non-finite: none; at most 10⁹ s).
+pub fn secs_us(s: f64) -> u64 {
+    if s.is_finite() && s > 0.0 {
+        (s.min(1e9) * 1e6) as u64
+    } else {
+        0
+    }
+}
+
 /// `delay` microseconds later (saturating).
 impl std::ops::Add<u64> for Micros {
     type Output = Micros;

@@ -51,6 +51,26 @@ fn free_port() -> u16 {
         .port()
 }
 
+/// The events of `kind` in a results.json.
+fn events_of<'a>(results: &'a serde_json::Value, kind: &str) -> Vec<&'a serde_json::Value> {
+    results["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["kind"] == kind)
+        .collect()
+}
+
+/// A results.json in which `agent`, and no other, was lost once and taken back once.
+fn lost_and_taken_back_once(results: &serde_json::Value, agent: u64) {
+    let events = &results["events"];
+    let (lost, rejoined) = (events_of(results, "lost"), events_of(results, "rejoined"));
+    assert_eq!(lost.len(), 1, "{events}");
+    assert_eq!(lost[0]["agent"], agent);
+    assert_eq!(rejoined.len(), 1, "{events}");
+    assert_eq!(rejoined[0]["agent"], agent);
+}
+
 /// Kills the orchestrator if the test ends early.
 struct Guard(Option<Child>);
 impl Drop for Guard {
@@ -608,9 +628,8 @@ fn an_agent_killed_from_outside_is_dropped_and_the_round_restarted() {
     // Which round the kill lands in depends on timing, and so does the rest of the mission;
     // whatever it is, the others keep clear of where the lost agent may still be.
     let f = d.finish();
-    let events = f.results["events"].as_array().unwrap();
-    let lost: Vec<&serde_json::Value> = events.iter().filter(|e| e["kind"] == "lost").collect();
-    assert_eq!(lost.len(), 1, "{events:?}");
+    let lost = events_of(&f.results, "lost");
+    assert_eq!(lost.len(), 1, "{}", f.results["events"]);
     assert_eq!(lost[0]["agent"], 7);
     // Not a failure: it may be flying on (a dead process is taken as one that might be).
     let track = &f.results["agents"].as_array().unwrap()[7];
@@ -633,9 +652,8 @@ fn the_clock_restarts_a_round_without_a_member_whose_token_went() {
     let _stopped = KillOnDrop(pid);
     signal(pid, "-STOP");
     let f = d.finish();
-    let events = f.results["events"].as_array().unwrap();
-    let lost: Vec<&serde_json::Value> = events.iter().filter(|e| e["kind"] == "lost").collect();
-    assert_eq!(lost.len(), 1, "{events:?}");
+    let lost = events_of(&f.results, "lost");
+    assert_eq!(lost.len(), 1, "{}", f.results["events"]);
     assert_eq!(lost[0]["agent"], 7);
     assert_eq!(lost[0]["t"], 0.0);
     let first = &f.results["rounds"].as_array().unwrap()[0];
@@ -674,15 +692,12 @@ fn an_agent_frozen_beyond_the_lease_is_lost_then_rejoins() {
     signal(pid, "-CONT");
     let dir = d.dir.clone();
     let f = d.finish();
-    let events = f.results["events"].as_array().unwrap();
-    let of = |kind: &str| -> Vec<&serde_json::Value> {
-        events.iter().filter(|e| e["kind"] == kind).collect()
-    };
-    assert_eq!(of("lost").len(), 1, "{events:?}");
-    assert_eq!(of("lost")[0]["agent"], 5);
-    assert_eq!(of("rejoined").len(), 1, "{events:?}");
-    assert_eq!(of("rejoined")[0]["agent"], 5);
-    assert!(of("conflict").is_empty(), "{events:?}");
+    lost_and_taken_back_once(&f.results, 5);
+    assert!(
+        events_of(&f.results, "conflict").is_empty(),
+        "{}",
+        f.results["events"]
+    );
     let rounds = f.results["rounds"].as_array().unwrap();
     let has5 = |r: &serde_json::Value| r["members"].as_array().unwrap().iter().any(|m| m == 5);
     assert!(rounds.iter().any(|r| !has5(r)), "it was never out");
@@ -708,19 +723,9 @@ fn the_realtime_clock_paces_the_mission_and_reports_deadlines() {
     assert_eq!(f.run["clock"]["realtime"]["time_scale"], 20.0);
     let t_f = f.results["t_f"].as_f64().unwrap();
     assert!(f.run["mission_wall_s"].as_f64().unwrap() >= t_f / 20.0 - 0.05);
-    let late = f.results["events"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|e| e["kind"] == "deadline_missed")
-        .count();
+    let late = events_of(&f.results, "deadline_missed").len();
     assert_eq!(f.run["deadlines_missed"].as_u64().unwrap() as usize, late);
-    let cuts = f.results["events"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|e| e["kind"] == "cut")
-        .count();
+    let cuts = events_of(&f.results, "cut").len();
     assert_eq!(f.run["cuts"].as_u64().unwrap() as usize, cuts);
     // Safe whatever the deadlines cut.
     let o = &f.results["outcome"];
@@ -745,9 +750,12 @@ fn deadlines_cut_planning_short_and_whatever_they_cut_is_safe() {
     );
     let dir = d.dir.clone();
     let f = d.finish_with(Check::Nothing);
-    let events = f.results["events"].as_array().unwrap();
-    let cut: Vec<&serde_json::Value> = events.iter().filter(|e| e["kind"] == "cut").collect();
-    assert!(!cut.is_empty(), "no plan was cut at ×400: {events:?}");
+    let cut = events_of(&f.results, "cut");
+    assert!(
+        !cut.is_empty(),
+        "no plan was cut at ×400: {}",
+        f.results["events"]
+    );
     assert_eq!(f.run["cuts"].as_u64().unwrap() as usize, cut.len());
     let o = &f.results["outcome"];
     assert_eq!(o["check"]["holds"], true, "{}", o["check"]);
@@ -1048,14 +1056,7 @@ fn an_agent_cut_off_beyond_the_lease_rejoins() {
             assert!(p["reason"].is_null(), "{p}");
         }
     }
-    let events = results["events"].as_array().unwrap();
-    let of = |kind: &str| -> Vec<&serde_json::Value> {
-        events.iter().filter(|e| e["kind"] == kind).collect()
-    };
-    assert_eq!(of("lost").len(), 1, "{events:?}");
-    assert_eq!(of("lost")[0]["agent"], 0);
-    assert_eq!(of("rejoined").len(), 1, "{events:?}");
-    assert_eq!(of("rejoined")[0]["agent"], 0);
+    lost_and_taken_back_once(&results, 0);
     assert!(read("agent-0.log").contains("taken back into the rounds"));
 }
 
@@ -1551,7 +1552,7 @@ fn survived_the_routers(f: &Finished, agents: u64) {
         "nobody may be lost: {events:?}"
     );
     // The blinks are told: the tokens went with the router and came back.
-    let blinks = events.iter().filter(|e| e["kind"] == "link_lost").count();
+    let blinks = events_of(&f.results, "link_lost").len();
     assert!(blinks > 0, "no link_lost event: {events:?}");
     assert_eq!(f.run["links_lost"], blinks as u64);
     for id in 0..agents {

@@ -409,6 +409,13 @@ impl Recorder {
         Ok(r)
     }
 
+    /// Saves, or says why it could not (the agent flies on).
+    fn save_or_warn(&self) {
+        if let Err(e) = self.save() {
+            tracing::warn!("{e}");
+        }
+    }
+
     fn save(&self) -> Result<(), String> {
         let text = serde_json::to_string(&self.rec).map_err(|e| e.to_string())?;
         let tmp = self.path.with_extension("json.tmp");
@@ -421,9 +428,7 @@ impl Recorder {
     fn round(&mut self, r: &RoundReport, on_its_own_from: Option<f64>) {
         self.rec.reports.push(r.clone());
         self.rec.on_its_own_from = on_its_own_from;
-        if let Err(e) = self.save() {
-            tracing::warn!("{e}");
-        }
+        self.save_or_warn();
     }
 
     /// Round `tag`'s plan was not flown but `plan` ([`agent::round::Event::PlanDropped`]).
@@ -439,18 +444,14 @@ impl Recorder {
             r.planning.converged = false;
             r.planning.iters = 0;
         }
-        if let Err(e) = self.save() {
-            tracing::warn!("{e}");
-        }
+        self.save_or_warn();
     }
 
     /// The life ended, as `why` says.
     pub fn end(&mut self, why: &str, on_its_own_from: Option<f64>) {
         self.rec.end = Some(why.to_string());
         self.rec.on_its_own_from = on_its_own_from;
-        if let Err(e) = self.save() {
-            tracing::warn!("{e}");
-        }
+        self.save_or_warn();
     }
 }
 

@@ -75,7 +75,7 @@ use super::{agent_seed, Context, Memory, Own, RoundAgent, Settings, Settled};
 use crate::coalition::TableCache;
 use crate::geometry::{ObstacleMap, Vec2};
 use crate::mission::Scenario;
-use crate::node::Micros;
+use crate::node::{secs_us, Micros};
 use crate::planner::grid::Grid;
 use crate::planner::plan::{carry, fly_step, Plan};
 
@@ -476,22 +476,7 @@ impl AgentLife {
             .filter(|c| !c.decided)
             .and_then(|c| c.deadline);
         let tokens = self.tokens.next(&self.settings.graces);
-        // With the round undecided, the schedule moves on when it is decided (an input
-        // does that) or given up, half a window after it is due.
-        let schedule = self
-            .autonomous
-            .and_then(|_| self.next_on_schedule())
-            .map(|due| {
-                let h = &self.scenario.horizon;
-                match (&self.current, &self.last) {
-                    (Some(c), Some((o, Some((_, scale)))))
-                        if !c.decided && o.t + h.replan_every < h.t_f - 1e-6 =>
-                    {
-                        due + secs_us(0.5 * self.scenario.horizon.replan_every / scale)
-                    }
-                    _ => due,
-                }
-            });
+        let schedule = self.autonomous.and_then(|_| self.next_step());
         node.into_iter()
             .chain(deadline)
             .chain(tokens)
@@ -605,7 +590,7 @@ impl AgentLife {
         if self.autonomous.is_some() {
             return;
         }
-        let Some((o, Some(_))) = &self.last else {
+        let Some((round, t)) = self.real_clock().map(|(o, _, _)| (o.tag.round, o.t)) else {
             return self.end(Event::Stranded(ORCHESTRATOR_GONE.into()));
         };
         if !self.settings.outlives_orchestrator {
@@ -615,11 +600,11 @@ impl AgentLife {
             )));
         }
         tracing::warn!(
-            round = o.tag.round,
+            round,
             "{ORCHESTRATOR_GONE}: flying the mission's schedule on my own clock until t_f"
         );
-        self.autonomous = Some(self.mission_time(now).unwrap_or(o.t));
-        self.unordered = Some(o.tag.round);
+        self.autonomous = Some(self.mission_time(now).unwrap_or(t));
+        self.unordered = Some(round);
         self.drop_unordered_plan();
         self.run_schedule(now);
     }
@@ -661,27 +646,38 @@ impl AgentLife {
         }
     }
 
+    /// The latest order with the real-time clock it gave: when its window begins on this
+    /// agent's clock, and the time scale.
+    fn real_clock(&self) -> Option<(&Order, Micros, f64)> {
+        match &self.last {
+            Some((o, Some((at, scale)))) => Some((o, *at, *scale)),
+            _ => None,
+        }
+    }
+
     /// Mission time at `now` on the real-time clock as the latest order gave it.
     fn mission_time(&self, now: Micros) -> Option<f64> {
-        let (o, Some((at, scale))) = self.last.as_ref()? else {
-            return None;
-        };
+        let (o, at, scale) = self.real_clock()?;
         let ahead = at.as_us() as f64 - now.as_us() as f64;
         Some(o.t - ahead * 1e-6 * scale)
     }
 
-    /// When the schedule's next step is due (running it alone): the next round's
-    /// announcement at the latest round's window start, or the mission's end at t_f.
-    fn next_on_schedule(&self) -> Option<Micros> {
-        let (o, Some((at, scale))) = self.last.as_ref()? else {
-            return None;
-        };
+    /// When the schedule moves on next (running it alone): after the last round, at t_f;
+    /// else at the latest round's window start once that round is decided, or, while it is
+    /// not, half a window later, when it is given up (a round cut before planning still
+    /// finishes coalition formation; one that cannot be decided has a member gone).
+    fn next_step(&self) -> Option<Micros> {
+        let (o, at, scale) = self.real_clock()?;
         let h = &self.scenario.horizon;
-        if o.t + h.replan_every < h.t_f - 1e-6 {
-            Some(*at)
-        } else {
-            Some(*at + secs_us((h.t_f - o.t) / scale))
+        if o.t + h.replan_every >= h.t_f - 1e-6 {
+            return Some(at + secs_us((h.t_f - o.t) / scale));
         }
+        let undecided = self.current.as_ref().is_some_and(|c| !c.decided);
+        Some(if undecided {
+            at + secs_us(0.5 * h.replan_every / scale)
+        } else {
+            at
+        })
     }
 
     /// Running the schedule alone: at each window's start (once the round for it is
@@ -706,16 +702,13 @@ impl AgentLife {
         {
             return;
         }
-        let Some(due) = self.next_on_schedule() else {
+        if self.next_step().is_none_or(|step| now < step) {
             return;
-        };
-        let Some((o, Some((at, scale)))) = self.last.clone() else {
+        }
+        let Some((o, at, scale)) = self.real_clock().map(|(o, at, x)| (o.clone(), at, x)) else {
             return;
         };
         let h = self.scenario.horizon;
-        if now < due {
-            return;
-        }
         let t = o.t + h.replan_every;
         if t >= h.t_f - 1e-6 {
             let since = self.autonomous.unwrap_or(t);
@@ -724,13 +717,9 @@ impl AgentLife {
                 h.t_f
             )));
         }
-        // A round cut before planning still finishes coalition formation: it is waited
-        // for, up to half a window; one that cannot be decided (a member is gone) is
-        // dropped, and the agent flies the plan it has.
+        // Not decided by the time it is given up: dropped, and the agent flies the plan it
+        // has.
         if let Some(c) = self.current.as_ref().filter(|c| !c.decided) {
-            if now < due + secs_us(0.5 * h.replan_every / scale) {
-                return;
-            }
             tracing::warn!(
                 round = c.order.tag.round,
                 "the round was not decided half a window after its deadline: dropped, flying the plan I have"
@@ -890,15 +879,6 @@ impl AgentLife {
     fn end(&mut self, e: Event) {
         self.ended = true;
         self.events.push_back(e);
-    }
-}
-
-/// `s` seconds in µs (negative or non-finite: none).
-fn secs_us(s: f64) -> u64 {
-    if s.is_finite() && s > 0.0 {
-        (s.min(1e9) * 1e6) as u64
-    } else {
-        0
     }
 }
 
@@ -1077,6 +1057,13 @@ mod tests {
         .is_empty());
     }
 
+    /// Every life of `lives` takes `input` at T0.
+    fn tell(lives: &mut [AgentLife], input: Input<'static>) {
+        for l in lives {
+            l.handle(T0, input.clone());
+        }
+    }
+
     fn ids(s: &Scenario) -> Vec<AgentId> {
         s.agents.iter().map(|a| a.id).collect()
     }
@@ -1116,9 +1103,7 @@ mod tests {
         };
         // How long the round takes undisturbed (simulated µs).
         let mut ls = lives(&s);
-        for l in &mut ls {
-            l.handle(T0, order(&s, 0, 0, &all));
-        }
+        tell(&mut ls, order(&s, 0, 0, &all));
         let end = sim::run(
             &mut ls,
             &Topology::Complete,
@@ -1348,9 +1333,7 @@ mod tests {
         let s = scenario();
         let mut all_lives = with_grace(lives(&s));
         let all = ids(&s);
-        for l in &mut all_lives {
-            l.handle(T0, order(&s, 0, 0, &all));
-        }
+        tell(&mut all_lives, order(&s, 0, 0, &all));
         let reports = decide(&mut all_lives, &s);
         let l = &mut all_lives[0];
         l.handle(Micros(1), Input::OrchestratorGone);
@@ -1452,9 +1435,7 @@ mod tests {
         let s = scenario();
         let all = ids(&s);
         let mut ls = lives(&s);
-        for l in &mut ls {
-            l.handle(T0, order(&s, 0, 0, &all));
-        }
+        tell(&mut ls, order(&s, 0, 0, &all));
         let (first, rest) = ls.split_at_mut(1);
         let b = rest[0].poll_transmit(T0).expect("a first frame");
         let honest = protocol::encode(s.mission_id(), all[1], &b);
@@ -1599,13 +1580,9 @@ mod tests {
         early.handle(T0, Input::OrchestratorGone);
         assert!(matches!(early.poll_event(), Some(Event::Stranded(_))));
         let mut ls = lives(&s);
-        for l in &mut ls {
-            l.handle(T0, order(&s, 0, 0, &all));
-        }
+        tell(&mut ls, order(&s, 0, 0, &all));
         decide(&mut ls, &s);
-        for l in &mut ls {
-            l.handle(T0, realtime(1, window));
-        }
+        tell(&mut ls, realtime(1, window));
         decide(&mut ls, &s);
         for l in &mut ls {
             l.handle(at(1.0), Input::OrchestratorGone);
@@ -1695,14 +1672,10 @@ mod tests {
         let s = scenario();
         let all = ids(&s);
         let mut ls = lives(&s);
-        for l in &mut ls {
-            l.handle(T0, order(&s, 0, 0, &all));
-        }
+        tell(&mut ls, order(&s, 0, 0, &all));
         let _ = decide(&mut ls, &s);
         let rest: Vec<AgentId> = all[1..].to_vec();
-        for l in &mut ls {
-            l.handle(T0, order(&s, 1, 0, &rest));
-        }
+        tell(&mut ls, order(&s, 1, 0, &rest));
         let (first, others) = ls.split_at_mut(1);
         let me = &mut first[0];
         assert!(me.out && me.round().is_none(), "left out");
@@ -1746,9 +1719,7 @@ mod tests {
         // Together: every agent gets each order at once.
         let mut together = lives(&s);
         for r in 0..2 {
-            for l in &mut together {
-                l.handle(T0, order(&s, r, 0, &all));
-            }
+            tell(&mut together, order(&s, r, 0, &all));
             decide(&mut together, &s);
         }
         let reference: Vec<_> = together
@@ -1757,13 +1728,9 @@ mod tests {
             .collect();
         // Apart: agent 0 hears round 1's first frames before its own order of round 1.
         let mut apart = lives(&s);
-        for l in &mut apart {
-            l.handle(T0, order(&s, 0, 0, &all));
-        }
+        tell(&mut apart, order(&s, 0, 0, &all));
         decide(&mut apart, &s);
-        for l in &mut apart[1..] {
-            l.handle(T0, order(&s, 1, 0, &all));
-        }
+        tell(&mut apart[1..], order(&s, 1, 0, &all));
         let mut early = Vec::new();
         for k in 1..apart.len() {
             while let Some(b) = apart[k].poll_transmit(T0) {

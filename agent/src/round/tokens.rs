@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 
 use protocol::AgentId;
 
-use crate::node::Micros;
+use crate::node::{secs_us, Micros};
 
 /// How long tokens and the link may be away, µs (`None`: a token that goes is gone at once).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -26,11 +26,10 @@ pub struct Graces {
 impl Graces {
     /// From seconds, as the command lines give them (`--token-grace`, `--link-grace`).
     pub fn from_secs(agents: Option<f64>, orchestrator: Option<f64>, link: f64) -> Graces {
-        let us = |s: f64| (s * 1e6) as u64;
         Graces {
-            agents: agents.map(us),
-            orchestrator: orchestrator.map(us),
-            link: us(link),
+            agents: agents.map(secs_us),
+            orchestrator: orchestrator.map(secs_us),
+            link: secs_us(link),
         }
     }
 }
