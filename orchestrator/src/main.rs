@@ -44,7 +44,7 @@ enum Cmd {
     Sim(sim_cmd::Args),
     /// The real deployment: embeds the Zenoh router, (with --spawn) launches one agent
     /// process per agent, and flies the whole mission across the processes with a lockstep
-    /// clock (failures by SIGKILL); writes the same files as `sim` plus DIR/run.json.
+    /// clock (and the scenario's failures); writes the same files as `sim` plus DIR/run.json.
     Run(run_cmd::Args),
     /// Assembles a mission's results (the same files as `sim` and `run`) from its agents'
     /// flight records (`agent --record DIR`; `run --spawn` keeps them in DIR/records): for

@@ -297,6 +297,21 @@ impl Deployment {
     }
 }
 
+/// Every agent of a scheduled failure left as told, closing its session (a SIGKILL would
+/// leave its token, over QUIC, until the lease ran out): its log says so.
+fn failed_as_told(f: &Finished) {
+    let killed = f.run["killed"].as_array().unwrap();
+    assert!(!killed.is_empty(), "no scheduled failure: {}", f.run);
+    for k in killed {
+        let id = k["agent"].as_u64().unwrap();
+        let log = agent_log(&f.dir, id);
+        assert!(
+            log.contains("exiting: failed by the orchestrator"),
+            "agent {id} did not leave as told:\n{log}"
+        );
+    }
+}
+
 /// The lockstep deployment gives the in-process simulator's partitions, positions and
 /// trajectories (the orchestrator's `--compare`), through the scenario's failures.
 #[test]
@@ -318,6 +333,7 @@ fn twelve_agent_processes_fly_the_mission_like_the_simulator() {
         f.results["rounds"].as_array().unwrap().len()
     );
     assert_eq!(f.run["killed"].as_array().unwrap().len(), 2);
+    failed_as_told(&f);
     // The figures and the summary are there, and one log per agent process.
     for name in [
         "results.json",
@@ -1512,6 +1528,7 @@ fn secure_mission_under_attack(standalone: bool) {
         refused["forged_sender"].as_u64().unwrap() > 0,
         "the forged sender on agent 0's own key was not refused: {refused}"
     );
+    failed_as_told(&f);
 }
 
 /// `orchestrator router` on `port` (linked to the router on `link`, if any), once it

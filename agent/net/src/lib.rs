@@ -599,10 +599,17 @@ pub async fn drive(
 }
 
 /// Closes the session, giving up after a second: a router that froze may never answer,
-/// and an agent that leaves must not hang on it.
+/// and an agent that leaves must not hang on it. Then it lingers a moment before the
+/// process ends: over QUIC the connection's close is sent by the endpoint's own task, and
+/// a router that never gets it keeps the agent's token and subscriptions until the lease
+/// runs out (holding back the traffic routed to it meanwhile).
 async fn leave(session: &zenoh::Session) {
     let _ = tokio::time::timeout(Duration::from_secs(1), session.close()).await;
+    tokio::time::sleep(LINGER).await;
 }
+
+/// How long a leaving process lingers after closing its session.
+const LINGER: Duration = Duration::from_millis(200);
 
 async fn report_error(
     session: &zenoh::Session,

@@ -195,6 +195,9 @@ const REANNOUNCE: Duration = Duration::from_secs(2);
 /// How often the orchestrator looks at its link to the router.
 const LINK_CHECK: Duration = Duration::from_millis(200);
 
+/// How long a spawned agent told to fail may take to leave before it is SIGKILLed.
+const FAIL_GRACE: Duration = Duration::from_secs(2);
+
 /// What a liveliness sample meant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Token {
@@ -465,38 +468,34 @@ impl Decider for Deployment<'_> {
         })
     }
 
+    /// Every failed agent is told (`fail` on the control key): it closes its session, so
+    /// its token goes at once — also over QUIC, where a dead client's token would stay until
+    /// the lease ran out and the router would hold back traffic to it meanwhile — and
+    /// exits. A spawned one that has not left within [`FAIL_GRACE`] is SIGKILLed; every
+    /// spawned one is reaped. The next round waits until each one's token is gone.
     fn fail(&mut self, agents: &[AgentId], t: f64) -> Result<(), MissionError> {
         self.wait_for(t)?;
         let mission = self.mission;
-        let mut by_command = Vec::new();
-        for &id in agents {
-            match self.fleet.0.iter_mut().find(|(i, _)| *i == id) {
-                Some((_, child)) => {
-                    let _ = child.kill();
-                }
-                None => by_command.push(id),
-            }
-            self.killed.push((t, id));
-        }
+        self.killed.extend(agents.iter().map(|&id| (t, id)));
         tracing::warn!(?agents, t, "failures injected");
         let rt = self.rt;
         rt.block_on(async {
-            if !by_command.is_empty() {
-                self.session
-                    .put(
-                        keys::control(mission),
-                        Control::Fail {
-                            mission,
-                            agents: by_command,
-                        }
-                        .to_json(),
-                    )
-                    .congestion_control(CongestionControl::Block)
-                    .await
-                    .map_err(|e| driver(format!("publishing a failure: {e}")))?;
-            }
-            // The next round waits until every failed agent's token is gone.
-            let deadline = tokio::time::Instant::now() + self.timeout;
+            self.session
+                .put(
+                    keys::control(mission),
+                    Control::Fail {
+                        mission,
+                        agents: agents.to_vec(),
+                    }
+                    .to_json(),
+                )
+                .congestion_control(CongestionControl::Block)
+                .await
+                .map_err(|e| driver(format!("publishing a failure: {e}")))?;
+            let now = tokio::time::Instant::now();
+            let deadline = now + self.timeout;
+            let kill_at = now + FAIL_GRACE;
+            let mut killed = false;
             while agents.iter().any(|i| !self.gone.contains(i)) {
                 tokio::select! {
                     r = self.alive.recv_async() => {
@@ -508,6 +507,18 @@ impl Decider for Deployment<'_> {
                     _ = tokio::time::sleep_until(self.next_due()) => {
                         self.check_link().await;
                         self.newly_gone()?;
+                    }
+                    _ = tokio::time::sleep_until(kill_at), if !killed => {
+                        killed = true;
+                        for (id, child) in self.fleet.0.iter_mut() {
+                            if agents.contains(id) && !self.gone.contains(id) {
+                                tracing::warn!(agent = id, "a failed agent did not leave: SIGKILL");
+                                // Still waited for: a router that keeps a dead client holds
+                                // back what it routes to it (over QUIC, until the lease).
+                                let _ = child.kill();
+                                let _ = child.wait();
+                            }
+                        }
                     }
                     _ = tokio::time::sleep_until(deadline) => {
                         let left: Vec<String> = agents
@@ -522,6 +533,12 @@ impl Decider for Deployment<'_> {
                         )));
                     }
                     _ = self.interrupt.wait() => return Err(driver(INTERRUPTED)),
+                }
+            }
+            for (id, child) in self.fleet.0.iter_mut() {
+                if agents.contains(id) {
+                    let _ = child.kill();
+                    let _ = child.wait();
                 }
             }
             Ok(())
