@@ -810,11 +810,30 @@ fn routers_on(port: u16) -> Vec<u32> {
 /// the orchestrator saw to the end.
 #[test]
 fn the_agents_finish_a_realtime_mission_without_their_ground_station() {
-    let mut d = deploy(
-        "scenarios/small-8.toml",
-        "deploy-alone",
-        &["--clock", "realtime", "--time-scale", "4"],
-    );
+    the_ground_station_dies(false);
+}
+
+/// The same in a secure deployment: `run --spawn` starts a secure router of its own
+/// (`orchestrator router --secure`), which outlives it. Safe, but not always on time: the
+/// agents go on alone only once the router's lease for the dead orchestrator runs out.
+#[test]
+fn the_agents_finish_a_secure_realtime_mission_without_their_ground_station() {
+    the_ground_station_dies(true);
+}
+
+fn the_ground_station_dies(secure: bool) {
+    let scenario = "scenarios/small-8.toml";
+    let creds = secure.then(|| keys(scenario, "keys-8-alone"));
+    let mut args = vec!["--clock", "realtime", "--time-scale", "4"];
+    if let Some(dir) = &creds {
+        args.extend(["--secure", dir.to_str().unwrap()]);
+    }
+    let name = if secure {
+        "deploy-alone-secure"
+    } else {
+        "deploy-alone"
+    };
+    let mut d = deploy(scenario, name, &args);
     let t0 = Instant::now();
     while !(0..8).any(|id| agent_log(&d.dir, id).contains("decided round=3")) {
         assert!(
@@ -848,7 +867,10 @@ fn the_agents_finish_a_realtime_mission_without_their_ground_station() {
             &std::fs::read_to_string(records.join(format!("agent-{id}.json"))).unwrap(),
         )
         .unwrap();
-        let end = r["end"].as_str().unwrap_or_default();
+        // Every process ended its record, the failed ones too (they leave as told).
+        let end = r["end"]
+            .as_str()
+            .unwrap_or_else(|| panic!("agent {id}'s record has no end"));
         if end.contains("failed by the orchestrator") || r["reports"].as_array().unwrap().len() < 4
         {
             continue;
@@ -873,9 +895,14 @@ fn the_agents_finish_a_realtime_mission_without_their_ground_station() {
     )
     .unwrap();
     let o = &results["outcome"];
-    assert_eq!(o["every_task_satisfied"], true, "{}", o["rsi"]);
-    assert_eq!(o["all_parked"], true, "{o}");
     assert_eq!(o["check"]["holds"], true, "{}", o["check"]);
+    // Over QUIC the router notices the dead orchestrator only when its 10 s lease runs
+    // out: at ×4, the two windows until then are flown on the plans in force, and the
+    // rest may be too short to park everyone.
+    if !secure {
+        assert_eq!(o["every_task_satisfied"], true, "{}", o["rsi"]);
+        assert_eq!(o["all_parked"], true, "{o}");
+    }
     assert!(d.dir.join("collected").join("summary.md").exists());
     eprintln!("{alone} agents finished alone; the last left {took:?} after the orchestrator died");
 }

@@ -535,8 +535,14 @@ impl Decider for Deployment<'_> {
                     _ = self.interrupt.wait() => return Err(driver(INTERRUPTED)),
                 }
             }
+            // Gone from the network; the process may still be writing its flight record.
             for (id, child) in self.fleet.0.iter_mut() {
                 if agents.contains(id) {
+                    while tokio::time::Instant::now() < kill_at
+                        && matches!(child.try_wait(), Ok(None))
+                    {
+                        tokio::time::sleep(Duration::from_millis(20)).await;
+                    }
                     let _ = child.kill();
                     let _ = child.wait();
                 }

@@ -191,9 +191,9 @@ fn random_failure(s: &Scenario, k: usize, t: f64) -> FailureSpec {
 }
 
 /// Whether `run` starts a router process of its own: real time with agents of its own and
-/// no router given (a secure deployment keeps its router inside).
+/// no router given.
 fn own_router(a: &Args) -> bool {
-    a.clock == ClockMode::Realtime && a.spawn && a.connect.is_empty() && a.secure.is_none()
+    a.clock == ClockMode::Realtime && a.spawn && a.connect.is_empty()
 }
 
 /// How long a router `run` started for a real-time mission waits after the last token of
@@ -237,8 +237,16 @@ pub fn run(a: Args) -> Result<(), String> {
     }
     // Real time with agents of its own: the router is a process of its own, so that the
     // agents fly on when this one dies; it ends after the mission's last token.
+    // A secure one enforces the policy of the mission as flown (with --kill-random's
+    // failure, its id differs from the file's), which it reads from DIR/mission.toml.
     let mut router = if own_router(&a) {
-        Some(start::router(&a.listen, ROUTER_IDLE_S, &a.out)?)
+        let flown = a.out.join("mission.toml");
+        if a.secure.is_some() {
+            std::fs::write(&flown, &text)
+                .map_err(|e| format!("cannot write {}: {e}", flown.display()))?;
+        }
+        let secure = a.secure.as_deref().map(|dir| (dir, flown.as_path()));
+        Some(start::router(&a.listen, ROUTER_IDLE_S, &a.out, secure)?)
     } else {
         None
     };

@@ -45,14 +45,25 @@ impl Drop for RouterChild {
 
 /// Starts `orchestrator router --listen listen --until-idle idle` (its log in
 /// out/logs/router.log), not tied to this process: it ends `idle` seconds after the last
-/// token of the mission went.
-pub fn router(listen: &str, idle: f64, out: &std::path::Path) -> Result<RouterChild, String> {
+/// token of the mission went. A secure one (`secure`: the credentials' directory and the
+/// mission's scenario file) gets `--secure DIR --scenario FILE`: it enforces that
+/// mission's policy.
+pub fn router(
+    listen: &str,
+    idle: f64,
+    out: &std::path::Path,
+    secure: Option<(&std::path::Path, &std::path::Path)>,
+) -> Result<RouterChild, String> {
     let bin = std::env::current_exe().map_err(|e| e.to_string())?;
     let log = std::fs::File::create(out.join("logs").join("router.log"))
         .map_err(|e| format!("cannot create the router's log: {e}"))?;
-    let child = Command::new(&bin)
-        .args(["router", "--listen", listen])
-        .args(["--until-idle", &idle.to_string()])
+    let mut c = Command::new(&bin);
+    c.args(["router", "--listen", listen])
+        .args(["--until-idle", &idle.to_string()]);
+    if let Some((dir, scenario)) = secure {
+        c.arg("--secure").arg(dir).arg("--scenario").arg(scenario);
+    }
+    let child = c
         .stdin(Stdio::null())
         .stdout(log.try_clone().map_err(|e| e.to_string())?)
         .stderr(log)
