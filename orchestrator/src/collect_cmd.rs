@@ -118,25 +118,14 @@ pub fn run(a: Args) -> Result<(), String> {
             r.end.as_deref().unwrap_or("(still flying when written)")
         );
     }
-    // Scheduled failures after the ground station died were never injected: those agents
-    // flew on. (Moved past t_f rather than removed: a failure's index seeds its choice.)
     let mut s = s;
-    if let Some(alone) = records
-        .iter()
-        .filter_map(|(_, r)| r.on_its_own_from)
-        .reduce(f64::min)
-    {
-        let mut dropped = 0;
-        for f in s.failures.iter_mut().filter(|f| f.at >= alone) {
-            f.at = s.horizon.t_f + 1.0;
-            dropped += 1;
-        }
-        if dropped > 0 {
-            tracing::info!(
-                dropped,
-                "scheduled failures after t = {alone} s (the ground station gone) were not injected"
-            );
-        }
+    let recs: Vec<&FlightRecord> = records.iter().map(|(_, r)| r).collect();
+    let dropped = as_injected(&mut s, &recs);
+    if dropped > 0 {
+        tracing::info!(
+            dropped,
+            "scheduled failures no agent heard of (the ground station gone) were not injected"
+        );
     }
     let bar = crate::progress::Rounds::new();
     let mut show = |p: Progress| bar.show(p);
@@ -157,6 +146,49 @@ pub fn run(a: Args) -> Result<(), String> {
         crate::sim_cmd::headline(&s, &results, &a.out)
     );
     Ok(())
+}
+
+/// Makes `s`'s scheduled failures those the ground station injected, from the failure
+/// commands the records heard, and returns how many were not injected. Without a record
+/// that went on alone the ground station saw the mission to the end: nothing changes.
+/// Otherwise each command heard (at a mission time by the agents' real-time clock) belongs
+/// to the scheduled failure nearest in time, which then names exactly the agents the
+/// commands named (the clock's draw); a failure no record heard was not injected (the
+/// ground station was gone): it is moved past t_f rather than removed, since a failure's
+/// index seeds the draw.
+fn as_injected(s: &mut Scenario, records: &[&FlightRecord]) -> usize {
+    if records.iter().all(|r| r.on_its_own_from.is_none()) {
+        return 0;
+    }
+    let mut named: BTreeMap<usize, Vec<AgentId>> = BTreeMap::new();
+    for h in records.iter().flat_map(|r| &r.failures) {
+        let Some(t) = h.t else { continue };
+        let nearest = (0..s.failures.len()).min_by(|&a, &b| {
+            let d = |k: usize| (s.failures[k].at - t).abs();
+            d(a).total_cmp(&d(b))
+        });
+        if let Some(k) = nearest {
+            named.entry(k).or_default().extend(&h.agents);
+        }
+    }
+    let mut dropped = 0;
+    let t_f = s.horizon.t_f;
+    for (k, f) in s.failures.iter_mut().enumerate() {
+        match named.get_mut(&k) {
+            Some(agents) => {
+                agents.sort_unstable();
+                agents.dedup();
+                f.agents = agents.clone();
+                f.task = None;
+                f.fraction = None;
+            }
+            None => {
+                f.at = t_f + 1.0;
+                dropped += 1;
+            }
+        }
+    }
+    dropped
 }
 
 /// The agents' recorded decisions in place of the agent processes.
@@ -244,5 +276,75 @@ impl Decider for Replay {
             "no flight record holds round {} (epoch {}, t = {} s) of agents {missing:?}",
             call.index, call.epoch, call.t
         )))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::control::HeardFailure;
+
+    fn mission() -> Scenario {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/small-8.toml");
+        let mut s = Scenario::load(std::path::Path::new(path)).unwrap();
+        // Two failures: half of a task's agents at 35 s (the scenario's), agent 3 at 100 s.
+        let mut later = s.failures[0].clone();
+        later.at = 100.0;
+        later.agents = vec![3];
+        later.task = None;
+        later.fraction = None;
+        s.failures.push(later);
+        s
+    }
+
+    fn record(agent: AgentId, alone: Option<f64>, heard: &[(f64, &[AgentId])]) -> FlightRecord {
+        FlightRecord {
+            schema: FLIGHT_RECORD_SCHEMA,
+            agent,
+            mission: String::new(),
+            scenario: String::new(),
+            reports: Vec::new(),
+            on_its_own_from: alone,
+            end: None,
+            failures: heard
+                .iter()
+                .map(|&(t, agents)| HeardFailure {
+                    t: Some(t),
+                    agents: agents.to_vec(),
+                })
+                .collect(),
+        }
+    }
+
+    /// A failure is injected when a record heard its command, and names the agents the
+    /// command named; one nobody heard was not, even if it was due before the agents went
+    /// on alone (the ground station died just before it, and they noticed later).
+    #[test]
+    fn the_failures_injected_are_those_the_records_heard() {
+        let t_f = mission().horizon.t_f;
+        // The ground station died at t = 60 s: the first failure was heard, the second not.
+        let mut s = mission();
+        let recs = [
+            record(0, Some(61.0), &[(35.2, &[6])]),
+            record(1, Some(61.1), &[(34.9, &[6])]),
+        ];
+        assert_eq!(as_injected(&mut s, &recs.iter().collect::<Vec<_>>()), 1);
+        assert_eq!(s.failures[0].agents, vec![6]);
+        assert_eq!(
+            (s.failures[0].task.as_ref(), s.failures[0].at),
+            (None, 35.0)
+        );
+        assert_eq!(s.failures[1].at, t_f + 1.0);
+        // It died at t = 34.5 s and the agents went on alone at 35.5 s: nobody heard of
+        // the failure at 35 s, which was not injected.
+        let mut s = mission();
+        let recs = [record(0, Some(35.5), &[]), record(1, Some(35.6), &[])];
+        assert_eq!(as_injected(&mut s, &recs.iter().collect::<Vec<_>>()), 2);
+        assert!(s.failures.iter().all(|f| f.at > t_f));
+        // Nobody went on alone: the ground station saw it to the end.
+        let mut s = mission();
+        let recs = [record(0, None, &[(35.0, &[6])])];
+        assert_eq!(as_injected(&mut s, &recs.iter().collect::<Vec<_>>()), 0);
+        assert_eq!(s.failures, mission().failures);
     }
 }

@@ -877,6 +877,9 @@ fn the_ground_station_dies(secure: bool) {
         }
         assert!(end.contains("the mission is over"), "agent {id}: {end}");
         assert!(r["on_its_own_from"].as_f64().is_some(), "agent {id}: {r}");
+        // The scheduled failure at t = 35 s came before the ground station died.
+        let heard = r["failures"].as_array().unwrap();
+        assert_eq!(heard.len(), 1, "agent {id}: {}", r["failures"]);
         alone += 1;
     }
     assert!(alone >= 6, "only {alone} agents flew on alone");

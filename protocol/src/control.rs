@@ -149,7 +149,7 @@ pub struct StageTimes {
 }
 
 /// The schema of [`FlightRecord`].
-pub const FLIGHT_RECORD_SCHEMA: u32 = 1;
+pub const FLIGHT_RECORD_SCHEMA: u32 = 2;
 
 /// One agent's own record of the mission it flies (`agent --record DIR` writes it as
 /// `agent-<id>.json`, again after every round it decides and when it ends): what
@@ -171,6 +171,18 @@ pub struct FlightRecord {
     /// How its life ended (absent while it flies).
     #[serde(default)]
     pub end: Option<String>,
+    /// The failure commands it heard for other agents, in order: which scheduled failures
+    /// the ground station injected before it died.
+    #[serde(default)]
+    pub failures: Vec<HeardFailure>,
+}
+
+/// A failure command an agent heard ([`Control::Fail`] naming others).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HeardFailure {
+    /// Mission time when it came, by the real-time clock (`None` in lockstep).
+    pub t: Option<f64>,
+    pub agents: Vec<AgentId>,
 }
 
 /// One agent's whole decision of one round, published on [`crate::keys::telemetry`] when

@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 
 use agent::node::{Micros, STAGES};
 use agent::round::{self, AgentLife, Event, Input};
-use protocol::control::{Control, FlightRecord, RoundReport, StageTimes, Telemetry};
+use protocol::control::{Control, FlightRecord, HeardFailure, RoundReport, StageTimes, Telemetry};
 use protocol::{keys, AgentId, MissionId, RoundTag};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::{Sample, SampleKind};
@@ -384,6 +384,7 @@ impl Recorder {
             reports: Vec::new(),
             on_its_own_from: None,
             end: None,
+            failures: Vec::new(),
         };
         // A process started again under this id goes on with its predecessor's record of
         // the same mission, if that one did not end (its rounds are the mission's too); a
@@ -403,6 +404,7 @@ impl Recorder {
                 "going on with this agent's record"
             );
             rec.reports = b.reports;
+            rec.failures = b.failures;
         }
         let r = Recorder { path, rec };
         r.save()?;
@@ -418,10 +420,19 @@ impl Recorder {
 
     fn save(&self) -> Result<(), String> {
         let text = serde_json::to_string(&self.rec).map_err(|e| e.to_string())?;
-        let tmp = self.path.with_extension("json.tmp");
+        // Its own temporary file: two processes started under one id do not share one.
+        let tmp = self
+            .path
+            .with_extension(format!("json.{}.tmp", std::process::id()));
         std::fs::write(&tmp, text)
             .and_then(|()| std::fs::rename(&tmp, &self.path))
             .map_err(|e| format!("cannot write {}: {e}", self.path.display()))
+    }
+
+    /// A failure command for others heard.
+    fn failure(&mut self, f: HeardFailure) {
+        self.rec.failures.push(f);
+        self.save_or_warn();
     }
 
     /// A round decided.
@@ -545,6 +556,11 @@ pub async fn drive(
                 Event::PlanDropped { tag, plan } => {
                     if let Some(r) = record.as_deref_mut() {
                         r.plan_dropped(tag, plan);
+                    }
+                }
+                Event::FailureHeard { t, agents } => {
+                    if let Some(r) = record.as_deref_mut() {
+                        r.failure(HeardFailure { t, agents });
                     }
                 }
             }

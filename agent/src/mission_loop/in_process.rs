@@ -123,6 +123,10 @@ impl Decider for InProcess {
                 Some(Event::PlanDropped { .. }) => {
                     return Err(agent_error(id, "went on without the clock".into()))
                 }
+                // The simulator fails agents by their tokens, never by command.
+                Some(Event::FailureHeard { .. }) => {
+                    return Err(agent_error(id, "heard a failure command".into()))
+                }
                 None => {
                     let stage = match life.settled() {
                         None => "coalition formation",

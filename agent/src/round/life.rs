@@ -130,6 +130,13 @@ pub enum Event {
     /// order) but `plan`, its plan in force on that round's grid; the decision itself holds.
     /// Its record of that round must say so.
     PlanDropped { tag: RoundTag, plan: Trajectory },
+    /// A failure command named `agents` (others), at mission time `t` by the real-time
+    /// clock: its record must say so (`orchestrator collect` learns from it which scheduled
+    /// failures were injected before the ground station died).
+    FailureHeard {
+        t: Option<f64>,
+        agents: Vec<AgentId>,
+    },
 }
 
 /// The agent's own flight: its state at `t`, the plan in force (on the grid from `t`), and
@@ -576,6 +583,8 @@ impl AgentLife {
                 if let Some((o, _)) = &mut self.last {
                     o.members.retain(|m| !agents.contains(m));
                 }
+                let t = self.mission_time(now);
+                self.events.push_back(Event::FailureHeard { t, agents });
             }
         }
     }
@@ -1022,6 +1031,37 @@ mod tests {
             *time_scale = scale;
         }
         order
+    }
+
+    /// A failure command for others is told to the driver (for the flight record) with the
+    /// mission time it came at, by the real-time clock of the latest order.
+    #[test]
+    fn a_failure_command_heard_is_told_with_its_mission_time() {
+        let s = scenario();
+        let all = ids(&s);
+        let at = |secs: f64| Micros::ZERO + (secs * 1e6) as u64;
+        let mut l = lives(&s).remove(0);
+        // Round 1's window (t = 20 s) begins 5 s of wall time from now, at ×4 (an order
+        // that leaves this agent out: it has no plan to fly there).
+        l.handle(
+            at(0.0),
+            on_clock(order(&s, 1, 0, &all[1..]), 5.0, Some(4.0)),
+        );
+        let fail = |agents: Vec<AgentId>| {
+            Input::Control(Control::Fail {
+                mission: s.mission_id(),
+                agents,
+            })
+        };
+        l.handle(at(1.0), fail(vec![all[1], all[2]]));
+        assert_eq!(
+            l.poll_event(),
+            Some(Event::FailureHeard {
+                t: Some(20.0 - 4.0 * 4.0),
+                agents: vec![all[1], all[2]]
+            })
+        );
+        assert_eq!(l.poll_event(), None);
     }
 
     /// An out agent's plan moved on to a later, shorter grid: the same states from the
@@ -1539,7 +1579,14 @@ mod tests {
                     agents: vec![all[1]],
                 }),
             );
-            assert_eq!(l.poll_event(), None, "another agent's failure command");
+            assert_eq!(
+                l.poll_event(),
+                Some(Event::FailureHeard {
+                    t: None,
+                    agents: vec![all[1]]
+                }),
+                "another agent's failure command (lockstep: no mission time)"
+            );
             l.handle(T0, input);
             match l.poll_event() {
                 Some(Event::Exit(e)) if !error => assert!(e.contains(why), "{e}"),
