@@ -334,8 +334,8 @@ fn collect_refuses_what_is_not_a_flight_record() {
     );
     // A record whose mission id is not that of the mission it holds.
     let scenario = std::fs::read_to_string(repo("scenarios/small-4.toml")).unwrap();
-    let record = serde_json::json!({
-        "schema": 1,
+    let mut record = serde_json::json!({
+        "schema": protocol::control::FLIGHT_RECORD_SCHEMA,
         "agent": 0,
         "mission": "0000000000000000",
         "scenario": scenario,
@@ -344,4 +344,12 @@ fn collect_refuses_what_is_not_a_flight_record() {
     std::fs::write(&garbage, record.to_string()).unwrap();
     let err = fail(&["collect", d]);
     assert!(err.contains("is not that of the mission it holds"), "{err}");
+    // A record of another schema.
+    record["schema"] = serde_json::json!(1);
+    std::fs::write(&garbage, record.to_string()).unwrap();
+    let err = fail(&["collect", d]);
+    assert!(
+        err.contains("flight record schema 1, this orchestrator reads"),
+        "{err}"
+    );
 }

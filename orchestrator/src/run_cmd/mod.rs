@@ -12,10 +12,10 @@
 //! reported plans exactly as the agents do (each agent's reported start state is checked
 //! against it, bit for bit), injects the scenario's failures (and `--kill-random`) at their
 //! mission time (a failure command the agents obey by closing their sessions and exiting;
-//! a spawned one that does not is SIGKILLed) and waits until their tokens are gone before the next round. It writes the same
-//! results.json, timings.json, figures and summary.md as `sim`, plus `run.json` (the
-//! deployment's own numbers: start-up, wall time, frames and bytes per agent per round,
-//! compute versus waiting), and publishes the results on `keys::results`. With `--spawn` it
+//! a spawned one that does not is SIGKILLed) and waits until their tokens are gone before
+//! the next round. It writes the same results.json, timings.json, figures and summary.md
+//! as `sim`, plus `run.json` (the deployment's own numbers: start-up, wall time, frames
+//! and bytes per agent per round, compute versus waiting), and publishes the results on `keys::results`. With `--spawn` it
 //! launches the agents itself (one log file each in `DIR/logs/`) and kills every one of them
 //! on exit, Ctrl-C and error.
 //!
@@ -109,8 +109,8 @@ pub struct Args {
     #[arg(long, default_value_t = 60.0)]
     pub timeout: f64,
     /// Fail K random live agents at mission time T s (a failure command they obey by
-    /// exiting; a spawned one that does not is SIGKILLed 2 s later), besides the scenario's failures, e.g. 1@30. The
-    /// agents are drawn with the scenario's seed.
+    /// exiting; a spawned one that does not is SIGKILLed 2 s later), besides the scenario's
+    /// failures, e.g. 1@30. The agents are drawn with the scenario's seed.
     #[arg(long, value_parser = parse_kill)]
     pub kill_random: Option<(usize, f64)>,
     /// The mission clock: `lockstep` advances mission time only when every live agent has
