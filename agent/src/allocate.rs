@@ -43,6 +43,18 @@ impl Options {
         }
     }
 
+    /// A mission round's communication graph among agents at `points`:
+    /// [`Options::topology`], or, where the agents' own flight has split the R_comm graph
+    /// (Assumption 4 no longer holds), the complete graph that the deployment's router
+    /// gives every round. The paper's consensus needs a connected graph; the mission loop
+    /// records such a round (event `disconnected`).
+    pub fn mission_topology(&self, s: &Scenario, points: &[crate::geometry::Vec2]) -> Topology {
+        match self.topology(s, points) {
+            Ok(t) => t,
+            Err(_) => Topology::Complete,
+        }
+    }
+
     /// The round's communication graph among agents at `points`: complete, or by the
     /// scenario's R_comm, which must connect them (Assumption 4).
     pub fn topology(

@@ -551,3 +551,39 @@ fn a_lost_agent_flies_on_is_kept_clear_of_and_rejoins() {
         }
     }
 }
+
+/// A generated mission whose agents, flying to tasks far apart, leave the last round's
+/// communication graph by R_comm split (Assumption 4 no longer holds): the round goes on as
+/// over the deployment's router (every member hears every other), the loop records it
+/// (event `disconnected`), and the mission ends collision-free with every task satisfied.
+/// (Before, the whole mission ended with an error at that round.)
+#[test]
+fn a_mission_whose_agents_split_the_radio_graph_goes_on() {
+    let s = agent::mission::generate::family(agent::mission::generate::FamilyParams {
+        agents: 60,
+        tasks: 3,
+        obstacles: 3,
+        seed: 215,
+        r_comm: Some(615.0),
+        failure: true,
+    });
+    let r = fly(&s);
+    let split: Vec<f64> = r
+        .events
+        .iter()
+        .filter(|e| e.kind == mission_loop::EventKind::Disconnected)
+        .map(|e| e.t)
+        .collect();
+    assert!(
+        !split.is_empty(),
+        "the graph never split: the test lost its case"
+    );
+    let o = &r.outcome;
+    let tol = o.check.tolerance;
+    let (sep, obs, v, u) = recheck(&r);
+    assert!(sep >= s.dynamics.r_col - tol, "separation {sep}");
+    assert!(obs >= -tol, "obstacle clearance {obs}");
+    assert!(v <= s.dynamics.v_max + tol && u <= s.dynamics.u_max + tol);
+    assert!(o.check.holds, "{:?}", o.check);
+    assert!(o.every_task_satisfied, "RSI {:?}", o.rsi);
+}

@@ -61,14 +61,7 @@ impl Decider for InProcess {
         let ids: Vec<AgentId> = call.live.iter().map(|a| a.id).collect();
         let n = ids.len();
         let pts: Vec<Vec2> = call.live.iter().map(|a| a.p).collect();
-        let topo = self
-            .opts
-            .topology(s, &pts)
-            .map_err(|source| MissionError::Alloc {
-                round: call.index,
-                t: call.t,
-                source,
-            })?;
+        let topo = self.opts.mission_topology(s, &pts);
         let agent_error = |agent: AgentId, reason: String| MissionError::Agent {
             agent,
             round: call.index,

@@ -175,6 +175,9 @@ pub enum EventKind {
     LinkLost,
     /// An agent that was lost (not failed) is a member again: its process came back.
     Rejoined,
+    /// R_comm did not connect the live agents at the round's start (Assumption 4): the
+    /// round's messages went as over the deployment's router, to every member.
+    Disconnected,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
