@@ -62,17 +62,27 @@ impl Options {
         s: &Scenario,
         points: &[crate::geometry::Vec2],
     ) -> Result<Topology, AllocError> {
-        match (self.use_r_comm, s.algorithm.r_comm) {
-            (true, Some(r)) => {
-                let t = Topology::by_radius(points, r);
-                if !t.strongly_connected(points.len()) {
-                    return Err(AllocError::Disconnected { r_comm: r });
-                }
-                Ok(t)
-            }
-            _ => Ok(Topology::Complete),
+        if !self.use_r_comm {
+            return Ok(Topology::Complete);
         }
+        Ok(r_comm_graph(s, points)?.unwrap_or(Topology::Complete))
     }
+}
+
+/// The scenario's R_comm graph among agents at `points` (`None` without an R_comm), or
+/// why not: it does not connect them (Assumption 4).
+pub fn r_comm_graph(
+    s: &Scenario,
+    points: &[crate::geometry::Vec2],
+) -> Result<Option<Topology>, AllocError> {
+    let Some(r) = s.algorithm.r_comm else {
+        return Ok(None);
+    };
+    let t = Topology::by_radius(points, r);
+    if !t.strongly_connected(points.len()) {
+        return Err(AllocError::Disconnected { r_comm: r });
+    }
+    Ok(Some(t))
 }
 
 /// Position of one member.

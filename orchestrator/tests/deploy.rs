@@ -883,16 +883,12 @@ fn the_ground_station_dies(secure: bool) {
         alone += 1;
     }
     assert!(alone >= 6, "only {alone} agents flew on alone");
-    let out = Command::new(env!("CARGO_BIN_EXE_orchestrator"))
-        .args(["collect", records.to_str().unwrap()])
-        .args(["--out", d.dir.join("collected").to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    orchestrator_ok(&[
+        "collect",
+        records.to_str().unwrap(),
+        "--out",
+        d.dir.join("collected").to_str().unwrap(),
+    ]);
     let results: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(d.dir.join("collected").join("results.json")).unwrap(),
     )
@@ -1391,19 +1387,31 @@ fn agents_leave_with_an_error_when_the_orchestrator_freezes() {
     drop(d);
 }
 
-/// Writes a mission's credentials with `orchestrator keys` into a scratch directory.
-fn keys(scenario: &str, name: &str) -> PathBuf {
-    let dir = scratch(name);
+/// Runs `orchestrator ARGS…` to its end, which must be a success (else its stderr is the
+/// failure's message).
+fn orchestrator_ok(args: &[&str]) {
     let out = Command::new(env!("CARGO_BIN_EXE_orchestrator"))
-        .args(["keys", repo(scenario).to_str().unwrap()])
-        .args(["--out", dir.to_str().unwrap()])
+        .args(args)
         .output()
         .unwrap();
     assert!(
         out.status.success(),
-        "{}",
+        "orchestrator {}: {}",
+        args.join(" "),
         String::from_utf8_lossy(&out.stderr)
     );
+}
+
+/// Writes a mission's credentials with `orchestrator keys` into a scratch directory.
+fn keys(scenario: &str, name: &str) -> PathBuf {
+    let dir = scratch(name);
+    let path = repo(scenario);
+    orchestrator_ok(&[
+        "keys",
+        path.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
     dir
 }
 

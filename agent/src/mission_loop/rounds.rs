@@ -12,7 +12,6 @@ use crate::planner::check;
 use crate::planner::grid::Grid;
 use crate::planner::plan::Plan;
 use crate::round::{AllocError, Assigned};
-use crate::sim::Topology;
 
 /// Builds a round's record from the agents' reports: they must agree on the partition;
 /// an agent without a plan ends the mission (its goal cannot be reached by t_f). Returns
@@ -34,19 +33,17 @@ pub(super) fn assemble(
             d.reports.iter().map(|r| r.agent).collect::<Vec<_>>()
         )));
     }
-    if let Some(r) = s.algorithm.r_comm {
-        let pts: Vec<Vec2> = call.live.iter().map(|a| a.p).collect();
-        if !Topology::by_radius(&pts, r).strongly_connected(pts.len()) {
-            events.push(Event {
-                t,
-                agent: None,
-                kind: EventKind::Disconnected,
-                detail: format!(
-                    "R_comm = {r} m does not connect the {} live agents where they are (Assumption 4): the round's messages went as over the deployment's router, to every member",
-                    pts.len()
-                ),
-            });
-        }
+    let pts: Vec<Vec2> = call.live.iter().map(|a| a.p).collect();
+    if let Err(AllocError::Disconnected { r_comm }) = crate::allocate::r_comm_graph(s, &pts) {
+        events.push(Event {
+            t,
+            agent: None,
+            kind: EventKind::Disconnected,
+            detail: format!(
+                "R_comm = {r_comm} m does not connect the {} live agents where they are (Assumption 4): the round's messages went as over the deployment's router, to every member",
+                pts.len()
+            ),
+        });
     }
     let first = &d.reports[0];
     for (r, a) in d.reports.iter().zip(call.live) {
