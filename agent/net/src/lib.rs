@@ -489,15 +489,7 @@ pub async fn drive(
     mut record: Option<&mut Recorder>,
 ) -> Result<String, String> {
     let id = life.id();
-    let key = session
-        .declare_keyexpr(keys::agent_frames(mission, id))
-        .await
-        .map_err(|e| format!("declaring the frames key: {e}"))?;
-    let own = session
-        .declare_publisher(key)
-        .congestion_control(CongestionControl::Block)
-        .await
-        .map_err(|e| format!("declaring the frames publisher: {e}"))?;
+    let own = keys::agent_frames(mission, id);
     let clock = Clock::start();
     let mut c = Counters::default();
     // When it decided the round it is in (the watchdog's start).
@@ -520,7 +512,9 @@ pub async fn drive(
         while let Some(body) = c.timed(life, |l| l.poll_transmit(clock.now())) {
             let bytes = protocol::encode(mission, id, &body);
             c.bytes += bytes.len() as u64;
-            own.put(bytes)
+            session
+                .put(&own, bytes)
+                .congestion_control(CongestionControl::Block)
                 .await
                 .map_err(|e| format!("publishing a frame: {e}"))?;
         }

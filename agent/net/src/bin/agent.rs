@@ -210,18 +210,6 @@ async fn run(args: Args) -> Result<String, String> {
     }
     tracing::info!(agent = args.id, mission = %format!("{mission:016x}"), "joined {}", s.name);
 
-    // Every agent's frames key declared once: the router then sends each frame under this
-    // session's numeric id for its key, and the session routes it by a cached route instead
-    // of matching the key's text against its subscriptions frame by frame.
-    let mut _declared = Vec::with_capacity(s.agents.len());
-    for a in &s.agents {
-        _declared.push(
-            session
-                .declare_keyexpr(keys::agent_frames(mission, a.id))
-                .await
-                .map_err(|e| e.to_string())?,
-        );
-    }
     // Subscribers first, then the token (Zenoh keeps no publication for a subscriber declared after it).
     let frames = Arc::new(FrameQueue::default());
     let own = keys::agent_frames(mission, args.id);
