@@ -94,15 +94,7 @@ fn small_missions_fly_clean_and_survive_their_failures() {
         let r = fly(&s);
         let o = &r.outcome;
         let tol = o.check.tolerance;
-        let (sep, obs, v, u) = recheck(&r);
-        assert!(sep >= s.dynamics.r_col - tol, "{name}: separation {sep}");
-        assert!(obs >= -tol, "{name}: obstacle clearance {obs}");
-        assert!(
-            v <= s.dynamics.v_max + tol && u <= s.dynamics.u_max + tol,
-            "{name}: {v} {u}"
-        );
-        assert!(o.check.holds, "{name}: {:?}", o.check);
-        assert!(o.every_task_satisfied, "{name}: RSI {:?}", o.rsi);
+        assert_flown_safely(name, &s, &r);
         assert!(o.all_parked, "{name}: {:?}", o.parked);
         // Parked on distinct positions of the task assigned in the last round, at rest.
         for p in &o.parked {
@@ -284,21 +276,28 @@ fn state_machines_match_the_reference_under_any_delivery() {
     }
 }
 
+/// A flown mission (`what`) kept r_col and the obstacles in continuous time (recomputed
+/// from the samples, and by its own check) and the limits, and satisfied every task.
+fn assert_flown_safely(what: &str, s: &Scenario, r: &mission_loop::Results) {
+    let o = &r.outcome;
+    let tol = o.check.tolerance;
+    let (sep, obs, v, u) = recheck(r);
+    assert!(sep >= s.dynamics.r_col - tol, "{what}: separation {sep}");
+    assert!(obs >= -tol, "{what}: obstacle clearance {obs}");
+    assert!(
+        v <= s.dynamics.v_max + tol && u <= s.dynamics.u_max + tol,
+        "{what}: {v} {u}"
+    );
+    assert!(o.check.holds, "{what}: {:?}", o.check);
+    assert!(o.every_task_satisfied, "{what}: RSI {:?}", o.rsi);
+}
+
 /// Every acceptance goal of the planner on a flown mission: no collision (in continuous
 /// time, recomputed from the samples), limits, every task satisfied, every survivor parked, the
 /// Prop. 6 bound at least `bound`.
 fn assert_acceptance(s: &Scenario, r: &mission_loop::Results, bound: f64) {
     let o = &r.outcome;
-    let tol = o.check.tolerance;
-    let (sep, obs, v, u) = recheck(r);
-    assert!(sep >= s.dynamics.r_col - tol, "separation {sep}");
-    assert!(o.check.holds, "{:?}", o.check);
-    assert!(obs >= -tol, "obstacle clearance {obs}");
-    assert!(
-        v <= s.dynamics.v_max + tol && u <= s.dynamics.u_max + tol,
-        "{v} {u}"
-    );
-    assert!(o.every_task_satisfied, "RSI {:?}", o.rsi);
+    assert_flown_safely(&s.name, s, r);
     assert!(o.all_parked, "{:?}", o.parked);
     assert!(o.bound >= bound, "Prop. 6 bound {}", o.bound);
 }
@@ -578,12 +577,5 @@ fn a_mission_whose_agents_split_the_radio_graph_goes_on() {
         !split.is_empty(),
         "the graph never split: the test lost its case"
     );
-    let o = &r.outcome;
-    let tol = o.check.tolerance;
-    let (sep, obs, v, u) = recheck(&r);
-    assert!(sep >= s.dynamics.r_col - tol, "separation {sep}");
-    assert!(obs >= -tol, "obstacle clearance {obs}");
-    assert!(v <= s.dynamics.v_max + tol && u <= s.dynamics.u_max + tol);
-    assert!(o.check.holds, "{:?}", o.check);
-    assert!(o.every_task_satisfied, "RSI {:?}", o.rsi);
+    assert_flown_safely(&s.name, &s, &r);
 }
