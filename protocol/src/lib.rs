@@ -12,7 +12,7 @@ pub mod control;
 pub mod keys;
 
 /// Version of the wire format. Bump on any change of [`Body`] or of the header.
-pub const PROTOCOL_VERSION: u16 = 5;
+pub const PROTOCOL_VERSION: u16 = 6;
 
 /// Size of the fixed header: version (u16 LE), mission (u64 LE), sender (u32 LE).
 pub const HEADER_LEN: usize = 2 + 8 + 4;
@@ -115,6 +115,18 @@ pub struct Coalition {
     pub satisfied: Vec<u64>,
 }
 
+/// The sender wants to evolve the coalition state of key (r, s, proposer) and waits for its
+/// turn on it: the state is not the round's outcome, so members after the sender in the
+/// state's turn order need not broadcast that they stay on it (they never evaluate it). Only
+/// a shortcut: the state a receiver ends with does not depend on it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Claim {
+    pub tag: RoundTag,
+    pub r: u32,
+    pub s: u64,
+    pub proposer: AgentId,
+}
+
 /// Asks neighbours to re-send the profiles of the members whose bits are set.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ProfileRequest {
@@ -150,6 +162,7 @@ pub enum Body {
     ProfileRequest(ProfileRequest),
     Coalition(std::sync::Arc<Coalition>),
     Nominal(std::sync::Arc<Nominal>),
+    Claim(Claim),
 }
 
 impl Body {
@@ -166,6 +179,7 @@ impl Body {
                     && c.search.best.as_ref().is_none_or(|b| b.min_rsi.is_finite())
             }
             Body::Nominal(n) => all(&n.goal) && points(&n.p) && points(&n.v),
+            Body::Claim(_) => true,
         }
     }
 
@@ -176,6 +190,7 @@ impl Body {
             Body::ProfileRequest(r) => r.tag,
             Body::Coalition(c) => c.tag,
             Body::Nominal(n) => n.tag,
+            Body::Claim(c) => c.tag,
         }
     }
 }
@@ -326,6 +341,13 @@ mod tests {
         let frame = decode(&bytes, 42).unwrap();
         assert_eq!(frame.from, 7);
         assert_eq!(frame.body, sample());
+        let claim = Body::Claim(Claim {
+            tag: RoundTag { round: 2, epoch: 0 },
+            r: 9,
+            s: u64::MAX,
+            proposer: 3,
+        });
+        assert_eq!(decode(&encode(42, 7, &claim), 42).unwrap().body, claim);
     }
 
     #[test]

@@ -11,8 +11,9 @@
 //! - Determinism: the same seeds give the same partition, whatever the delays, the delivery
 //!   order, the losses repaired by retransmission and the back-off slot (of the agents that
 //!   want to move, only the first in each state's turn order evolves it; see
-//!   `CoalitionAgent::my_turn`). This is what lets the agent processes and the in-process
-//!   simulator agree.
+//!   `CoalitionAgent::my_turn`; the claims of those that wait only silence the members
+//!   after them). This is what lets the agent processes and the in-process simulator
+//!   agree.
 
 use agent::coalition::improve::best_move;
 use agent::node::Micros;
@@ -76,15 +77,29 @@ fn delivery_and_slots_do_not_change_the_outcome() {
             ..jittery(case)
         };
         let mut outcomes = Vec::new();
-        for (k, (slot, loss)) in [(0, 0.0), (3000, 0.0), (1000, 0.0), (0, 0.15), (3000, 0.15)]
-            .into_iter()
-            .enumerate()
+        for (k, (slot, loss)) in [
+            (0, 0.0),
+            (3000, 0.0),
+            (1000, 0.0),
+            (0, 0.15),
+            (3000, 0.15),
+            (1000, 0.0),
+        ]
+        .into_iter()
+        .enumerate()
         {
             let mut cfg = config(true);
             cfg.slot_us = slot;
             cfg.retransmit_us = (loss > 0.0).then_some(20_000);
             let net = match k {
                 0 => ideal.clone(),
+                // Deliveries far slower than the slots (a loaded host): most members after
+                // a mover learn from its claim that the state will not stand.
+                5 => Network {
+                    delay_us: (20_000, 60_000),
+                    seed: case * 31 + k as u64,
+                    ..jittery(case)
+                },
                 _ => Network {
                     loss,
                     seed: case * 31 + k as u64,
@@ -93,6 +108,10 @@ fn delivery_and_slots_do_not_change_the_outcome() {
             };
             let out = run_instance(&inst, cfg, &topo, &net, case);
             assert!(out.report.finished, "case {case} variant {k}: not finished");
+            if k == 5 {
+                let claims: u64 = out.stats.iter().map(|s| s.claims).sum();
+                assert!(claims > 0, "case {case}: nobody claimed a state");
+            }
             let d = out
                 .agreed()
                 .unwrap_or_else(|| panic!("case {case} variant {k}: agents disagree"))

@@ -20,10 +20,14 @@ impl CoalitionAgent {
     /// Member k's turn on state `st`: (slot in [0, n), id), a pseudo-random order of the
     /// members derived from the state.
     pub(super) fn rank(&self, st: &Coalition, k: usize) -> (u64, AgentId) {
+        self.rank_on(mutex::key(st), k)
+    }
+
+    /// Member k's turn on the state of key (r, s, proposer): see [`Self::rank`].
+    pub(super) fn rank_on(&self, (r, s, _): mutex::Key, k: usize) -> (u64, AgentId) {
         let id = self.members[k];
         let h = mutex::mix(
-            st.s ^ u64::from(st.r).rotate_left(32)
-                ^ u64::from(id).wrapping_mul(0x9e37_79b9_7f4a_7c15),
+            s ^ u64::from(r).rotate_left(32) ^ u64::from(id).wrapping_mul(0x9e37_79b9_7f4a_7c15),
         );
         (h % self.members.len() as u64, id)
     }
@@ -204,6 +208,19 @@ impl CoalitionAgent {
                 break;
             }
             let key = mutex::key(&st);
+            // A member before this one in the state's turn order wants to evolve it (its
+            // `Claim`): the state will not stand, so this agent neither evaluates it nor
+            // says it stays on it. Whoever moves first is unchanged: every member before
+            // the first mover stays and hears of no claim before its own turn.
+            if self
+                .claim
+                .is_some_and(|(k, t)| k == key && t < self.rank(&st, self.me))
+            {
+                self.pending_eval = None;
+                self.fire = None;
+                self.waiting = None;
+                break;
+            }
             // A move already found on this state waits for its turn (`my_turn`).
             if let Some((k, _, _, before)) = &self.waiting {
                 if *k == key {
@@ -240,6 +257,17 @@ impl CoalitionAgent {
                 }
                 Some((p, notice)) => {
                     let before = self.predecessors(&st);
+                    // With back-off slots, the members after it that have not yet looked
+                    // at the state need not: it claims the state while it waits its turn.
+                    if self.cfg.slot_us > 0 && !Self::my_turn(&st, &before) {
+                        self.out.push_back(Body::Claim(Claim {
+                            tag: self.tag,
+                            r: st.r,
+                            s: st.s,
+                            proposer: st.proposer,
+                        }));
+                        self.stats.claims += 1;
+                    }
                     self.waiting = Some((key, p, notice, before));
                 }
             }

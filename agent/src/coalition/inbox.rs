@@ -171,9 +171,29 @@ impl CoalitionAgent {
                 self.fire = None;
                 self.waiting = None;
                 self.pending_send = None;
+                self.claim = None;
                 // Forward it unless its maker reached everyone directly.
                 self.changed |= !self.all_direct;
             }
+        }
+    }
+
+    /// A member `from` wants to evolve the state of the claim's key: remembered for the
+    /// current state only (a claim on another state is moot, or early and not needed: it
+    /// only saves messages).
+    pub(super) fn on_claim(&mut self, from: usize, c: &Claim) {
+        if c.tag != self.tag {
+            self.stats.other_round += 1;
+            return;
+        }
+        let key = (c.r, c.s, c.proposer);
+        if self.state.as_ref().is_none_or(|st| mutex::key(st) != key) {
+            return;
+        }
+        let turn = self.rank_on(key, from);
+        if self.claim.is_none_or(|(k, t)| k != key || turn < t) {
+            self.claim = Some((key, turn));
+            self.dirty = true;
         }
     }
 

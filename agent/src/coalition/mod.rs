@@ -46,7 +46,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use protocol::{
-    bits, AgentId, Body, Coalition, MissionId, Profile, ProfileRequest, RoundTag, Stage,
+    bits, AgentId, Body, Claim, Coalition, MissionId, Profile, ProfileRequest, RoundTag, Stage,
 };
 
 use crate::mission::costs::AgentState;
@@ -122,6 +122,8 @@ pub struct Stats {
     pub evolutions: u64,
     /// Messages this agent broadcast.
     pub sent: u64,
+    /// Of them, claims of a state it waited to evolve ([`Claim`]).
+    pub claims: u64,
     /// Received states that dominated ours and were adopted.
     pub adopted: u64,
     /// Frames dropped: undecodable, another mission or version, a non-member sender, or
@@ -211,6 +213,9 @@ pub struct CoalitionAgent {
     waiting: Option<(mutex::Key, Partition, bool, Vec<usize>)>,
     /// When the held-back broadcast of the current state goes out.
     pending_send: Option<Micros>,
+    /// The earliest member in the current state's turn order known to want to evolve it
+    /// (from its [`Claim`]): (key of the state, that member's turn).
+    claim: Option<(mutex::Key, (u64, AgentId))>,
     evaluator: Option<game::Evaluator>,
     improver: improve::Improver,
     started: bool,
@@ -307,6 +312,7 @@ impl CoalitionAgent {
             fire: None,
             waiting: None,
             pending_send: None,
+            claim: None,
             evaluator: None,
             improver: improve::Improver::default(),
             started: false,
@@ -381,14 +387,15 @@ impl CoalitionAgent {
 
     /// Handles a message received from `from`.
     pub fn handle_message(&mut self, _now: Micros, from: AgentId, body: &Body) {
-        if self.member_index(from).is_none() {
+        let Some(k) = self.member_index(from) else {
             self.stats.dropped += 1;
             return;
-        }
+        };
         match body {
             Body::Profile(p) => self.on_profile(p),
             Body::ProfileRequest(r) => self.on_request(r),
             Body::Coalition(c) => self.on_coalition(c),
+            Body::Claim(c) => self.on_claim(k, c),
             // Path planning's messages are not for this state machine.
             Body::Nominal(_) => self.stats.dropped += 1,
         }
@@ -463,5 +470,166 @@ impl CoalitionAgent {
             }
         }
         b
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SLOT: u64 = 1_000;
+
+    /// Six members that know each other's profiles, on the round's first state (every
+    /// member void, and every one wants to join a task), in their turn order on that state,
+    /// and what they sent once they knew the profiles.
+    fn joined(slot_us: u64) -> (Vec<CoalitionAgent>, Vec<Body>) {
+        let ids: Vec<AgentId> = (0..6).collect();
+        let mut cfg = Config::paper(0.05, 0.5);
+        cfg.slot_us = slot_us;
+        let mut agents: Vec<CoalitionAgent> = ids
+            .iter()
+            .map(|&i| {
+                let x = f64::from(i);
+                let round = RoundSetup {
+                    cfg,
+                    mission: 1,
+                    tag: RoundTag { round: 0, epoch: 0 },
+                    members: &ids,
+                    requirements: vec![2.0, 2.0],
+                    initial: None,
+                };
+                let own = Joining {
+                    me: i,
+                    reaches_all: true,
+                    w: vec![1.0 + 0.1 * x, 1.2 - 0.1 * x],
+                    c: vec![1.0, 1.0],
+                    state: AgentState {
+                        position: [x, 0.0],
+                        k_a: 0.0,
+                    },
+                    seed: u64::from(i),
+                };
+                CoalitionAgent::new(round, own).expect("a member")
+            })
+            .collect();
+        let profiles: Vec<Body> = agents
+            .iter_mut()
+            .map(|a| a.poll_transmit(Micros::ZERO).expect("its profile"))
+            .collect();
+        let mut sent = Vec::new();
+        for a in &mut agents {
+            for (from, p) in profiles.iter().enumerate() {
+                a.handle_message(Micros::ZERO, from as AgentId, p);
+            }
+            assert!(a.state().is_some(), "every profile is known");
+            sent.extend(std::iter::from_fn(|| a.poll_transmit(Micros::ZERO)));
+        }
+        let turn = |a: &CoalitionAgent| a.rank(a.state().expect("a state"), a.me);
+        agents.sort_by_key(turn);
+        (agents, sent)
+    }
+
+    /// [`joined`] with back-off slots: nobody has spoken yet.
+    fn members(slot_us: u64) -> Vec<CoalitionAgent> {
+        let (agents, sent) = joined(slot_us);
+        assert_eq!(sent, vec![], "nothing to say before the slots");
+        agents
+    }
+
+    /// What the agent sends up to and at its evaluation slot on the current state.
+    fn at_slot(a: &mut CoalitionAgent) -> Vec<Body> {
+        let st = a.state().expect("a state").clone();
+        let at = Micros(a.backoff(&st));
+        let mut out = Vec::new();
+        a.handle_timeout(at);
+        while let Some(b) = a.poll_transmit(at) {
+            out.push(b);
+        }
+        out
+    }
+
+    fn claim_of(a: &CoalitionAgent) -> Body {
+        let st = a.state().expect("a state");
+        Body::Claim(Claim {
+            tag: st.tag,
+            r: st.r,
+            s: st.s,
+            proposer: st.proposer,
+        })
+    }
+
+    #[test]
+    fn a_mover_that_must_wait_its_turn_claims_the_state() {
+        let mut agents = members(SLOT);
+        // The first in the turn order has no one to wait for: it evolves the state.
+        let first = at_slot(&mut agents[0]);
+        assert!(
+            matches!(&first[..], [Body::Coalition(c)] if c.r >= 1),
+            "{first:?}"
+        );
+        // Every later one wants to move too and waits: it claims the state it holds.
+        for a in &mut agents[1..] {
+            let claim = claim_of(a);
+            assert_eq!(at_slot(a), vec![claim]);
+            assert_eq!(a.stats().claims, 1);
+        }
+    }
+
+    #[test]
+    fn a_claim_silences_only_the_members_after_the_claimer() {
+        let mut agents = members(SLOT);
+        let claim = claim_of(&agents[2]);
+        let claimer = agents[2].members[agents[2].me];
+        for (k, a) in agents.iter_mut().enumerate() {
+            if k == 2 {
+                continue;
+            }
+            a.handle_message(Micros::ZERO, claimer, &claim);
+            let out = at_slot(a);
+            if k < 2 {
+                // Before the claimer: it acts as without the claim (moves or claims).
+                assert!(!out.is_empty(), "member {k} of the turn order said nothing");
+            } else {
+                assert_eq!(out, vec![], "member {k} of the turn order spoke after a claim");
+                assert_eq!(a.stats().claims, 0);
+            }
+        }
+    }
+
+    #[test]
+    fn claims_that_do_not_fit_are_ignored() {
+        let mut agents = members(SLOT);
+        let last = agents.len() - 1;
+        let claim = claim_of(&agents[0]);
+        let first = agents[0].members[agents[0].me];
+        let Body::Claim(c) = claim else {
+            unreachable!()
+        };
+        let a = &mut agents[last];
+        // From a non-member, of another state, of another round: none silences it.
+        a.handle_message(Micros::ZERO, 99, &Body::Claim(c));
+        assert_eq!(a.stats().dropped, 1);
+        let other_state = Claim { s: c.s ^ 1, ..c };
+        a.handle_message(Micros::ZERO, first, &Body::Claim(other_state));
+        let other_round = Claim {
+            tag: RoundTag { round: 1, epoch: 0 },
+            ..c
+        };
+        a.handle_message(Micros::ZERO, first, &Body::Claim(other_round));
+        assert_eq!(a.stats().other_round, 1);
+        let own = claim_of(a);
+        assert_eq!(at_slot(a), vec![own]);
+    }
+
+    #[test]
+    fn without_slots_nobody_claims() {
+        // Every member evaluates the first state at once; the first in the turn order
+        // evolves it, the others wait in silence.
+        let (agents, sent) = joined(0);
+        assert!(
+            matches!(&sent[..], [Body::Coalition(c)] if c.r >= 1),
+            "{sent:?}"
+        );
+        assert!(agents.iter().all(|a| a.stats().claims == 0));
     }
 }

@@ -182,6 +182,14 @@ impl RoundAgent {
     fn progress(&mut self, now: Micros) {
         self.last_now = self.last_now.max(now);
         if self.stage == STAGE_COALITION && self.coalition.decision().is_some() {
+            let s = self.coalition.stats();
+            tracing::debug!(
+                round = self.ctx.tag.round,
+                epoch = self.ctx.tag.epoch,
+                sent = s.sent,
+                claims = s.claims,
+                "coalition formation decided"
+            );
             self.stage = STAGE_POSITION;
             self.wake = Some(self.last_now);
         }
