@@ -590,7 +590,11 @@ mod tests {
                 // Before the claimer: it acts as without the claim (moves or claims).
                 assert!(!out.is_empty(), "member {k} of the turn order said nothing");
             } else {
-                assert_eq!(out, vec![], "member {k} of the turn order spoke after a claim");
+                assert_eq!(
+                    out,
+                    vec![],
+                    "member {k} of the turn order spoke after a claim"
+                );
                 assert_eq!(a.stats().claims, 0);
             }
         }
