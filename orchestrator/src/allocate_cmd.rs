@@ -43,6 +43,9 @@ pub struct Args {
     /// Back-off slot in µs (0: every agent acts at once; default: the largest delay).
     #[arg(long)]
     slot_us: Option<u64>,
+    /// Do not claim the states a mover waits to evolve (more messages, the same outcome).
+    #[arg(long)]
+    no_claims: bool,
     /// Delivery seed (default: the scenario's seed).
     #[arg(long)]
     net_seed: Option<u64>,
@@ -81,6 +84,7 @@ pub fn run(a: Args) -> Result<(), String> {
     };
     opts.net.delay_us = (a.delay_min_us, a.delay_max_us);
     opts.round.coalition.slot_us = a.slot_us.unwrap_or(a.delay_max_us);
+    opts.round.coalition.claims = !a.no_claims;
     opts.net.loss = a.loss;
     if let Some(seed) = a.net_seed {
         opts.net.seed = seed;

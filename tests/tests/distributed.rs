@@ -125,6 +125,51 @@ fn delivery_and_slots_do_not_change_the_outcome() {
     }
 }
 
+/// Claims change messages only: with deliveries slower than the slots (a loaded host),
+/// the same partition with claims as without, and fewer broadcasts with them.
+#[test]
+fn claims_save_broadcasts_and_change_nothing() {
+    let mut r = rng(19);
+    let (mut with, mut without) = (0u64, 0u64);
+    for case in 0..6 {
+        let n = r.random_range(60..=80);
+        let inst = random_instance(&mut r, n, 3);
+        let net = Network {
+            delay_us: (10_000, 20_000),
+            ..jittery(case)
+        };
+        let mut outcomes = Vec::new();
+        for claims in [true, false] {
+            let mut cfg = config(true);
+            cfg.slot_us = 1_000;
+            cfg.claims = claims;
+            let out = run_instance(&inst, cfg, &Topology::Complete, &net, case);
+            assert!(out.report.finished, "case {case}: not finished");
+            let sent: u64 = out.stats.iter().map(|s| s.sent).sum();
+            let claimed: u64 = out.stats.iter().map(|s| s.claims).sum();
+            assert_eq!(claimed > 0, claims, "case {case}: claims {claimed}");
+            if claims {
+                with += sent;
+            } else {
+                without += sent;
+            }
+            let d = out
+                .agreed()
+                .unwrap_or_else(|| panic!("case {case}: agents disagree"));
+            outcomes.push(d.partition.clone());
+        }
+        assert_eq!(
+            outcomes[0], outcomes[1],
+            "case {case}: claims changed the outcome"
+        );
+    }
+    eprintln!("claims: {with} broadcasts against {without} without");
+    assert!(
+        with * 10 < without * 9,
+        "claims saved less than a tenth: {with} broadcasts against {without}"
+    );
+}
+
 #[test]
 fn agreement_with_message_loss_and_retransmission() {
     let mut r = rng(11);

@@ -37,7 +37,9 @@ impl CoalitionAgent {
     /// in that order ever evolves a state, so the run of Algorithm 2 (and the round's
     /// outcome) is a function of the instance and the seeds alone, whatever the message
     /// delays and the CPU speed: the in-process simulator and the agent processes agree.
-    /// The back-off slots only save messages (agents after the first mover rarely evaluate).
+    /// The back-off slots and the claims only save messages (agents after the first mover
+    /// rarely evaluate; a claim silences only members after the claimer, and every claimer
+    /// is at or after the first mover).
     pub(super) fn my_turn(st: &Coalition, before: &[usize]) -> bool {
         before.iter().all(|&k| bits::get(&st.satisfied, k))
     }
@@ -210,8 +212,8 @@ impl CoalitionAgent {
             let key = mutex::key(&st);
             // A member before this one in the state's turn order wants to evolve it (its
             // `Claim`): the state will not stand, so this agent neither evaluates it nor
-            // says it stays on it. Whoever moves first is unchanged: every member before
-            // the first mover stays and hears of no claim before its own turn.
+            // says it stays on it. Whoever moves first is unchanged: every claimer is at or
+            // after the first mover, so no claim silences a member before it.
             if self
                 .claim
                 .is_some_and(|(k, t)| k == key && t < self.rank(&st, self.me))
@@ -259,7 +261,7 @@ impl CoalitionAgent {
                     let before = self.predecessors(&st);
                     // With back-off slots, the members after it that have not yet looked
                     // at the state need not: it claims the state while it waits its turn.
-                    if self.cfg.slot_us > 0 && !Self::my_turn(&st, &before) {
+                    if self.cfg.claims && self.cfg.slot_us > 0 && !Self::my_turn(&st, &before) {
                         self.out.push_back(Body::Claim(Claim {
                             tag: self.tag,
                             r: st.r,

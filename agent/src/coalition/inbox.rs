@@ -186,6 +186,9 @@ impl CoalitionAgent {
             self.stats.other_round += 1;
             return;
         }
+        if !self.cfg.claims {
+            return;
+        }
         let key = (c.r, c.s, c.proposer);
         if self.state.as_ref().is_none_or(|st| mutex::key(st) != key) {
             return;

@@ -16,7 +16,9 @@
 //!    and the round's initial partition (the previous round's, or all void).
 //! 3. Algorithm 2: an agent whose `satisfied` bit is clear computes its best response; if it
 //!    differs it evolves the state (r + 1, fresh s, penalises the coalition it left), else it
-//!    sets its bit. Every change is broadcast; received states are merged by D-MUTEX.
+//!    sets its bit. Every change is broadcast; received states are merged by D-MUTEX. With
+//!    back-off slots, an agent that must wait its turn to evolve a state claims it
+//!    ([`Claim`]), which spares the members after it in the state's turn order.
 //! 4. When an agent holds a state with every bit set (a Nash-stable partition that is now
 //!    the system-wide maximum, see [`mutex`]), it applies Algorithm 1's Table 2 and starts the
 //!    next iteration from that partition. The transition is a pure function of the state,
@@ -85,6 +87,12 @@ pub struct Config {
     /// bit): the outcome is the same for any slot, delay or CPU speed, and with a slot of
     /// about one message delay most agents after the first mover never evaluate the state.
     pub slot_us: u64,
+    /// With back-off slots, a mover that waits its turn claims the state ([`Claim`]) and a
+    /// member after a claimer in the state's turn order stays silent on it: fewer messages
+    /// when deliveries are slower than the slots, the same outcome. Claims reach the
+    /// claimer's direct neighbours only (a relayed claim would be ranked at the relayer's
+    /// turn).
+    pub claims: bool,
 }
 
 impl Config {
@@ -98,6 +106,7 @@ impl Config {
             wide_budget: WIDE_BUDGET,
             retransmit_us: None,
             slot_us: 0,
+            claims: true,
         }
     }
 }
@@ -214,7 +223,8 @@ pub struct CoalitionAgent {
     /// When the held-back broadcast of the current state goes out.
     pending_send: Option<Micros>,
     /// The earliest member in the current state's turn order known to want to evolve it
-    /// (from its [`Claim`]): (key of the state, that member's turn).
+    /// (from its [`Claim`]): (key of the state, that member's turn). It applies only to the
+    /// state of its key, so it needs no reset when the state changes.
     claim: Option<(mutex::Key, (u64, AgentId))>,
     evaluator: Option<game::Evaluator>,
     improver: improve::Improver,
@@ -483,6 +493,11 @@ mod tests {
     /// member void, and every one wants to join a task), in their turn order on that state,
     /// and what they sent once they knew the profiles.
     fn joined(slot_us: u64) -> (Vec<CoalitionAgent>, Vec<Body>) {
+        joined_on(slot_us, None)
+    }
+
+    /// [`joined`] from the initial partition `initial`.
+    fn joined_on(slot_us: u64, initial: Option<Partition>) -> (Vec<CoalitionAgent>, Vec<Body>) {
         let ids: Vec<AgentId> = (0..6).collect();
         let mut cfg = Config::paper(0.05, 0.5);
         cfg.slot_us = slot_us;
@@ -496,7 +511,7 @@ mod tests {
                     tag: RoundTag { round: 0, epoch: 0 },
                     members: &ids,
                     requirements: vec![2.0, 2.0],
-                    initial: None,
+                    initial: initial.clone(),
                 };
                 let own = Joining {
                     me: i,
@@ -597,6 +612,92 @@ mod tests {
                 );
                 assert_eq!(a.stats().claims, 0);
             }
+        }
+    }
+
+    /// Whether the agent, at its slot on the state it holds, says it stays (broadcasts the
+    /// state with its own bit set).
+    fn stays(out: &[Body], a: &CoalitionAgent) -> bool {
+        let r = a.state().expect("a state").r;
+        matches!(out, [Body::Coalition(c)] if c.r == r && bits::get(&c.satisfied, a.me))
+    }
+
+    #[test]
+    fn a_claim_silences_a_member_that_would_stay() {
+        // From a partition on which some members stay: find one with an earlier member.
+        let initial = Some(vec![1, 2, 1, 2, 1, 2]);
+        let (mut free, _) = joined_on(SLOT, initial.clone());
+        let acts: Vec<Vec<Body>> = free.iter_mut().map(at_slot).collect();
+        let stayer = (1..free.len())
+            .find(|&k| stays(&acts[k], &free[k]))
+            .expect("a member after the first that stays");
+        let (mut agents, sent) = joined_on(SLOT, initial);
+        assert_eq!(sent, vec![]);
+        let claim = claim_of(&agents[0]);
+        let claimer = agents[0].members[agents[0].me];
+        let a = &mut agents[stayer];
+        a.handle_message(Micros::ZERO, claimer, &claim);
+        assert_eq!(at_slot(a), vec![], "it said it stays after a claim");
+    }
+
+    #[test]
+    fn a_silenced_member_acts_on_the_next_state() {
+        let mut agents = members(SLOT);
+        let claim = claim_of(&agents[1]);
+        let claimer = agents[1].members[agents[1].me];
+        let evolved = at_slot(&mut agents[0]);
+        let first = agents[0].members[agents[0].me];
+        let a = &mut agents[3];
+        a.handle_message(Micros::ZERO, claimer, &claim);
+        assert_eq!(at_slot(a), vec![]);
+        // The first mover's evolution arrives: a new state, which the claim does not
+        // concern; the member acts on it at its slot (it wants to move too: it claims it,
+        // or evolves it when nobody is before it).
+        let now = Micros(a.backoff(a.state().expect("a state")));
+        for b in &evolved {
+            a.handle_message(now, first, b);
+        }
+        assert!(
+            a.state().is_some_and(|s| s.r > 0),
+            "it took up the evolution"
+        );
+        assert_eq!(a.poll_transmit(now), None, "nothing before its slot");
+        let st = a.state().expect("a state").clone();
+        let at = now + a.backoff(&st);
+        a.handle_timeout(at);
+        let out: Vec<Body> = std::iter::from_fn(|| a.poll_transmit(at)).collect();
+        assert!(!out.is_empty(), "it said nothing on the next state");
+    }
+
+    #[test]
+    fn a_waiting_mover_gives_way_to_an_earlier_claim() {
+        let mut agents = members(SLOT);
+        let early = claim_of(&agents[1]);
+        let claimer = agents[1].members[agents[1].me];
+        let a = &mut agents[4];
+        let own = claim_of(a);
+        assert_eq!(at_slot(a), vec![own], "it claims and waits");
+        a.handle_message(Micros::ZERO, claimer, &early);
+        assert_eq!(a.poll_transmit(Micros::ZERO), None);
+        assert!(
+            a.waiting.is_none(),
+            "it still waits on a state it cannot evolve"
+        );
+    }
+
+    #[test]
+    fn without_the_switch_nobody_claims_or_is_silenced() {
+        let mut agents = members(SLOT);
+        for a in &mut agents {
+            a.cfg.claims = false;
+        }
+        let claim = claim_of(&agents[1]);
+        let claimer = agents[1].members[agents[1].me];
+        for a in &mut agents[2..] {
+            a.handle_message(Micros::ZERO, claimer, &claim);
+            let out = at_slot(a);
+            assert!(out.is_empty(), "a waiting mover said {out:?}");
+            assert!(a.waiting.is_some(), "it was silenced");
         }
     }
 
