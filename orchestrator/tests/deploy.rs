@@ -876,7 +876,14 @@ fn the_ground_station_dies(secure: bool) {
             continue;
         }
         assert!(end.contains("the mission is over"), "agent {id}: {end}");
-        assert!(r["on_its_own_from"].as_f64().is_some(), "agent {id}: {r}");
+        // Killed once round 3 (the window from t = 60 s) was decided, before t = 60 s: the
+        // agents went on alone within the lease and the grace (over QUIC 3 s + 1.5 s, 18 s
+        // of mission time at ×4), before the window from t = 80 s.
+        let alone_from = r["on_its_own_from"].as_f64();
+        assert!(
+            alone_from.is_some_and(|t| t < 80.0),
+            "agent {id} went on alone from t = {alone_from:?}"
+        );
         // The scheduled failure at t = 35 s came before the ground station died.
         let heard = r["failures"].as_array().unwrap();
         assert_eq!(heard.len(), 1, "agent {id}: {}", r["failures"]);
@@ -895,13 +902,10 @@ fn the_ground_station_dies(secure: bool) {
     .unwrap();
     let o = &results["outcome"];
     assert_eq!(o["check"]["holds"], true, "{}", o["check"]);
-    // Over QUIC the router notices the dead orchestrator only when its 10 s lease runs
-    // out: at ×4, the two windows until then are flown on the plans in force, and the
-    // rest may be too short to park everyone.
-    if !secure {
-        assert_eq!(o["every_task_satisfied"], true, "{}", o["rsi"]);
-        assert_eq!(o["all_parked"], true, "{o}");
-    }
+    // Over QUIC the router notices the dead orchestrator only when the lease it announced
+    // (3 s) runs out: at ×4 the window until then is flown on the plans in force.
+    assert_eq!(o["every_task_satisfied"], true, "{}", o["rsi"]);
+    assert_eq!(o["all_parked"], true, "{o}");
     assert!(d.dir.join("collected").join("summary.md").exists());
     eprintln!("{alone} agents finished alone; the last left {took:?} after the orchestrator died");
 }
