@@ -200,15 +200,17 @@ fn own_router(a: &Args) -> bool {
 /// the mission went, s.
 const ROUTER_IDLE_S: f64 = 5.0;
 
-/// The lease the orchestrator announces on a secure link to its routers, ms (Zenoh's
-/// default is 10 s). A router drops a link whose peer is silent for the lease the peer
-/// announced; over QUIC that is the only way it learns of a killed orchestrator (no socket
-/// closes), and the agents go on alone once its token is gone. Keep-alives go every quarter
-/// of it, from Zenoh's own threads, which a loaded host still schedules within it.
+/// The lease the orchestrator announces on a secure link to its routers on the real-time
+/// clock, ms (Zenoh's default is 10 s). A router drops a link whose peer is silent for the
+/// lease the peer announced; over QUIC that is the only way it learns of a killed
+/// orchestrator (no socket closes), and the agents go on alone once its token is gone.
+/// Keep-alives go every quarter of it, from Zenoh's own threads. The price: an orchestrator
+/// or router stalled for longer is taken for dead, as a crash would be, and the agents fly
+/// on without it. In lockstep that would end the simulation, so the default stays there.
 const SECURE_LEASE_MS: u64 = 3_000;
 
-/// `cfg` with the orchestrator's lease of [`SECURE_LEASE_MS`], unless a Zenoh file
-/// configures the session (its settings win).
+/// `cfg` with the orchestrator's lease of [`SECURE_LEASE_MS`], unless a Zenoh file is
+/// given (then its settings, or Zenoh's defaults, hold).
 fn short_lease(mut cfg: zenoh::Config, from_file: bool) -> Result<zenoh::Config, String> {
     if !from_file {
         cfg.insert_json5("transport/link/tx/lease", &SECURE_LEASE_MS.to_string())
@@ -282,7 +284,10 @@ pub fn run(a: Args) -> Result<(), String> {
             // The routers (`orchestrator router --secure`) enforce the mission's policy.
             let cfg = runtime::config(Mode::Client, &[], &endpoints, a.zenoh_config.as_deref())?;
             let cfg = runtime::with_tls(cfg, Mode::Client, dir, runtime::ORCHESTRATOR_CERT)?;
-            short_lease(cfg, a.zenoh_config.is_some())?
+            match a.clock {
+                ClockMode::Realtime => short_lease(cfg, a.zenoh_config.is_some())?,
+                ClockMode::Lockstep => cfg,
+            }
         }
         (false, None) => runtime::config(Mode::Client, &[], &endpoints, a.zenoh_config.as_deref())?,
         (true, secure) => {
