@@ -127,6 +127,18 @@ pub struct Claim {
     pub proposer: AgentId,
 }
 
+impl Claim {
+    /// The claim of `state`.
+    pub fn of(state: &Coalition) -> Claim {
+        Claim {
+            tag: state.tag,
+            r: state.r,
+            s: state.s,
+            proposer: state.proposer,
+        }
+    }
+}
+
 /// Asks neighbours to re-send the profiles of the members whose bits are set.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ProfileRequest {

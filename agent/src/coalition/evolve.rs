@@ -262,12 +262,7 @@ impl CoalitionAgent {
                     // With back-off slots, the members after it that have not yet looked
                     // at the state need not: it claims the state while it waits its turn.
                     if self.cfg.claims && self.cfg.slot_us > 0 && !Self::my_turn(&st, &before) {
-                        self.out.push_back(Body::Claim(Claim {
-                            tag: self.tag,
-                            r: st.r,
-                            s: st.s,
-                            proposer: st.proposer,
-                        }));
+                        self.out.push_back(Body::Claim(Claim::of(&st)));
                         self.stats.claims += 1;
                     }
                     self.waiting = Some((key, p, notice, before));

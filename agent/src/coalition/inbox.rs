@@ -171,7 +171,6 @@ impl CoalitionAgent {
                 self.fire = None;
                 self.waiting = None;
                 self.pending_send = None;
-                self.claim = None;
                 // Forward it unless its maker reached everyone directly.
                 self.changed |= !self.all_direct;
             }
@@ -189,10 +188,14 @@ impl CoalitionAgent {
         if !self.cfg.claims {
             return;
         }
-        let key = (c.r, c.s, c.proposer);
-        if self.state.as_ref().is_none_or(|st| mutex::key(st) != key) {
+        let Some(key) = self
+            .state
+            .as_ref()
+            .filter(|st| Claim::of(st) == *c)
+            .map(|st| mutex::key(st))
+        else {
             return;
-        }
+        };
         let turn = self.rank_on(key, from);
         if self.claim.is_none_or(|(k, t)| k != key || turn < t) {
             self.claim = Some((key, turn));

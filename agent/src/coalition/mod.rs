@@ -551,26 +551,22 @@ mod tests {
         agents
     }
 
-    /// What the agent sends up to and at its evaluation slot on the current state.
-    fn at_slot(a: &mut CoalitionAgent) -> Vec<Body> {
-        let st = a.state().expect("a state").clone();
-        let at = Micros(a.backoff(&st));
-        let mut out = Vec::new();
+    /// What the agent sends at its evaluation slot on the current state, which it holds
+    /// since `since`.
+    fn at_slot_since(a: &mut CoalitionAgent, since: Micros) -> Vec<Body> {
+        let at = since + a.backoff(a.state().expect("a state"));
         a.handle_timeout(at);
-        while let Some(b) = a.poll_transmit(at) {
-            out.push(b);
-        }
-        out
+        std::iter::from_fn(|| a.poll_transmit(at)).collect()
     }
 
-    fn claim_of(a: &CoalitionAgent) -> Body {
-        let st = a.state().expect("a state");
-        Body::Claim(Claim {
-            tag: st.tag,
-            r: st.r,
-            s: st.s,
-            proposer: st.proposer,
-        })
+    /// [`at_slot_since`] for a state held from the start.
+    fn at_slot(a: &mut CoalitionAgent) -> Vec<Body> {
+        at_slot_since(a, Micros::ZERO)
+    }
+
+    /// The agent's id and its claim of the state it holds.
+    fn claim_of(a: &CoalitionAgent) -> (AgentId, Body) {
+        (a.id(), Body::Claim(Claim::of(a.state().expect("a state"))))
     }
 
     #[test]
@@ -584,7 +580,7 @@ mod tests {
         );
         // Every later one wants to move too and waits: it claims the state it holds.
         for a in &mut agents[1..] {
-            let claim = claim_of(a);
+            let (_, claim) = claim_of(a);
             assert_eq!(at_slot(a), vec![claim]);
             assert_eq!(a.stats().claims, 1);
         }
@@ -593,8 +589,7 @@ mod tests {
     #[test]
     fn a_claim_silences_only_the_members_after_the_claimer() {
         let mut agents = members(SLOT);
-        let claim = claim_of(&agents[2]);
-        let claimer = agents[2].members[agents[2].me];
+        let (claimer, claim) = claim_of(&agents[2]);
         for (k, a) in agents.iter_mut().enumerate() {
             if k == 2 {
                 continue;
@@ -633,8 +628,7 @@ mod tests {
             .expect("a member after the first that stays");
         let (mut agents, sent) = joined_on(SLOT, initial);
         assert_eq!(sent, vec![]);
-        let claim = claim_of(&agents[0]);
-        let claimer = agents[0].members[agents[0].me];
+        let (claimer, claim) = claim_of(&agents[0]);
         let a = &mut agents[stayer];
         a.handle_message(Micros::ZERO, claimer, &claim);
         assert_eq!(at_slot(a), vec![], "it said it stays after a claim");
@@ -643,10 +637,9 @@ mod tests {
     #[test]
     fn a_silenced_member_acts_on_the_next_state() {
         let mut agents = members(SLOT);
-        let claim = claim_of(&agents[1]);
-        let claimer = agents[1].members[agents[1].me];
+        let (claimer, claim) = claim_of(&agents[1]);
         let evolved = at_slot(&mut agents[0]);
-        let first = agents[0].members[agents[0].me];
+        let first = agents[0].id();
         let a = &mut agents[3];
         a.handle_message(Micros::ZERO, claimer, &claim);
         assert_eq!(at_slot(a), vec![]);
@@ -662,20 +655,16 @@ mod tests {
             "it took up the evolution"
         );
         assert_eq!(a.poll_transmit(now), None, "nothing before its slot");
-        let st = a.state().expect("a state").clone();
-        let at = now + a.backoff(&st);
-        a.handle_timeout(at);
-        let out: Vec<Body> = std::iter::from_fn(|| a.poll_transmit(at)).collect();
+        let out = at_slot_since(a, now);
         assert!(!out.is_empty(), "it said nothing on the next state");
     }
 
     #[test]
     fn a_waiting_mover_gives_way_to_an_earlier_claim() {
         let mut agents = members(SLOT);
-        let early = claim_of(&agents[1]);
-        let claimer = agents[1].members[agents[1].me];
+        let (claimer, early) = claim_of(&agents[1]);
         let a = &mut agents[4];
-        let own = claim_of(a);
+        let (_, own) = claim_of(a);
         assert_eq!(at_slot(a), vec![own], "it claims and waits");
         a.handle_message(Micros::ZERO, claimer, &early);
         assert_eq!(a.poll_transmit(Micros::ZERO), None);
@@ -691,8 +680,7 @@ mod tests {
         for a in &mut agents {
             a.cfg.claims = false;
         }
-        let claim = claim_of(&agents[1]);
-        let claimer = agents[1].members[agents[1].me];
+        let (claimer, claim) = claim_of(&agents[1]);
         for a in &mut agents[2..] {
             a.handle_message(Micros::ZERO, claimer, &claim);
             let out = at_slot(a);
@@ -705,8 +693,7 @@ mod tests {
     fn claims_that_do_not_fit_are_ignored() {
         let mut agents = members(SLOT);
         let last = agents.len() - 1;
-        let claim = claim_of(&agents[0]);
-        let first = agents[0].members[agents[0].me];
+        let (first, claim) = claim_of(&agents[0]);
         let Body::Claim(c) = claim else {
             unreachable!()
         };
@@ -722,7 +709,7 @@ mod tests {
         };
         a.handle_message(Micros::ZERO, first, &Body::Claim(other_round));
         assert_eq!(a.stats().other_round, 1);
-        let own = claim_of(a);
+        let (_, own) = claim_of(a);
         assert_eq!(at_slot(a), vec![own]);
     }
 
