@@ -188,7 +188,7 @@ impl RoundAgent {
                 epoch = self.ctx.tag.epoch,
                 sent = s.sent,
                 claims = s.claims,
-                "coalition formation decided"
+                "coalition formation done"
             );
             self.stage = STAGE_POSITION;
             self.wake = Some(self.last_now);
