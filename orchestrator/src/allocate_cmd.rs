@@ -43,10 +43,10 @@ pub struct Args {
     /// Back-off slot in µs (0: every agent acts at once; default: the largest delay).
     #[arg(long)]
     slot_us: Option<u64>,
-    /// Claim the states a mover waits to evolve (fewer messages when deliveries are slower
-    /// than the slots, the same outcome; off by default, see docs/allocation.md).
+    /// Do not claim the states a mover waits to evolve (claims save messages when
+    /// deliveries are slower than the slots and change no outcome; see docs/allocation.md).
     #[arg(long)]
-    claims: bool,
+    no_claims: bool,
     /// Delivery seed (default: the scenario's seed).
     #[arg(long)]
     net_seed: Option<u64>,
@@ -85,7 +85,7 @@ pub fn run(a: Args) -> Result<(), String> {
     };
     opts.net.delay_us = (a.delay_min_us, a.delay_max_us);
     opts.round.coalition.slot_us = a.slot_us.unwrap_or(a.delay_max_us);
-    opts.round.coalition.claims = a.claims;
+    opts.round.coalition.claims = !a.no_claims;
     opts.net.loss = a.loss;
     if let Some(seed) = a.net_seed {
         opts.net.seed = seed;

@@ -91,7 +91,8 @@ fn delivery_and_slots_do_not_change_the_outcome() {
             let mut cfg = config(true);
             cfg.slot_us = slot;
             cfg.retransmit_us = (loss > 0.0).then_some(20_000);
-            cfg.claims = k == 5;
+            // Claims (the default) everywhere but in one variant with slots.
+            cfg.claims = k != 2;
             let net = match k {
                 0 => ideal.clone(),
                 // Deliveries far slower than the slots (a loaded host): most members after

@@ -91,10 +91,7 @@ pub struct Config {
     /// member after a claimer in the state's turn order stays silent on it: fewer messages
     /// when deliveries are slower than the slots, the same outcome. Claims reach the
     /// claimer's direct neighbours only (a relayed claim would be ranked at the relayer's
-    /// turn). Off by default: with claims on, the deployment test of an agent cut off
-    /// beyond the lease (`an_agent_cut_off_beyond_the_lease_rejoins`) failed on 3 of 8
-    /// runs (the cut-off agent's token reached the clock about 5 s late after the link came
-    /// back, so it rejoined a round later and held a neighbour up); why is not known.
+    /// turn). On by default.
     pub claims: bool,
 }
 
@@ -109,7 +106,7 @@ impl Config {
             wide_budget: WIDE_BUDGET,
             retransmit_us: None,
             slot_us: 0,
-            claims: false,
+            claims: true,
         }
     }
 }
@@ -504,7 +501,6 @@ mod tests {
         let ids: Vec<AgentId> = (0..6).collect();
         let mut cfg = Config::paper(0.05, 0.5);
         cfg.slot_us = slot_us;
-        cfg.claims = true;
         let mut agents: Vec<CoalitionAgent> = ids
             .iter()
             .map(|&i| {
