@@ -208,7 +208,7 @@ impl Replay {
 
 impl Decider for Replay {
     /// Out agents with a report of the round for the window from `t` were taken back.
-    fn back(&mut self, out: &[AgentId], t: f64) -> Vec<AgentId> {
+    fn back(&mut self, out: &[AgentId], t: f64, _at: f64) -> Vec<AgentId> {
         let round = self
             .by_round
             .values()

@@ -1021,11 +1021,11 @@ impl Drop for Netns {
 /// and the next round takes it back. The mission (real-time clock, paced ×4) completes
 /// with every check holding. The link comes back about 1.4 s (wall) before round 4 is
 /// ordered (rounds come every 5 s) and about 1.2 s after the clock counted the agent lost;
-/// the agent reconnects within its 1 s retry period and is taken back at round 5 (the
-/// clock takes in a returned token after ordering the round it waits for), as it is when
-/// it reconnects up to about 6 s late. Runs have been seen in which the token came back
-/// about 5 s late (cause unknown): with a 14 s cut that made it round 6, and agent 1,
-/// held up by it, ended 40 m short.
+/// the agent reconnects within its 1 s retry period and is taken back at round 4, or at
+/// round 5 when it reconnects up to about 6 s late. Runs have been seen in which the token
+/// came back about 5 s late (cause unknown): with a 14 s cut, and the clock taking in
+/// returned tokens only up to the previous round's decision, that made it round 6, and
+/// agent 1, held up by it, ended 40 m short.
 #[test]
 fn an_agent_cut_off_beyond_the_lease_rejoins() {
     let tag = format!("sr{}", std::process::id() % 100_000);
@@ -1098,17 +1098,37 @@ fn an_agent_cut_off_beyond_the_lease_rejoins() {
     assert_eq!(o["check"]["holds"], true, "{}", o["check"]);
     assert_eq!(o["every_task_satisfied"], true);
     assert!(o.get("out").is_none(), "{}", o["out"]);
-    // Everyone else parks; agent 0, out for about a minute of mission time, parks or is
-    // reported out of reach of its position (it flew at V_max once back).
+    lost_and_taken_back_once(&results, 0);
+    // Everyone else parks; agent 0, out for about a minute of mission time, parks or, if
+    // its position was too far for what was left, flew at V_max (10 m/s) from a few
+    // seconds after it was taken back until it had to brake.
+    let back_at = events_of(&results, "rejoined")[0]["t"].as_f64().unwrap();
     for p in o["parked"].as_array().unwrap() {
-        if p["agent"] == 0 {
-            let why = p["reason"].as_str().unwrap_or("");
-            assert!(p["reason"].is_null() || why.contains("out of reach"), "{p}");
+        if p["agent"] == 0 && !p["reason"].is_null() {
+            let track = results["agents"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|a| a["id"] == 0)
+                .unwrap();
+            let slowest = track["samples"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter(|x| (back_at + 5.0..=160.0).contains(&x["t"].as_f64().unwrap()))
+                .map(|x| {
+                    let v = &x["v"];
+                    v[0].as_f64().unwrap().hypot(v[1].as_f64().unwrap())
+                })
+                .fold(f64::INFINITY, f64::min);
+            assert!(
+                slowest > 9.5,
+                "{p}: as slow as {slowest} m/s after t = {back_at} s"
+            );
         } else {
             assert!(p["reason"].is_null(), "{p}");
         }
     }
-    lost_and_taken_back_once(&results, 0);
     assert!(read("agent-0.log").contains("taken back into the rounds"));
 }
 

@@ -470,7 +470,7 @@ impl mission_loop::Decider for CutOff {
     fn fail(&mut self, agents: &[u32], t: f64) -> Result<(), mission_loop::MissionError> {
         self.inner.fail(agents, t)
     }
-    fn back(&mut self, out: &[u32], t: f64) -> Vec<u32> {
+    fn back(&mut self, out: &[u32], t: f64, _at: f64) -> Vec<u32> {
         match self.back_at {
             Some(at) if t >= at && out.contains(&self.agent) => vec![self.agent],
             _ => Vec::new(),

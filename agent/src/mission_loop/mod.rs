@@ -197,8 +197,9 @@ pub trait Decider {
         Ok(())
     }
     /// Which of the agents `out` of the rounds (lost, not failed) can be taken back into
-    /// the round for the window from `t` (their processes are there again).
-    fn back(&mut self, _out: &[AgentId], _t: f64) -> Vec<AgentId> {
+    /// the round for the window from `t`, computed at mission time `at` (their processes
+    /// are there again; a driver on the real-time clock takes in what it hears until then).
+    fn back(&mut self, _out: &[AgentId], _t: f64, _at: f64) -> Vec<AgentId> {
         Vec::new()
     }
 }
@@ -327,7 +328,7 @@ pub fn run_recorded(
             .collect();
         let mut rejoined = Vec::new();
         if !out_ids.is_empty() {
-            for id in decider.back(&out_ids, t) {
+            for id in decider.back(&out_ids, t, computed_at) {
                 let Some(f) = fl.iter_mut().find(|f| f.alive && f.out && f.id == id) else {
                     continue;
                 };
