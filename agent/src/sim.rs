@@ -4,7 +4,9 @@
 //!
 //! This is one of the two thin drivers of the sans-IO cores (the other is the Zenoh process
 //! driver, crate `swarm-agent-net`). It owns the clock: the cores only see the `now` it passes them. It measures the
-//! CPU time spent inside each node (the cores never read a clock themselves).
+//! CPU time spent inside each node (the cores never read a clock themselves). The nodes
+//! with work at one simulated instant run on rayon's threads, with the same outcome as on
+//! one ([`run`]).
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
@@ -12,6 +14,7 @@ use std::time::Instant;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 
 use crate::node::{Micros, Node, STAGES};
 use protocol::{AgentId, Body, MissionId};
@@ -166,7 +169,15 @@ enum Payload {
 
 /// Runs the nodes until all are done, or simulated time passes `limit_us`, or
 /// `max_events` events were processed.
-pub fn run<N: Node>(
+///
+/// Events are taken one simulated instant at a time: every event of the instant goes, in
+/// queue order, to its node's list; the nodes with work then run their lists (each its own,
+/// in order) on rayon's threads, and are flushed; what they send is queued node by node in
+/// index order. A node sees exactly the inputs, in exactly the order, of a run on one thread
+/// (`RAYON_NUM_THREADS=1`), and every draw of the delivery generators is made in the same
+/// order: the run is the same for any number of threads, bit for bit, but for the CPU times
+/// measured.
+pub fn run<N: Node + Send>(
     nodes: &mut [N],
     topo: &Topology,
     net: &Network,
@@ -187,15 +198,12 @@ pub fn run<N: Node>(
         stage_ns: vec![[0; STAGES]; n],
         ..Report::default()
     };
-    // Charges `ns` of CPU time to node `i` in stage `st`.
-    let charge = |report: &mut Report, i: usize, st: usize, ns: u64| {
-        report.stage_ns[i][st.min(STAGES - 1)] += ns;
-    };
     let batch = net.delay_us.0 == net.delay_us.1 && net.loss == 0.0 && !net.codec;
     let mut done = vec![false; n];
     let mut n_done = 0usize;
-    let mut touched: Vec<usize> = Vec::new();
-    let mut mark = vec![false; n];
+    // Per node: the instant's work, and what its flush gave.
+    let mut work: Vec<Vec<Item>> = (0..n).map(|_| Vec::new()).collect();
+    let mut flushed: Vec<Flushed> = (0..n).map(|_| Flushed::default()).collect();
 
     let mut push = |heap: &mut BinaryHeap<Reverse<(u64, u64, usize)>>,
                     payloads: &mut Slab,
@@ -205,101 +213,109 @@ pub fn run<N: Node>(
         heap.push(Reverse((at, seq, payloads.insert(p))));
     };
 
-    // Sends everything node `i` has to send, and (re)arms its timer.
-    macro_rules! flush {
-        ($i:expr, $now:expr) => {{
-            let i = $i;
+    // Queues what the flushed nodes (`flushed[i].on`) sent, node by node in index order,
+    // and (re)arms their timers.
+    macro_rules! queue {
+        ($now:expr) => {{
             let now = $now;
-            let st = nodes[i].stage();
-            let t0 = Instant::now();
-            while let Some(msg) = nodes[i].poll_transmit(Micros(now)) {
-                report.broadcasts += 1;
-                if net.garbage > 0.0 && junk_rng.random::<f64>() < net.garbage {
-                    let to = junk_rng.random_range(0..n);
-                    let bytes = garbage_frame(&mut junk_rng, net.mission, &msg);
-                    push(
-                        &mut heap,
-                        &mut payloads,
-                        now + net.delay_us.0,
-                        Payload::Bytes {
-                            to,
-                            bytes: std::sync::Arc::new(bytes),
-                            junk: true,
-                        },
-                    );
-                }
-                if batch {
-                    report.deliveries += topo.out_degree(n, i) as u64;
-                    push(
-                        &mut heap,
-                        &mut payloads,
-                        now + net.delay_us.0,
-                        Payload::All { from: i, msg },
-                    );
+            for i in 0..n {
+                let f = &mut flushed[i];
+                if !f.on {
                     continue;
                 }
-                let bytes = net
-                    .codec
-                    .then(|| std::sync::Arc::new(protocol::encode(net.mission, ids[i], &msg)));
-                for j in topo.out_neighbours(n, i) {
-                    if net.loss > 0.0 && rng.random::<f64>() < net.loss {
-                        report.lost += 1;
+                f.on = false;
+                report.stage_ns[i][f.stage] += f.ns;
+                for msg in f.sent.drain(..) {
+                    report.broadcasts += 1;
+                    if net.garbage > 0.0 && junk_rng.random::<f64>() < net.garbage {
+                        let to = junk_rng.random_range(0..n);
+                        let bytes = garbage_frame(&mut junk_rng, net.mission, &msg);
+                        push(
+                            &mut heap,
+                            &mut payloads,
+                            now + net.delay_us.0,
+                            Payload::Bytes {
+                                to,
+                                bytes: std::sync::Arc::new(bytes),
+                                junk: true,
+                            },
+                        );
+                    }
+                    if batch {
+                        report.deliveries += topo.out_degree(n, i) as u64;
+                        push(
+                            &mut heap,
+                            &mut payloads,
+                            now + net.delay_us.0,
+                            Payload::All { from: i, msg },
+                        );
                         continue;
                     }
-                    let d = if net.delay_us.0 == net.delay_us.1 {
-                        net.delay_us.0
-                    } else {
-                        rng.random_range(net.delay_us.0..=net.delay_us.1)
-                    };
-                    report.deliveries += 1;
-                    match &bytes {
-                        Some(b) => {
-                            report.bytes += b.len() as u64;
-                            push(
+                    let bytes = net
+                        .codec
+                        .then(|| std::sync::Arc::new(protocol::encode(net.mission, ids[i], &msg)));
+                    for j in topo.out_neighbours(n, i) {
+                        if net.loss > 0.0 && rng.random::<f64>() < net.loss {
+                            report.lost += 1;
+                            continue;
+                        }
+                        let d = if net.delay_us.0 == net.delay_us.1 {
+                            net.delay_us.0
+                        } else {
+                            rng.random_range(net.delay_us.0..=net.delay_us.1)
+                        };
+                        report.deliveries += 1;
+                        match &bytes {
+                            Some(b) => {
+                                report.bytes += b.len() as u64;
+                                push(
+                                    &mut heap,
+                                    &mut payloads,
+                                    now + d,
+                                    Payload::Bytes {
+                                        to: j,
+                                        bytes: b.clone(),
+                                        junk: false,
+                                    },
+                                );
+                            }
+                            None => push(
                                 &mut heap,
                                 &mut payloads,
                                 now + d,
-                                Payload::Bytes {
+                                Payload::One {
                                     to: j,
-                                    bytes: b.clone(),
-                                    junk: false,
+                                    from: i,
+                                    msg: msg.clone(),
                                 },
-                            );
+                            ),
                         }
-                        None => push(
-                            &mut heap,
-                            &mut payloads,
-                            now + d,
-                            Payload::One {
-                                to: j,
-                                from: i,
-                                msg: msg.clone(),
-                            },
-                        ),
                     }
                 }
-            }
-            // One timer event per node at a time: a later deadline waits for the earlier
-            // event, which re-arms it.
-            if let Some(t) = nodes[i].poll_timeout().map(|t| t.0) {
-                let t = t.max(now);
-                if timer_at[i].is_none_or(|s| t < s) {
-                    timer_at[i] = Some(t);
-                    push(&mut heap, &mut payloads, t, Payload::Timer { node: i });
+                // One timer event per node at a time: a later deadline waits for the
+                // earlier event, which re-arms it.
+                if let Some(t) = f.timeout {
+                    let t = t.max(now);
+                    if timer_at[i].is_none_or(|s| t < s) {
+                        timer_at[i] = Some(t);
+                        push(&mut heap, &mut payloads, t, Payload::Timer { node: i });
+                    }
                 }
-            }
-            charge(&mut report, i, st, t0.elapsed().as_nanos() as u64);
-            if !done[i] && nodes[i].is_done() {
-                done[i] = true;
-                n_done += 1;
+                if !done[i] && f.done {
+                    done[i] = true;
+                    n_done += 1;
+                }
             }
         }};
     }
 
-    for i in 0..n {
-        flush!(i, 0);
+    for f in &mut flushed {
+        f.on = true;
     }
+    flush_all(nodes, &mut flushed, 0);
+    queue!(0);
     let mut now = 0;
+    let mut instant: Vec<Payload> = Vec::new();
     while n_done < n {
         let Some(Reverse((at, _, first))) = heap.pop() else {
             break;
@@ -308,77 +324,38 @@ pub fn run<N: Node>(
             break;
         }
         now = at;
+        // Every event of the instant, in queue order, to its node's list.
+        instant.clear();
         let mut next = Some(first);
         while let Some(s) = next {
             report.events += 1;
             if let Some(p) = payloads.remove(s) {
-                let mut touch = |i: usize, mark: &mut Vec<bool>| {
-                    if !mark[i] {
-                        mark[i] = true;
-                        touched.push(i);
+                let k = instant.len();
+                match &p {
+                    Payload::One { to, from, .. } => work[*to].push(Item::Message {
+                        from: *from,
+                        payload: k,
+                    }),
+                    Payload::Bytes { to, junk, .. } => {
+                        report.garbage += u64::from(*junk);
+                        work[*to].push(Item::Bytes { payload: k });
                     }
-                };
-                match p {
-                    Payload::One { to, from, msg } => {
-                        let st = nodes[to].stage();
-                        let t0 = Instant::now();
-                        nodes[to].handle_message(Micros(now), ids[from], &msg);
-                        charge(&mut report, to, st, t0.elapsed().as_nanos() as u64);
-                        touch(to, &mut mark);
-                    }
-                    Payload::Bytes { to, bytes, junk } => {
-                        report.garbage += u64::from(junk);
-                        let st = nodes[to].stage();
-                        let t0 = Instant::now();
-                        nodes[to].handle_bytes(Micros(now), &bytes);
-                        charge(&mut report, to, st, t0.elapsed().as_nanos() as u64);
-                        touch(to, &mut mark);
-                    }
-                    Payload::All { from, msg } => {
-                        // Receivers past stage 0 are timed one by one (a message can trigger
-                        // an SCP solve); the stage-0 ones (O(1) merges, the bulk of the
-                        // deliveries) share the rest of the batch's time evenly, which
-                        // spares two clock reads per delivery.
-                        let batch_t0 = Instant::now();
-                        let (mut timed_ns, mut cheap) = (0u64, Vec::new());
-                        for j in topo.out_neighbours(n, from) {
-                            let st = nodes[j].stage();
-                            if st == 0 {
-                                nodes[j].handle_message(Micros(now), ids[from], &msg);
-                                cheap.push(j);
-                            } else {
-                                let t0 = Instant::now();
-                                nodes[j].handle_message(Micros(now), ids[from], &msg);
-                                let ns = t0.elapsed().as_nanos() as u64;
-                                timed_ns += ns;
-                                charge(&mut report, j, st, ns);
-                            }
-                            touch(j, &mut mark);
-                        }
-                        let rest = (batch_t0.elapsed().as_nanos() as u64).saturating_sub(timed_ns);
-                        let share = rest / cheap.len().max(1) as u64;
-                        for j in cheap {
-                            charge(&mut report, j, 0, share);
+                    Payload::All { from, .. } => {
+                        for j in topo.out_neighbours(n, *from) {
+                            work[j].push(Item::Message {
+                                from: *from,
+                                payload: k,
+                            });
                         }
                     }
                     Payload::Timer { node } => {
-                        if timer_at[node] == Some(at) {
-                            timer_at[node] = None;
-                            if nodes[node]
-                                .poll_timeout()
-                                .map(|t| t.0)
-                                .is_some_and(|t| t <= now)
-                            {
-                                let st = nodes[node].stage();
-                                let t0 = Instant::now();
-                                nodes[node].handle_timeout(Micros(now));
-                                charge(&mut report, node, st, t0.elapsed().as_nanos() as u64);
-                            }
-                            // Flushing re-arms the timer for a later deadline.
-                            touch(node, &mut mark);
+                        if timer_at[*node] == Some(at) {
+                            timer_at[*node] = None;
+                            work[*node].push(Item::Timer);
                         }
                     }
                 }
+                instant.push(p);
             }
             next = match heap.peek() {
                 Some(Reverse((t, _, s))) if *t == now => {
@@ -389,18 +366,128 @@ pub fn run<N: Node>(
                 _ => None,
             };
         }
-        touched.sort_unstable();
-        let batch_nodes = std::mem::take(&mut touched);
-        for &i in &batch_nodes {
-            mark[i] = false;
-            flush!(i, now);
+        // The nodes with work run it, then are flushed (each only touches itself).
+        let busy = work.iter().filter(|w| !w.is_empty()).count();
+        let step = |(((node, items), f), stage_ns): Slot<'_, N>| {
+            if items.is_empty() {
+                return;
+            }
+            handle_items(node, items, &instant, &ids, now, stage_ns);
+            items.clear();
+            f.on = true;
+            flush_one(node, f, now);
+        };
+        if busy > 1 {
+            nodes
+                .par_iter_mut()
+                .zip(work.par_iter_mut())
+                .zip(flushed.par_iter_mut())
+                .zip(report.stage_ns.par_iter_mut())
+                .for_each(step);
+        } else {
+            nodes
+                .iter_mut()
+                .zip(work.iter_mut())
+                .zip(flushed.iter_mut())
+                .zip(report.stage_ns.iter_mut())
+                .for_each(step);
         }
-        touched = batch_nodes;
-        touched.clear();
+        queue!(now);
     }
     report.end_us = now;
     report.finished = n_done == n;
     report
+}
+
+/// One node's part of an instant: the node, its events, its flush, its CPU times.
+type Slot<'a, N> = (
+    ((&'a mut N, &'a mut Vec<Item>), &'a mut Flushed),
+    &'a mut [u64; STAGES],
+);
+
+/// One event of an instant for one node: a message or frame (by its index among the
+/// instant's payloads, and the sender's node index), or its timer.
+#[derive(Debug, Clone, Copy)]
+enum Item {
+    Message { from: usize, payload: usize },
+    Bytes { payload: usize },
+    Timer,
+}
+
+/// What a node's flush gave: the messages it sent, its next timeout, whether it is done,
+/// and the CPU time of the flush (charged to `stage`). `on`: flushed this instant.
+#[derive(Default)]
+struct Flushed {
+    on: bool,
+    sent: Vec<Body>,
+    timeout: Option<u64>,
+    done: bool,
+    stage: usize,
+    ns: u64,
+}
+
+/// Runs one node's events of the instant, in order, charging the CPU time of each to the
+/// stage the node was in when it came (a clock read only when the stage changes).
+fn handle_items<N: Node>(
+    node: &mut N,
+    items: &[Item],
+    instant: &[Payload],
+    ids: &[AgentId],
+    now: u64,
+    stage_ns: &mut [u64; STAGES],
+) {
+    let mut stage = node.stage().min(STAGES - 1);
+    let mut t0 = Instant::now();
+    for item in items {
+        let st = node.stage().min(STAGES - 1);
+        if st != stage {
+            let t = Instant::now();
+            stage_ns[stage] += (t - t0).as_nanos() as u64;
+            (stage, t0) = (st, t);
+        }
+        match *item {
+            Item::Message { from, payload } => match &instant[payload] {
+                Payload::One { msg, .. } | Payload::All { msg, .. } => {
+                    node.handle_message(Micros(now), ids[from], msg)
+                }
+                _ => unreachable!("messages index messages"),
+            },
+            Item::Bytes { payload } => match &instant[payload] {
+                Payload::Bytes { bytes, .. } => node.handle_bytes(Micros(now), bytes),
+                _ => unreachable!("frames index frames"),
+            },
+            Item::Timer => {
+                if node.poll_timeout().is_some_and(|t| t.0 <= now) {
+                    node.handle_timeout(Micros(now));
+                }
+            }
+        }
+    }
+    stage_ns[stage] += t0.elapsed().as_nanos() as u64;
+}
+
+/// Flushes one node: everything it has to send, its next timeout, whether it is done.
+fn flush_one<N: Node>(node: &mut N, f: &mut Flushed, now: u64) {
+    f.stage = node.stage().min(STAGES - 1);
+    let t0 = Instant::now();
+    while let Some(msg) = node.poll_transmit(Micros(now)) {
+        f.sent.push(msg);
+    }
+    f.timeout = node.poll_timeout().map(|t| t.0);
+    f.ns = t0.elapsed().as_nanos() as u64;
+    f.done = node.is_done();
+}
+
+/// Flushes every node marked `on` (the start of a run), on rayon's threads.
+fn flush_all<N: Node + Send>(nodes: &mut [N], flushed: &mut [Flushed], now: u64) {
+    nodes
+        .par_iter_mut()
+        .zip(flushed.par_iter_mut())
+        .for_each(|(node, f)| {
+            if f.on {
+                flush_one(node, f, now);
+            }
+        });
 }
 
 /// Payload storage of the event queue.

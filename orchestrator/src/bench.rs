@@ -427,7 +427,7 @@ fn plan(path: &std::path::Path, repeat: usize, agents: &[usize]) -> Result<(), S
         percentile(&mut per_solve, 0.5)
     );
     println!(
-        "  swarm per horizon (every agent's state machine in one process, one after another): median {:.1} ms, max {:.1} ms",
+        "  swarm per horizon (the agents' planning times added up): median {:.1} ms, max {:.1} ms",
         percentile(&mut swarm.clone(), 0.5),
         swarm.iter().copied().fold(0.0, f64::max)
     );

@@ -274,7 +274,7 @@ pub struct RoundTimes {
     pub swarm_coalition_ms: f64,
     pub swarm_position_ms: f64,
     pub swarm_planning_ms: f64,
-    /// Wall time of the whole round in this process (all agents, one after another), ms.
+    /// Wall time of the whole round in this process (all agents), ms.
     pub wall_ms: f64,
 }
 
