@@ -399,6 +399,11 @@ pub fn run<N: Node + Send>(
     report
 }
 
+/// How many threads [`run`] uses (rayon's; `RAYON_NUM_THREADS` sets it).
+pub fn threads() -> usize {
+    rayon::current_num_threads()
+}
+
 /// One node's part of an instant: the node, its events, its flush, its CPU times.
 type Slot<'a, N> = (
     ((&'a mut N, &'a mut Vec<Item>), &'a mut Flushed),

@@ -412,11 +412,12 @@ fn plan(path: &std::path::Path, repeat: usize, agents: &[usize]) -> Result<(), S
         }
     }
     println!(
-        "Path planning over the whole mission of {} ({} agents, {} rounds), {} run(s), medians:",
+        "Path planning over the whole mission of {} ({} agents, {} rounds), {} run(s), the simulator on {} thread(s), medians:",
         s.name,
         s.agents.len(),
         res.rounds.len(),
-        repeat.max(1)
+        repeat.max(1),
+        agent::sim::threads()
     );
     println!(
         "  per agent per horizon: median {:.2} ms, p95 {:.2} ms; SOCP solves per agent per horizon median {}, p95 {}; time per solve median {:.2} ms",

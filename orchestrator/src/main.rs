@@ -39,8 +39,9 @@ enum Cmd {
     Allocate(allocate_cmd::Args),
     /// Flies the whole mission (Algorithm 4: coalition formation, position allocation and
     /// path planning every replanning interval, the scenario's failures) with every agent's
-    /// state machines in one process, and writes DIR/results.json, DIR/timings.json, SVG
-    /// figures and DIR/summary.md.
+    /// state machines in one process (on every core; RAYON_NUM_THREADS=N for N threads, the
+    /// same results), and writes DIR/results.json, DIR/timings.json, SVG figures and
+    /// DIR/summary.md.
     Sim(sim_cmd::Args),
     /// The real deployment: embeds the Zenoh router, (with --spawn) launches one agent
     /// process per agent, and flies the whole mission across the processes with a lockstep
