@@ -201,9 +201,16 @@ pub fn run<N: Node + Send>(
     let batch = net.delay_us.0 == net.delay_us.1 && net.loss == 0.0 && !net.codec;
     let mut done = vec![false; n];
     let mut n_done = 0usize;
-    // Per node: the instant's work, and what its flush gave.
+    // Per node: the instant's work, and what its flush gave; the nodes with work, in index
+    // order once sorted.
     let mut work: Vec<Vec<Item>> = (0..n).map(|_| Vec::new()).collect();
     let mut flushed: Vec<Flushed> = (0..n).map(|_| Flushed::default()).collect();
+    let mut busy: Vec<usize> = Vec::new();
+    let mut mark = vec![false; n];
+    // Charges `ns` of CPU time to node `i` in stage `st`.
+    let charge = |report: &mut Report, i: usize, st: usize, ns: u64| {
+        report.stage_ns[i][st.min(STAGES - 1)] += ns;
+    };
 
     let mut push = |heap: &mut BinaryHeap<Reverse<(u64, u64, usize)>>,
                     payloads: &mut Slab,
@@ -213,17 +220,13 @@ pub fn run<N: Node + Send>(
         heap.push(Reverse((at, seq, payloads.insert(p))));
     };
 
-    // Queues what the flushed nodes (`flushed[i].on`) sent, node by node in index order,
-    // and (re)arms their timers.
+    // Queues what the flushed nodes (`busy`, sorted) sent, node by node in index order, and
+    // (re)arms their timers.
     macro_rules! queue {
         ($now:expr) => {{
             let now = $now;
-            for i in 0..n {
+            for &i in &busy {
                 let f = &mut flushed[i];
-                if !f.on {
-                    continue;
-                }
-                f.on = false;
                 report.stage_ns[i][f.stage] += f.ns;
                 for msg in f.sent.drain(..) {
                     report.broadcasts += 1;
@@ -309,10 +312,11 @@ pub fn run<N: Node + Send>(
         }};
     }
 
-    for f in &mut flushed {
-        f.on = true;
-    }
-    flush_all(nodes, &mut flushed, 0);
+    nodes
+        .par_iter_mut()
+        .zip(flushed.par_iter_mut())
+        .for_each(|(node, f)| flush_one(node, f, 0));
+    busy.extend(0..n);
     queue!(0);
     let mut now = 0;
     let mut instant: Vec<Payload> = Vec::new();
@@ -324,38 +328,20 @@ pub fn run<N: Node + Send>(
             break;
         }
         now = at;
-        // Every event of the instant, in queue order, to its node's list.
+        // Every event of the instant, in queue order (a timer only if it is still its node's).
         instant.clear();
         let mut next = Some(first);
         while let Some(s) = next {
             report.events += 1;
             if let Some(p) = payloads.remove(s) {
-                let k = instant.len();
                 match &p {
-                    Payload::One { to, from, .. } => work[*to].push(Item::Message {
-                        from: *from,
-                        payload: k,
-                    }),
-                    Payload::Bytes { to, junk, .. } => {
-                        report.garbage += u64::from(*junk);
-                        work[*to].push(Item::Bytes { payload: k });
+                    Payload::Timer { node } if timer_at[*node] == Some(at) => {
+                        timer_at[*node] = None;
+                        instant.push(p);
                     }
-                    Payload::All { from, .. } => {
-                        for j in topo.out_neighbours(n, *from) {
-                            work[j].push(Item::Message {
-                                from: *from,
-                                payload: k,
-                            });
-                        }
-                    }
-                    Payload::Timer { node } => {
-                        if timer_at[*node] == Some(at) {
-                            timer_at[*node] = None;
-                            work[*node].push(Item::Timer);
-                        }
-                    }
+                    Payload::Timer { .. } => {}
+                    _ => instant.push(p),
                 }
-                instant.push(p);
             }
             next = match heap.peek() {
                 Some(Reverse((t, _, s))) if *t == now => {
@@ -366,31 +352,135 @@ pub fn run<N: Node + Send>(
                 _ => None,
             };
         }
-        // The nodes with work run it, then are flushed (each only touches itself).
-        let busy = work.iter().filter(|w| !w.is_empty()).count();
-        let step = |(((node, items), f), stage_ns): Slot<'_, N>| {
-            if items.is_empty() {
-                return;
+        busy.clear();
+        // Several events of nodes past coalition formation (plans to solve, positions to
+        // take): the nodes run on rayon's threads. Otherwise (cheap merges, one timer) here,
+        // one event after another.
+        let heavy = instant.len() > 1
+            && instant.iter().any(|p| {
+                let i = match p {
+                    Payload::One { to, .. } | Payload::Bytes { to, .. } => *to,
+                    Payload::All { from, .. } => *from,
+                    Payload::Timer { node } => *node,
+                };
+                nodes[i].stage() > 0
+            });
+        if heavy {
+            // Each node's events, in order, to its list.
+            for (k, p) in instant.iter().enumerate() {
+                let mut add = |i: usize, item: Item| {
+                    if work[i].is_empty() {
+                        busy.push(i);
+                    }
+                    work[i].push(item);
+                };
+                match p {
+                    Payload::One { to, from, .. } => add(
+                        *to,
+                        Item::Message {
+                            from: *from,
+                            payload: k,
+                        },
+                    ),
+                    Payload::Bytes { to, junk, .. } => {
+                        report.garbage += u64::from(*junk);
+                        add(*to, Item::Bytes { payload: k });
+                    }
+                    Payload::All { from, .. } => {
+                        for j in topo.out_neighbours(n, *from) {
+                            add(
+                                j,
+                                Item::Message {
+                                    from: *from,
+                                    payload: k,
+                                },
+                            );
+                        }
+                    }
+                    Payload::Timer { node } => add(*node, Item::Timer),
+                }
             }
-            handle_items(node, items, &instant, &ids, now, stage_ns);
-            items.clear();
-            f.on = true;
-            flush_one(node, f, now);
-        };
-        if busy > 1 {
-            nodes
-                .par_iter_mut()
-                .zip(work.par_iter_mut())
-                .zip(flushed.par_iter_mut())
-                .zip(report.stage_ns.par_iter_mut())
-                .for_each(step);
-        } else {
-            nodes
+            busy.sort_unstable();
+            let mut slots: Vec<Slot<'_, N>> = nodes
                 .iter_mut()
                 .zip(work.iter_mut())
                 .zip(flushed.iter_mut())
                 .zip(report.stage_ns.iter_mut())
-                .for_each(step);
+                .filter(|(((_, w), _), _)| !w.is_empty())
+                .collect();
+            slots.par_iter_mut().for_each(|(((node, w), f), ns)| {
+                handle_items(*node, w, &instant, &ids, now, ns);
+                w.clear();
+                flush_one(*node, f, now);
+            });
+        } else {
+            let mut touch = |i: usize, busy: &mut Vec<usize>| {
+                if !mark[i] {
+                    mark[i] = true;
+                    busy.push(i);
+                }
+            };
+            for p in &instant {
+                match p {
+                    Payload::One { to, from, msg } => {
+                        let st = nodes[*to].stage();
+                        let t0 = Instant::now();
+                        nodes[*to].handle_message(Micros(now), ids[*from], msg);
+                        charge(&mut report, *to, st, t0.elapsed().as_nanos() as u64);
+                        touch(*to, &mut busy);
+                    }
+                    Payload::Bytes { to, bytes, junk } => {
+                        report.garbage += u64::from(*junk);
+                        let st = nodes[*to].stage();
+                        let t0 = Instant::now();
+                        nodes[*to].handle_bytes(Micros(now), bytes);
+                        charge(&mut report, *to, st, t0.elapsed().as_nanos() as u64);
+                        touch(*to, &mut busy);
+                    }
+                    Payload::All { from, msg } => {
+                        // Receivers past stage 0 are timed one by one (a message can
+                        // trigger an SCP solve); the stage-0 ones (O(1) merges, the bulk of
+                        // the deliveries) share the rest of the batch's time evenly, which
+                        // spares two clock reads per delivery.
+                        let batch_t0 = Instant::now();
+                        let (mut timed_ns, mut cheap) = (0u64, Vec::new());
+                        for j in topo.out_neighbours(n, *from) {
+                            let st = nodes[j].stage();
+                            if st == 0 {
+                                nodes[j].handle_message(Micros(now), ids[*from], msg);
+                                cheap.push(j);
+                            } else {
+                                let t0 = Instant::now();
+                                nodes[j].handle_message(Micros(now), ids[*from], msg);
+                                let ns = t0.elapsed().as_nanos() as u64;
+                                timed_ns += ns;
+                                charge(&mut report, j, st, ns);
+                            }
+                            touch(j, &mut busy);
+                        }
+                        let rest = (batch_t0.elapsed().as_nanos() as u64).saturating_sub(timed_ns);
+                        let share = rest / cheap.len().max(1) as u64;
+                        for j in cheap {
+                            charge(&mut report, j, 0, share);
+                        }
+                    }
+                    Payload::Timer { node } => {
+                        if nodes[*node].poll_timeout().is_some_and(|t| t.0 <= now) {
+                            let st = nodes[*node].stage();
+                            let t0 = Instant::now();
+                            nodes[*node].handle_timeout(Micros(now));
+                            charge(&mut report, *node, st, t0.elapsed().as_nanos() as u64);
+                        }
+                        // Flushing re-arms the timer for a later deadline.
+                        touch(*node, &mut busy);
+                    }
+                }
+            }
+            busy.sort_unstable();
+            for &i in &busy {
+                mark[i] = false;
+                flush_one(&mut nodes[i], &mut flushed[i], now);
+            }
         }
         queue!(now);
     }
@@ -420,10 +510,9 @@ enum Item {
 }
 
 /// What a node's flush gave: the messages it sent, its next timeout, whether it is done,
-/// and the CPU time of the flush (charged to `stage`). `on`: flushed this instant.
+/// and the CPU time of the flush (charged to `stage`).
 #[derive(Default)]
 struct Flushed {
-    on: bool,
     sent: Vec<Body>,
     timeout: Option<u64>,
     done: bool,
@@ -481,18 +570,6 @@ fn flush_one<N: Node>(node: &mut N, f: &mut Flushed, now: u64) {
     f.timeout = node.poll_timeout().map(|t| t.0);
     f.ns = t0.elapsed().as_nanos() as u64;
     f.done = node.is_done();
-}
-
-/// Flushes every node marked `on` (the start of a run), on rayon's threads.
-fn flush_all<N: Node + Send>(nodes: &mut [N], flushed: &mut [Flushed], now: u64) {
-    nodes
-        .par_iter_mut()
-        .zip(flushed.par_iter_mut())
-        .for_each(|(node, f)| {
-            if f.on {
-                flush_one(node, f, now);
-            }
-        });
 }
 
 /// Payload storage of the event queue.

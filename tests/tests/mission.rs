@@ -144,6 +144,34 @@ fn same_seed_same_results_byte_for_byte() {
     assert_ne!(a, c);
 }
 
+/// The simulator runs the agents that have work at one instant on rayon's threads: the
+/// mission is the same, byte for byte, on one thread and on three, with synchronous
+/// delivery and with jittery, lossy delivery (retransmission repairs it) and garbage
+/// frames, whose draws the threads must not reorder.
+#[test]
+fn the_simulator_gives_the_same_mission_on_any_number_of_threads() {
+    let s = scenario("small-8.toml");
+    let ideal = Options::for_scenario(&s);
+    let mut rough = ideal.clone();
+    rough.net.delay_us = (200, 5000);
+    rough.net.loss = 0.1;
+    rough.net.garbage = 0.05;
+    rough.round.coalition.retransmit_us = Some(20_000);
+    rough.round.plan_retransmit_us = Some(20_000);
+    for opts in [ideal, rough] {
+        let on = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let r = pool.install(|| mission_loop::run(&s, &opts, &mut |_| {}));
+            serde_json::to_string(&r.unwrap_or_else(|e| panic!("{e}")).0).unwrap()
+        };
+        let one = on(1);
+        assert_eq!(one, on(3), "{:?}", opts.net);
+    }
+}
+
 /// A goal that cannot be reached by t_f does not stop the mission: the agent flies as far
 /// as it can, safely, and the outcome says it is not parked and why.
 #[test]
