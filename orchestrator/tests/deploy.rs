@@ -1100,9 +1100,13 @@ fn an_agent_cut_off_beyond_the_lease_rejoins() {
     assert!(o.get("out").is_none(), "{}", o["out"]);
     lost_and_taken_back_once(&results, 0);
     // Everyone else parks; agent 0, out for about a minute of mission time, parks or, if
-    // its position was too far for what was left, flew at V_max (10 m/s) from a few
-    // seconds after it was taken back until it had to brake.
+    // its position was too far for what was left, flew at V_max (10 m/s) from 10 s after it
+    // was taken back until it had to brake.
     let back_at = events_of(&results, "rejoined")[0]["t"].as_f64().unwrap();
+    assert!(
+        back_at <= 100.0,
+        "taken back at t = {back_at} s, after round 5"
+    );
     for p in o["parked"].as_array().unwrap() {
         if p["agent"] == 0 && !p["reason"].is_null() {
             let track = results["agents"]
@@ -1115,7 +1119,7 @@ fn an_agent_cut_off_beyond_the_lease_rejoins() {
                 .as_array()
                 .unwrap()
                 .iter()
-                .filter(|x| (back_at + 5.0..=160.0).contains(&x["t"].as_f64().unwrap()))
+                .filter(|x| (back_at + 10.0..=160.0).contains(&x["t"].as_f64().unwrap()))
                 .map(|x| {
                     let v = &x["v"];
                     v[0].as_f64().unwrap().hypot(v[1].as_f64().unwrap())

@@ -208,9 +208,12 @@ enum Token {
 
 impl Decider for Deployment<'_> {
     fn back(&mut self, out: &[AgentId], _t: f64, at: f64) -> Vec<AgentId> {
-        // Real time: the round is ordered at `at`, so a token back by then is taken in (an
-        // interruption meanwhile ends the wait; the round's own wait then ends the mission).
-        let _ = self.wait_for(at);
+        // Real time: the round is ordered at `at`, so a token back by then is taken in. An
+        // interruption meanwhile takes nobody back (the round's own wait then ends the
+        // mission).
+        if self.wait_for(at).is_err() {
+            return Vec::new();
+        }
         // Liveliness news since the last round.
         while let Ok(Some(sample)) = self.alive.try_recv() {
             self.note_token(&sample);
