@@ -355,7 +355,9 @@ pub fn run<N: Node + Send>(
         busy.clear();
         // Several events of nodes past coalition formation (plans to solve, positions to
         // take): the nodes run on rayon's threads. Otherwise (cheap merges, one timer) here,
-        // one event after another.
+        // one event after another, timed as the stage-0 receivers of a broadcast need (one
+        // clock read for all of them): going through per-node lists and timing each node
+        // made coalition formation 13–25 % slower in `bench speed`.
         let heavy = instant.len() > 1
             && instant.iter().any(|p| {
                 let i = match p {

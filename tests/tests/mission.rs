@@ -146,19 +146,21 @@ fn same_seed_same_results_byte_for_byte() {
 
 /// The simulator runs the agents that have work at one instant on rayon's threads: the
 /// mission is the same, byte for byte, on one thread and on three, with synchronous
-/// delivery and with jittery, lossy delivery (retransmission repairs it) and garbage
+/// delivery (its planning instants run on the threads), the same with garbage frames
+/// among them, and with jittery, lossy delivery (retransmission repairs it) and garbage
 /// frames, whose draws the threads must not reorder.
 #[test]
 fn the_simulator_gives_the_same_mission_on_any_number_of_threads() {
     let s = scenario("small-8.toml");
     let ideal = Options::for_scenario(&s);
-    let mut rough = ideal.clone();
+    let mut junk = ideal.clone();
+    junk.net.garbage = 0.05;
+    let mut rough = junk.clone();
     rough.net.delay_us = (200, 5000);
     rough.net.loss = 0.1;
-    rough.net.garbage = 0.05;
     rough.round.coalition.retransmit_us = Some(20_000);
     rough.round.plan_retransmit_us = Some(20_000);
-    for opts in [ideal, rough] {
+    for opts in [ideal, junk, rough] {
         let on = |threads: usize| {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
