@@ -62,6 +62,16 @@ fn events_of<'a>(results: &'a serde_json::Value, kind: &str) -> Vec<&'a serde_js
 }
 
 /// A results.json in which `agent`, and no other, was lost once and taken back once.
+/// The flown track of agent `id` in results.json.
+fn track_of(results: &serde_json::Value, id: u64) -> &serde_json::Value {
+    results["agents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|a| a["id"].as_u64() == Some(id))
+        .unwrap_or_else(|| panic!("no track of agent {id}"))
+}
+
 fn lost_and_taken_back_once(results: &serde_json::Value, agent: u64) {
     let events = &results["events"];
     let (lost, rejoined) = (events_of(results, "lost"), events_of(results, "rejoined"));
@@ -623,13 +633,7 @@ fn an_agent_killed_mid_mission_is_replaced_by_the_survivors() {
         .collect();
     assert!(!members.contains(&dead));
     assert_eq!(after["adopted"], true);
-    let track = f.results["agents"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|a| a["id"].as_u64() == Some(dead))
-        .unwrap();
-    assert_eq!(track["failed_at"], 50.0);
+    assert_eq!(track_of(&f.results, dead)["failed_at"], 50.0);
 }
 
 /// An agent process killed from outside (not by the orchestrator) during the mission: the
@@ -1109,13 +1113,7 @@ fn an_agent_cut_off_beyond_the_lease_rejoins() {
     );
     for p in o["parked"].as_array().unwrap() {
         if p["agent"] == 0 && !p["reason"].is_null() {
-            let track = results["agents"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .find(|a| a["id"] == 0)
-                .unwrap();
-            let slowest = track["samples"]
+            let slowest = track_of(&results, 0)["samples"]
                 .as_array()
                 .unwrap()
                 .iter()
