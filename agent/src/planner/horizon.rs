@@ -144,7 +144,7 @@ pub(crate) mod tests {
             progress,
             delta: swarm::DELTA,
             max_iters: 60,
-            right_hand: 1.0,
+            right_hand: swarm::RIGHT_HAND,
             band: 5.0,
             quiet_window: TIMES.replan_every,
         }

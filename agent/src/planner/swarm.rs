@@ -84,6 +84,10 @@ pub const DELTA: f64 = 0.01;
 /// Cost per metre by which the guidance beyond the safe part cuts into an obstacle on the
 /// side its guide path does not take.
 pub const SOFT_WEIGHT: f64 = 100.0;
+/// Weight of the right-hand reward, per metre of the held-up step's move to the agent's
+/// right. Below about 1 the antipodal ring of 32 stays face to face at the centre; at 3 it
+/// passes round sooner than at 1 (measured in docs/planner.md).
+pub const RIGHT_HAND: f64 = 3.0;
 /// Acceptance tolerance of the half-planes and limits.
 pub const TOLERANCE: f64 = 1e-6;
 /// How far inside its half-planes the solver is asked to stay (never past the current plan).
@@ -103,7 +107,7 @@ impl Settings {
             progress: s.algorithm.progress.unwrap_or(PROGRESS),
             delta: DELTA,
             max_iters: 60,
-            right_hand: 1.0,
+            right_hand: RIGHT_HAND,
             band: 5.0,
             quiet_window: s.horizon.replan_every,
         }
