@@ -32,16 +32,6 @@ use super::grid::{self, Grid};
 use super::plan::{Plan, Stop};
 use crate::geometry::{dist, norm, Vec2};
 
-/// Clarabel's iterative refinement of each KKT solve stops at this residual: its default
-/// (1e-13 relative, 1e-12 absolute) spent much of a solve's time refining. The solver's own
-/// termination tolerances are unchanged, and every plan is re-integrated and checked against
-/// its corridor and limits before it is taken, so a looser refinement could cost a rejected
-/// solve, never safety. Equilibration is off as well: the rows are already in metres and
-/// metres per second. With both, on `jamming-50`, the interior-point method took 18.9
-/// iterations per solve instead of 21.6 and no solve of 3 000 ended short of `Solved` (9
-/// did with Clarabel's defaults); the time per solve is in docs/planner.md.
-const REFINEMENT_TOL: f64 = 1e-9;
-
 /// One convexified Problem 6.
 #[derive(Debug, Clone)]
 pub struct Problem<'a> {
@@ -171,12 +161,11 @@ pub fn solve(pb: &Problem) -> Result<Plan, SolveError> {
         SupportedConeT::SecondOrderConeT(3),
         frame.socs(),
     ));
+    // Clarabel's defaults. Without equilibration and with a looser iterative refinement a
+    // solve is faster, but the agents' liveness moved with it (docs/planner.md, Speed).
     let settings = DefaultSettingsBuilder::default()
         .verbose(false)
         .max_iter(200)
-        .equilibrate_enable(false)
-        .iterative_refinement_reltol(REFINEMENT_TOL)
-        .iterative_refinement_abstol(REFINEMENT_TOL)
         .build()
         .map_err(|e| SolveError::Solver(e.to_string()))?;
     let mut solver = DefaultSolver::new(&p_mat, &q, &a, &b, &cones, settings)
