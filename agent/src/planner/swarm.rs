@@ -86,8 +86,8 @@ pub const DELTA: f64 = 0.01;
 pub const SOFT_WEIGHT: f64 = 100.0;
 /// Weight of the right-hand reward, per metre of the held-up step's move to the agent's
 /// right. At 0.5 the antipodal ring of 32 stays face to face at the centre; at 3 it passes
-/// sooner, but together with faster solver settings more of `jamming-50`'s draws ended with
-/// agents short of their positions (measured in docs/planner.md).
+/// sooner, but more of `jamming-50`'s draws ended with agents short of their positions
+/// (measured in docs/planner.md).
 pub const RIGHT_HAND: f64 = 1.0;
 /// Acceptance tolerance of the half-planes and limits.
 pub const TOLERANCE: f64 = 1e-6;
