@@ -61,7 +61,6 @@ fn events_of<'a>(results: &'a serde_json::Value, kind: &str) -> Vec<&'a serde_js
         .collect()
 }
 
-/// A results.json in which `agent`, and no other, was lost once and taken back once.
 /// The flown track of agent `id` in results.json.
 fn track_of(results: &serde_json::Value, id: u64) -> &serde_json::Value {
     results["agents"]
@@ -72,6 +71,7 @@ fn track_of(results: &serde_json::Value, id: u64) -> &serde_json::Value {
         .unwrap_or_else(|| panic!("no track of agent {id}"))
 }
 
+/// A results.json in which `agent`, and no other, was lost once and taken back once.
 fn lost_and_taken_back_once(results: &serde_json::Value, agent: u64) {
     let events = &results["events"];
     let (lost, rejoined) = (events_of(results, "lost"), events_of(results, "rejoined"));
