@@ -422,23 +422,22 @@ pub fn run<N: Node + Send>(
                     busy.push(i);
                 }
             };
-            for p in &instant {
-                match p {
-                    Payload::One { to, from, msg } => {
-                        let st = nodes[*to].stage();
-                        let t0 = Instant::now();
-                        nodes[*to].handle_message(Micros(now), ids[*from], msg);
-                        charge(&mut report, *to, st, t0.elapsed().as_nanos() as u64);
-                        touch(*to, &mut busy);
-                    }
-                    Payload::Bytes { to, bytes, junk } => {
+            for (k, p) in instant.iter().enumerate() {
+                // One event of one node, timed as a node's list is.
+                let (i, item) = match p {
+                    Payload::One { to, from, .. } => (
+                        *to,
+                        Item::Message {
+                            from: *from,
+                            payload: k,
+                        },
+                    ),
+                    Payload::Bytes { to, junk, .. } => {
                         report.garbage += u64::from(*junk);
-                        let st = nodes[*to].stage();
-                        let t0 = Instant::now();
-                        nodes[*to].handle_bytes(Micros(now), bytes);
-                        charge(&mut report, *to, st, t0.elapsed().as_nanos() as u64);
-                        touch(*to, &mut busy);
+                        (*to, Item::Bytes { payload: k })
                     }
+                    // Flushing re-arms the timer for a later deadline.
+                    Payload::Timer { node } => (*node, Item::Timer),
                     Payload::All { from, msg } => {
                         // Receivers past stage 0 are timed one by one (a message can
                         // trigger an SCP solve); the stage-0 ones (O(1) merges, the bulk of
@@ -465,18 +464,18 @@ pub fn run<N: Node + Send>(
                         for j in cheap {
                             charge(&mut report, j, 0, share);
                         }
+                        continue;
                     }
-                    Payload::Timer { node } => {
-                        if nodes[*node].poll_timeout().is_some_and(|t| t.0 <= now) {
-                            let st = nodes[*node].stage();
-                            let t0 = Instant::now();
-                            nodes[*node].handle_timeout(Micros(now));
-                            charge(&mut report, *node, st, t0.elapsed().as_nanos() as u64);
-                        }
-                        // Flushing re-arms the timer for a later deadline.
-                        touch(*node, &mut busy);
-                    }
-                }
+                };
+                handle_items(
+                    &mut nodes[i],
+                    &[item],
+                    &instant,
+                    &ids,
+                    now,
+                    &mut report.stage_ns[i],
+                );
+                touch(i, &mut busy);
             }
             busy.sort_unstable();
             for &i in &busy {
