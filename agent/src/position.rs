@@ -117,13 +117,6 @@ pub fn reach(v_max: f64, u_max: f64, time_left: f64) -> f64 {
 /// and the one behind may get the far position, behind the other's). Planning then has no
 /// needless crossing or overtaking to resolve where positions are packed 20 m apart and
 /// parked agents cannot be passed.
-///
-/// A member already on one of its class's positions (within [`PIN_RADIUS`]; the nearest
-/// member when several are) keeps that position and is left out of the matching: the sum
-/// of squares would otherwise send an agent that has arrived away to a neighbouring position
-/// for the sake of one still on its way, and the two then have to pass each other between
-/// parked neighbours (measured on jamming-50: such a swap in the last round left two agents
-/// short of their positions at t_f).
 pub fn untangle_ties(
     map: &ObstacleMap,
     positions: &[Vec2],
@@ -146,33 +139,9 @@ pub fn untangle_ties(
         if class.len() < 2 {
             continue;
         }
-        let mut cols: Vec<usize> = class.iter().map(|&q| pos[q]).collect();
-        let mut free = class.clone();
-        // Pins: each position of the class to the nearest member on it, if any.
-        let mut c = 0;
-        while c < cols.len() {
-            let at = positions[cols[c]];
-            let nearest = free
-                .iter()
-                .enumerate()
-                .map(|(r, &q)| (dist(starts[q], at), r))
-                .filter(|&(d, _)| d <= PIN_RADIUS)
-                .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            match nearest {
-                Some((_, r)) => {
-                    pos[free.remove(r)] = cols.remove(c);
-                }
-                None => c += 1,
-            }
-        }
-        if free.len() < 2 {
-            if let (Some(&q), Some(&col)) = (free.first(), cols.first()) {
-                pos[q] = col;
-            }
-            continue;
-        }
-        let mut w = Vec::with_capacity(free.len());
-        for &q in &free {
+        let cols: Vec<usize> = class.iter().map(|&q| pos[q]).collect();
+        let mut w = Vec::with_capacity(class.len());
+        for &q in &class {
             let mut row = Vec::with_capacity(cols.len());
             for &c in &cols {
                 let d = map.path_length(starts[q], positions[c])?;
@@ -181,15 +150,12 @@ pub fn untangle_ties(
             w.push(row);
         }
         let assign = exact(&w);
-        for (r, &q) in free.iter().enumerate() {
+        for (r, &q) in class.iter().enumerate() {
             pos[q] = cols[assign[r]];
         }
     }
     Ok(())
 }
-
-/// A member this close to a position of its class stands on it ([`untangle_ties`]), m.
-pub const PIN_RADIUS: f64 = 5.0;
 
 /// η_m of every position of a task: the jamming model's efficiency at its distance from the
 /// radar.
@@ -296,24 +262,6 @@ mod tests {
         let eta = [0.5, 0.9, 0.7, 0.1];
         // a1 (3.0) gets position 1 (0.9), a2 (2.0) position 2 (0.7), a0 (1.0) position 0 (0.5).
         assert_eq!(by_sorting(&agents, &eta), vec![0, 1, 2]);
-    }
-
-    #[test]
-    fn a_member_on_its_position_keeps_it_when_untangling() {
-        let map = ObstacleMap::new(&[]);
-        let positions = [[0.0, 0.0], [40.0, 0.0]];
-        let eta = [0.5, 0.5];
-        // A is 3 m from position 0, B 30 m behind it: the least sum of squares alone would
-        // send A on to position 1 (37² + 30² < 3² + 70²).
-        let starts = [[3.0, 0.0], [-30.0, 0.0]];
-        let mut pos = [0, 1];
-        untangle_ties(&map, &positions, &eta, &starts, &mut pos).unwrap();
-        assert_eq!(pos, [0, 1]);
-        // Farther than the pin radius, the matching decides.
-        let starts = [[3.0 + PIN_RADIUS, 0.0], [-30.0, 0.0]];
-        let mut pos = [0, 1];
-        untangle_ties(&map, &positions, &eta, &starts, &mut pos).unwrap();
-        assert_eq!(pos, [1, 0]);
     }
 
     #[test]
