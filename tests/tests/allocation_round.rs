@@ -196,3 +196,76 @@ fn untangling_coalitions_keeps_the_objective_and_shortens_the_flows() {
         assert_eq!(count(&after), count(before));
     }
 }
+
+/// Balancing on positions (`round::rules::balance_on_positions`) raises the smallest task
+/// RSI valued on the positions the members would take, keeps every task above the old
+/// smallest, ends where no single move or swap into the weakest task raises it (a second
+/// call changes nothing), and leaves every coalition within its task's positions.
+#[test]
+fn balancing_on_positions_raises_the_weakest_task() {
+    use agent::round::rules::{balance_on_positions, untangle_coalitions, Facts, PositionValues};
+    let s = load("jamming-50.toml");
+    let r = run_start(&s, &Options::for_scenario(&s)).unwrap();
+    let states = agent::mission::costs::start_states(&s);
+    let by_id: Vec<AgentState> = r
+        .members
+        .iter()
+        .map(|id| states[s.agents.iter().position(|a| a.id == *id).unwrap()])
+        .collect();
+    let map = ObstacleMap::new(&s.circles());
+    let f = Facts {
+        scenario: &s,
+        map: &map,
+        method: Method::Auto,
+        instance: &r.instance,
+        ids: &r.members,
+        states: &by_id,
+        t: 0.0,
+    };
+    let pos: Vec<[f64; 2]> = by_id.iter().map(|x| x.position).collect();
+    let centers = agent::mission::costs::centers(&s);
+    let before = untangle_coalitions(&r.instance, &pos, &centers, &r.decision.partition);
+    let values = PositionValues::new(&f).unwrap();
+    let after = balance_on_positions(&values, &before);
+    let low = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
+    let (v0, v1) = (values.rsi(&before), values.rsi(&after));
+    assert!(
+        low(&v1) > low(&v0) * 1.001,
+        "the weakest task {:.4} -> {:.4}",
+        low(&v0),
+        low(&v1)
+    );
+    assert!(v1.iter().all(|&v| v > low(&v0)));
+    assert_eq!(balance_on_positions(&values, &after), after);
+    // Each value is the best assignment of the coalition: at least what position allocation
+    // (Sec. 5, exact) reaches, which then re-matches rings by squared distance at a cost of a
+    // few metres of flight.
+    let reach = agent::position::reach(s.dynamics.v_max, s.dynamics.u_max, s.horizon.t_f);
+    for (j, &v) in v1.iter().enumerate() {
+        let members: Vec<Member> = (0..after.len())
+            .filter(|&q| agent::partition::slot_task(after[q]) == Some(j))
+            .map(|q| Member {
+                key: q,
+                position: by_id[q].position,
+                w_bar: r.instance.w(q, j),
+                w0: s.model.initial_resource(by_id[q].k_a),
+                reach,
+            })
+            .collect();
+        let a = allocate_task(
+            Method::Exact,
+            &s.model,
+            &map,
+            s.tasks[j].center,
+            &s.positions(j),
+            &members,
+        )
+        .unwrap();
+        let sum: f64 = a.weights.iter().sum();
+        let x = sum / r.instance.r[j];
+        assert!(
+            x <= v * (1.0 + 1e-12) && x >= v * (1.0 - 1e-3),
+            "task {j}: {x} vs {v}"
+        );
+    }
+}

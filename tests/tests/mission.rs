@@ -365,6 +365,17 @@ fn jamming_50_seed_2_meets_every_acceptance_goal() {
     assert_acceptance(&s, &r, 0.97);
 }
 
+/// The paper's mission with the coalitions balanced on positions
+/// (`algorithm.balance_positions`): every acceptance goal holds, and the Prop. 6 bound is
+/// higher than without (measured: 0.9802 against 0.9750, min separation 15.72 m).
+#[test]
+fn jamming_50_balanced_on_positions_meets_every_goal_with_a_higher_bound() {
+    let mut s = scenario("jamming-50.toml");
+    s.algorithm.balance_positions = Some(true);
+    let r = fly(&s);
+    assert_acceptance(&s, &r, 0.977);
+}
+
 /// A plan that contradicts the one already received from the same neighbour for the same
 /// iteration is refused and counted (the first stays), and one claiming an iteration beyond
 /// the bound is dropped, before and after the first is consumed.

@@ -128,6 +128,7 @@ pub fn family(p: FamilyParams) -> Scenario {
             lambda: 0.5,
             r_comm: p.r_comm,
             progress: None,
+            balance_positions: None,
         },
         ally: Ally {
             rcs: 5.0,

@@ -80,6 +80,10 @@ pub struct AlgorithmParams {
     /// order; about 0.01: as soon as the limits allow.
     #[serde(default)]
     pub progress: Option<f64>,
+    /// Balance the coalitions on the positions their members would take, whenever a
+    /// partition is adopted (`round::rules::balance_on_positions`). Absent: off.
+    #[serde(default)]
+    pub balance_positions: Option<bool>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

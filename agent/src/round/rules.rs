@@ -72,19 +72,39 @@ pub fn settle(
     let members_changed = memory.is_some_and(|m| m.members != ids);
     let kept_min_rsi = current.as_ref().map(|p| instance.min_rsi(p));
     let found_min_rsi = instance.min_rsi(found);
-    let adopt = match (kept_min_rsi, &current) {
-        (Some(kept), Some(_)) if !members_changed => {
-            kept < 1.0 || found_min_rsi > kept * (1.0 + s.algorithm.eps_cf)
+    let pos: Vec<Vec2> = states.iter().map(|x| x.position).collect();
+    let untangled = || untangle_coalitions(instance, &pos, &centers(s), found);
+    let partition = if s.algorithm.balance_positions == Some(true) {
+        // Balanced partitions are compared as they are balanced, on positions: on the
+        // abstracted costs the game's next answer would almost always look better than the
+        // balanced partition in force, and be adopted every round.
+        let values = PositionValues::new(f)?;
+        let low = |p: &Partition| values.rsi(p).into_iter().fold(f64::INFINITY, f64::min);
+        let candidate = untangled();
+        let adopt = match &current {
+            Some(c) if !members_changed => {
+                let kept = low(c);
+                kept < 1.0 || low(&candidate) > kept * (1.0 + s.algorithm.eps_cf)
+            }
+            _ => true,
+        };
+        match (&current, adopt) {
+            (Some(c), false) => (c.clone(), false),
+            _ => (balance_on_positions(&values, &candidate), true),
         }
-        _ => true,
-    };
-    let partition = match (&current, adopt) {
-        (Some(c), false) => c.clone(),
-        _ => {
-            let pos: Vec<Vec2> = states.iter().map(|x| x.position).collect();
-            untangle_coalitions(instance, &pos, &centers(s), found)
+    } else {
+        let adopt = match (kept_min_rsi, &current) {
+            (Some(kept), Some(_)) if !members_changed => {
+                kept < 1.0 || found_min_rsi > kept * (1.0 + s.algorithm.eps_cf)
+            }
+            _ => true,
+        };
+        match (&current, adopt) {
+            (Some(c), false) => (c.clone(), false),
+            _ => (untangled(), true),
         }
     };
+    let (partition, adopt) = partition;
     let id = ids[me];
     let Some(j) = slot_task(partition[me]) else {
         // Void: hold where it holds, or where it is now.
@@ -237,6 +257,193 @@ pub fn untangle_coalitions(
         let Some((_, a, b)) = best else { break };
         p.swap(a, b);
         rsi = inst.rsi(&p);
+    }
+    p
+}
+
+/// Each task's RSI valued on the positions its coalition would take: the best assignment
+/// of the coalition onto the task's positions (Sec. 5's exact method), w_im = η_m (w_i0 −
+/// f_c(d_im)) with d_im the shortest path from where the member is to the position, a
+/// position out of reach by t_f worth less than nothing (as in position allocation).
+#[derive(Debug, Clone)]
+pub struct PositionValues {
+    /// w_im per task, per member (the round's members' order), per position.
+    weights: Vec<Vec<Vec<f64>>>,
+    r: Vec<f64>,
+}
+
+impl PositionValues {
+    pub fn new(f: &Facts) -> Result<PositionValues, AllocError> {
+        let s = f.scenario;
+        let reach = position::reach(s.dynamics.v_max, s.dynamics.u_max, s.horizon.t_f - f.t);
+        let mut weights = Vec::with_capacity(s.tasks.len());
+        for (j, task) in s.tasks.iter().enumerate() {
+            let positions = s.positions(j);
+            let eta = position::efficiencies(&s.model, task.center, &positions);
+            let mut wj = Vec::with_capacity(f.states.len());
+            for (q, st) in f.states.iter().enumerate() {
+                let w0 = s.model.initial_resource(st.k_a);
+                let mut row = Vec::with_capacity(positions.len());
+                for (m, pm) in positions.iter().enumerate() {
+                    let d = f
+                        .map
+                        .path_length(st.position, *pm)
+                        .map_err(|e| AllocError::Path {
+                            agent: f.ids[q],
+                            source: e,
+                        })?;
+                    row.push(if d <= reach {
+                        eta[m] * (w0 - s.model.cost(d))
+                    } else {
+                        -w0.abs() * (1.0 + d)
+                    });
+                }
+                wj.push(row);
+            }
+            weights.push(wj);
+        }
+        Ok(PositionValues {
+            weights,
+            r: f.instance.r.clone(),
+        })
+    }
+
+    /// Task `j`'s RSI with coalition `members` on its positions; `None` when they outnumber
+    /// the positions. With k members an optimal assignment uses only columns among each
+    /// member's k best (were a member on another, one of its k best would be free), so the
+    /// assignment is solved on their union.
+    pub fn value(&self, j: usize, members: &[usize]) -> Option<f64> {
+        let wj = &self.weights[j];
+        let cols = wj.first().map_or(0, |r| r.len());
+        let k = members.len();
+        if k > cols {
+            return None;
+        }
+        let mut keep = vec![false; cols];
+        for &q in members {
+            let row = &wj[q];
+            let mut order: Vec<usize> = (0..cols).collect();
+            order.select_nth_unstable_by(k.saturating_sub(1).min(cols - 1), |&a, &b| {
+                row[b].total_cmp(&row[a]).then(a.cmp(&b))
+            });
+            for &c in &order[..k] {
+                keep[c] = true;
+            }
+        }
+        let used: Vec<usize> = (0..cols).filter(|&c| keep[c]).collect();
+        let w: Vec<Vec<f64>> = members
+            .iter()
+            .map(|&q| used.iter().map(|&c| wj[q][c]).collect())
+            .collect();
+        let a = position::exact(&w);
+        Some(position::total(&w, &a) / self.r[j])
+    }
+
+    /// An upper bound on what member `q` adds to task `j`'s value when it joins: its best
+    /// position's weight (drop it from the optimum with it: the rest is an assignment of the
+    /// coalition without it).
+    fn best(&self, j: usize, q: usize) -> f64 {
+        self.weights[j][q]
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max)
+            / self.r[j]
+    }
+
+    /// Every task's value for partition `p` (−∞ where a coalition outnumbers its positions).
+    pub fn rsi(&self, p: &Partition) -> Vec<f64> {
+        (0..self.weights.len())
+            .map(|j| self.value(j, &coalition(p, j)).unwrap_or(f64::NEG_INFINITY))
+            .collect()
+    }
+}
+
+/// The members (indices) of task `j`'s coalition in `p`.
+fn coalition(p: &Partition, j: usize) -> Vec<usize> {
+    (0..p.len()).filter(|&q| p[q] == task_slot(j)).collect()
+}
+
+/// Moves and swaps members between coalitions while that raises the smallest task RSI
+/// valued on the positions the members would take ([`PositionValues`]). Coalition formation
+/// balances the abstracted costs of Eq. 17, each member's cost to the task's centre, and
+/// the positions then taken are worth up to a few per cent more or less than that, so the
+/// weakest task at t_f is weaker than predicted. Greedy: each pass takes the move of one
+/// agent into the weakest task, or its swap with one of that task's members, that raises
+/// the smallest value most, until none does. A pure function, so every agent derives the
+/// same partition. Used when `algorithm.balance_positions` is on.
+pub fn balance_on_positions(values: &PositionValues, p: &Partition) -> Partition {
+    let n = p.len();
+    let n_t = values.weights.len();
+    let mut p = p.clone();
+    let mut rho = values.rsi(&p);
+    for _ in 0..n {
+        let Some((jmin, &low)) = rho.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)) else {
+            break;
+        };
+        let weak = coalition(&p, jmin);
+        // The weakest task's value without each of its members (for the bound of a swap).
+        let without: Vec<f64> = weak
+            .iter()
+            .map(|&r| {
+                let rest: Vec<usize> = weak.iter().copied().filter(|&x| x != r).collect();
+                values.value(jmin, &rest).unwrap_or(f64::NEG_INFINITY)
+            })
+            .collect();
+        let mut best: Option<(f64, Partition, Option<usize>, f64, f64)> = None;
+        for q in 0..n {
+            if p[q] == task_slot(jmin) {
+                continue;
+            }
+            let from = slot_task(p[q]);
+            let gain = values.best(jmin, q);
+            // A move of q into the weakest task, and swaps of q with each of its members.
+            let tries = std::iter::once(None).chain(weak.iter().map(|&r| Some(r)));
+            for (t, r) in tries.enumerate() {
+                // Skip what cannot beat the best so far (or the present low): the weakest
+                // task's value after it is at most its value without r plus q's best.
+                let bound = if t == 0 { low } else { without[t - 1] } + gain;
+                let bar = best.as_ref().map_or(low, |b| b.0);
+                if bound < bar - 1e-9 * bar.abs() {
+                    continue;
+                }
+                let mut c = p.clone();
+                c[q] = task_slot(jmin);
+                if let Some(r) = r {
+                    c[r] = p[q];
+                }
+                let Some(v_weak) = values.value(jmin, &coalition(&c, jmin)) else {
+                    continue;
+                };
+                if v_weak < bar - 1e-9 * bar.abs() {
+                    continue;
+                }
+                let v_from = match from {
+                    Some(a) => match values.value(a, &coalition(&c, a)) {
+                        Some(v) => v,
+                        None => continue,
+                    },
+                    None => f64::INFINITY,
+                };
+                let new_low = (0..n_t)
+                    .map(|j| match j {
+                        _ if j == jmin => v_weak,
+                        _ if Some(j) == from => v_from,
+                        _ => rho[j],
+                    })
+                    .fold(f64::INFINITY, f64::min);
+                if new_low > low + 1e-9 * low.abs() && best.as_ref().is_none_or(|b| new_low > b.0) {
+                    best = Some((new_low, c, from, v_weak, v_from));
+                }
+            }
+        }
+        let Some((_, c, from, v_weak, v_from)) = best else {
+            break;
+        };
+        p = c;
+        rho[jmin] = v_weak;
+        if let Some(a) = from {
+            rho[a] = v_from;
+        }
     }
     p
 }
