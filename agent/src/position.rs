@@ -166,6 +166,32 @@ pub fn efficiencies(model: &JammingModel, center: Vec2, positions: &[Vec2]) -> V
         .collect()
 }
 
+/// One member's exact weights w_im = η_m (w_i0 − f_c(d_im)) on every position, d_im the
+/// shortest path from `from`; a position farther than `reach` weighs less than any
+/// reachable one.
+pub fn exact_weights(
+    model: &JammingModel,
+    map: &ObstacleMap,
+    positions: &[Vec2],
+    eta: &[f64],
+    from: Vec2,
+    w0: f64,
+    reach: f64,
+) -> Result<Vec<f64>, PathError> {
+    positions
+        .iter()
+        .zip(eta)
+        .map(|(p, &e)| {
+            let d = map.path_length(from, *p)?;
+            Ok(if d <= reach {
+                e * (w0 - model.cost(d))
+            } else {
+                -w0.abs() * (1.0 + d)
+            })
+        })
+        .collect()
+}
+
 /// The allocation of one coalition.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TaskAllocation {
@@ -224,18 +250,9 @@ pub fn allocate_task(
         Method::Exact => {
             let mut w = Vec::with_capacity(members.len());
             for m in members {
-                let mut row = Vec::with_capacity(positions.len());
-                for (k, p) in positions.iter().enumerate() {
-                    let d = map.path_length(m.position, *p)?;
-                    // Out of reach by t_f: below any reachable weight.
-                    let w = if d <= m.reach {
-                        eta[k] * (m.w0 - model.cost(d))
-                    } else {
-                        -m.w0.abs() * (1.0 + d)
-                    };
-                    row.push(w);
-                }
-                w.push(row);
+                w.push(exact_weights(
+                    model, map, positions, &eta, m.position, m.w0, m.reach,
+                )?);
             }
             let mut pos = exact(&w);
             // Within a class of equal efficiency the exact weights differ by the travel cost

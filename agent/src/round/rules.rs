@@ -9,7 +9,7 @@ use super::{AllocError, Assigned, Memory};
 use crate::geometry::{dist, ObstacleMap, Vec2};
 use crate::mission::costs::{centers, AgentState};
 use crate::mission::{Instance, Scenario};
-use crate::partition::{slot_task, task_slot, Partition, VOID};
+use crate::partition::{members_of, slot_task, task_slot, Partition, VOID};
 use crate::position::{self, Member, TaskAllocation};
 
 /// What every member of a round knows alike: what the rules read.
@@ -72,9 +72,11 @@ pub fn settle(
     let members_changed = memory.is_some_and(|m| m.members != ids);
     let kept_min_rsi = current.as_ref().map(|p| instance.min_rsi(p));
     let found_min_rsi = instance.min_rsi(found);
-    let pos: Vec<Vec2> = states.iter().map(|x| x.position).collect();
-    let untangled = || untangle_coalitions(instance, &pos, &centers(s), found);
-    let partition = if s.algorithm.balance_positions == Some(true) {
+    let untangled = || {
+        let pos: Vec<Vec2> = states.iter().map(|x| x.position).collect();
+        untangle_coalitions(instance, &pos, &centers(s), found)
+    };
+    let (partition, adopt) = if s.algorithm.balance_positions == Some(true) {
         // Balanced partitions are compared as they are balanced, on positions: on the
         // abstracted costs the game's next answer would almost always look better than the
         // balanced partition in force, and be adopted every round.
@@ -104,7 +106,6 @@ pub fn settle(
             _ => (untangled(), true),
         }
     };
-    let (partition, adopt) = partition;
     let id = ids[me];
     let Some(j) = slot_task(partition[me]) else {
         // Void: hold where it holds, or where it is now.
@@ -283,21 +284,19 @@ impl PositionValues {
             let mut wj = Vec::with_capacity(f.states.len());
             for (q, st) in f.states.iter().enumerate() {
                 let w0 = s.model.initial_resource(st.k_a);
-                let mut row = Vec::with_capacity(positions.len());
-                for (m, pm) in positions.iter().enumerate() {
-                    let d = f
-                        .map
-                        .path_length(st.position, *pm)
-                        .map_err(|e| AllocError::Path {
-                            agent: f.ids[q],
-                            source: e,
-                        })?;
-                    row.push(if d <= reach {
-                        eta[m] * (w0 - s.model.cost(d))
-                    } else {
-                        -w0.abs() * (1.0 + d)
-                    });
-                }
+                let row = position::exact_weights(
+                    &s.model,
+                    f.map,
+                    &positions,
+                    &eta,
+                    st.position,
+                    w0,
+                    reach,
+                )
+                .map_err(|e| AllocError::Path {
+                    agent: f.ids[q],
+                    source: e,
+                })?;
                 wj.push(row);
             }
             weights.push(wj);
@@ -353,14 +352,12 @@ impl PositionValues {
     /// Every task's value for partition `p` (−∞ where a coalition outnumbers its positions).
     pub fn rsi(&self, p: &Partition) -> Vec<f64> {
         (0..self.weights.len())
-            .map(|j| self.value(j, &coalition(p, j)).unwrap_or(f64::NEG_INFINITY))
+            .map(|j| {
+                self.value(j, &members_of(p, j))
+                    .unwrap_or(f64::NEG_INFINITY)
+            })
             .collect()
     }
-}
-
-/// The members (indices) of task `j`'s coalition in `p`.
-fn coalition(p: &Partition, j: usize) -> Vec<usize> {
-    (0..p.len()).filter(|&q| p[q] == task_slot(j)).collect()
 }
 
 /// Moves and swaps members between coalitions while that raises the smallest task RSI
@@ -380,7 +377,7 @@ pub fn balance_on_positions(values: &PositionValues, p: &Partition) -> Partition
         let Some((jmin, &low)) = rho.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)) else {
             break;
         };
-        let weak = coalition(&p, jmin);
+        let weak = members_of(&p, jmin);
         // The weakest task's value without each of its members (for the bound of a swap).
         let without: Vec<f64> = weak
             .iter()
@@ -411,14 +408,14 @@ pub fn balance_on_positions(values: &PositionValues, p: &Partition) -> Partition
                 if let Some(r) = r {
                     c[r] = p[q];
                 }
-                let Some(v_weak) = values.value(jmin, &coalition(&c, jmin)) else {
+                let Some(v_weak) = values.value(jmin, &members_of(&c, jmin)) else {
                     continue;
                 };
                 if v_weak < bar - 1e-9 * bar.abs() {
                     continue;
                 }
                 let v_from = match from {
-                    Some(a) => match values.value(a, &coalition(&c, a)) {
+                    Some(a) => match values.value(a, &members_of(&c, a)) {
                         Some(v) => v,
                         None => continue,
                     },
