@@ -156,15 +156,22 @@ pub fn settle(
         Some(k) if alloc.method != position::Method::Exact || final_horizon => (k, true),
         Some(k) => {
             // True weights (Eq. 1) of the kept and of the fresh assignment.
+            let eta = position::efficiencies(&s.model, s.tasks[j].center, &positions);
             let weight = |q: usize, m: usize| -> Result<f64, AllocError> {
-                let d = map
-                    .path_length(states[q].position, positions[m])
-                    .map_err(|e| AllocError::Path {
-                        agent: ids[q],
-                        source: e,
-                    })?;
-                let eta = s.model.efficiency(dist(positions[m], s.tasks[j].center));
-                Ok(eta * (s.model.initial_resource(states[q].k_a) - s.model.cost(d)))
+                let row = position::exact_weights(
+                    &s.model,
+                    map,
+                    &positions[m..=m],
+                    &eta[m..=m],
+                    states[q].position,
+                    s.model.initial_resource(states[q].k_a),
+                    f64::INFINITY,
+                )
+                .map_err(|e| AllocError::Path {
+                    agent: ids[q],
+                    source: e,
+                })?;
+                Ok(row[0])
             };
             let (mut kept_w, mut fresh_w) = (0.0, 0.0);
             for (r, &q) in ks.iter().enumerate() {
