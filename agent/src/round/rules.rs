@@ -127,12 +127,8 @@ pub fn settle(
             positions: Vec::new(),
         });
     };
-    let ks: Vec<usize> = (0..ids.len())
-        .filter(|&q| partition[q] == task_slot(j))
-        .collect();
-    let before: Vec<usize> = (0..ids.len())
-        .filter(|&q| current.as_ref().is_some_and(|c| c[q] == task_slot(j)))
-        .collect();
+    let ks = members_of(&partition, j);
+    let before = current.as_ref().map_or_else(Vec::new, |c| members_of(c, j));
     // Kept positions of the coalition, when it did not change and they are all known.
     let kept: Option<Vec<usize>> = (!members_changed && ks == before)
         .then_some(memory)
