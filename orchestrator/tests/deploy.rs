@@ -5,7 +5,30 @@
 
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
+use std::sync::{RwLock, RwLockReadGuard, RwLockWriteGuard};
 use std::time::{Duration, Instant};
+
+/// The machine's cores, shared by the deployments of the tests that run at the same time
+/// (each holds it for reading) and taken whole by the load test (for writing): its 100
+/// processes keep both cores busy, so that a deployment beside it would only run slower
+/// and longer, and the two together take longer than one after the other.
+static MACHINE: RwLock<()> = RwLock::new(());
+
+/// A deployment's hold on [`MACHINE`] (a test that failed while holding it does not matter).
+enum Share {
+    Shared(#[allow(dead_code)] RwLockReadGuard<'static, ()>),
+    Alone(#[allow(dead_code)] RwLockWriteGuard<'static, ()>),
+}
+
+impl Share {
+    fn shared() -> Share {
+        Share::Shared(MACHINE.read().unwrap_or_else(|e| e.into_inner()))
+    }
+
+    fn alone() -> Share {
+        Share::Alone(MACHINE.write().unwrap_or_else(|e| e.into_inner()))
+    }
+}
 
 fn repo(p: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(p)
@@ -142,6 +165,8 @@ struct Deployment {
     guard: Guard,
     port: u16,
     dir: PathBuf,
+    /// Released after the guard has ended the processes (fields drop in this order).
+    _share: Share,
 }
 
 fn deploy(scenario: &str, name: &str, extra: &[&str]) -> Deployment {
@@ -152,6 +177,25 @@ fn deploy(scenario: &str, name: &str, extra: &[&str]) -> Deployment {
 
 /// [`deploy`] with the given network arguments; `port` is the one its agents name first.
 fn deploy_net(scenario: &str, name: &str, port: u16, net: &[&str], extra: &[&str]) -> Deployment {
+    spawn_run(scenario, name, port, net, extra, Share::shared())
+}
+
+/// [`deploy`], with no other test's deployment running meanwhile.
+fn deploy_alone(scenario: &str, name: &str, extra: &[&str]) -> Deployment {
+    let share = Share::alone();
+    let port = free_port();
+    let listen = format!("tcp/127.0.0.1:{port}");
+    spawn_run(scenario, name, port, &["--listen", &listen], extra, share)
+}
+
+fn spawn_run(
+    scenario: &str,
+    name: &str,
+    port: u16,
+    net: &[&str],
+    extra: &[&str],
+    share: Share,
+) -> Deployment {
     let agent = agent_bin();
     let dir = scratch(name);
     let child = Command::new(env!("CARGO_BIN_EXE_orchestrator"))
@@ -168,6 +212,7 @@ fn deploy_net(scenario: &str, name: &str, port: u16, net: &[&str], extra: &[&str
         guard: Guard(Some(child)),
         port,
         dir,
+        _share: share,
     }
 }
 
@@ -1881,7 +1926,7 @@ fn a_hundred_agent_processes_lose_nobody_the_scenario_did_not_fail() {
         .status()
         .unwrap();
     assert!(generated.success());
-    let d = deploy(scenario.to_str().unwrap(), "deploy-load-100/run", &[]);
+    let d = deploy_alone(scenario.to_str().unwrap(), "deploy-load-100/run", &[]);
     let f = d.finish_within(Check::Nothing, Duration::from_secs(600));
     assert_eq!(f.run["lost"], 0, "{}", f.run);
     let o = &f.results["outcome"];
