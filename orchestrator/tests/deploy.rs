@@ -44,7 +44,10 @@ fn agent_bin() -> PathBuf {
                 .with_file_name(format!("agent{}", std::env::consts::EXE_SUFFIX));
             let release = bin.to_string_lossy().contains("/release/");
             let mut c = Command::new(env!("CARGO"));
-            c.args(["build", "-p", "swarm-agent-net", "--bin", "agent"]);
+            // The whole workspace's targets, as `cargo test --workspace` selects them: the
+            // dependencies then resolve to the same features and are not built again (the
+            // agent's package alone took 2 min 49 s to build a second copy of Zenoh's).
+            c.args(["build", "--workspace", "--all-targets"]);
             // Without the variables cargo set for this test (the package's name and the
             // like): build scripts that watch them would otherwise rebuild every time.
             for (k, _) in std::env::vars() {
