@@ -11,7 +11,9 @@ use std::time::{Duration, Instant};
 /// The machine's cores, shared by the deployments of the tests that run at the same time
 /// (each holds it for reading) and taken whole by the load test (for writing): its 100
 /// processes keep both cores busy, so that a deployment beside it would only run slower
-/// and longer, and the two together take longer than one after the other.
+/// and longer, and the two together take longer than one after the other. A test holds
+/// one deployment at a time: a second read while the load test waits to write would wait
+/// for ever.
 static MACHINE: RwLock<()> = RwLock::new(());
 
 /// A deployment's hold on [`MACHINE`] (a test that failed while holding it does not matter).
