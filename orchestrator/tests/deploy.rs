@@ -175,22 +175,24 @@ struct Deployment {
 }
 
 fn deploy(scenario: &str, name: &str, extra: &[&str]) -> Deployment {
+    on_loopback(scenario, name, extra, Share::shared())
+}
+
+/// [`deploy`], with no other test's deployment running meanwhile.
+fn deploy_alone(scenario: &str, name: &str, extra: &[&str]) -> Deployment {
+    on_loopback(scenario, name, extra, Share::alone())
+}
+
+/// The embedded router on a free loopback port.
+fn on_loopback(scenario: &str, name: &str, extra: &[&str], share: Share) -> Deployment {
     let port = free_port();
     let listen = format!("tcp/127.0.0.1:{port}");
-    deploy_net(scenario, name, port, &["--listen", &listen], extra)
+    spawn_run(scenario, name, port, &["--listen", &listen], extra, share)
 }
 
 /// [`deploy`] with the given network arguments; `port` is the one its agents name first.
 fn deploy_net(scenario: &str, name: &str, port: u16, net: &[&str], extra: &[&str]) -> Deployment {
     spawn_run(scenario, name, port, net, extra, Share::shared())
-}
-
-/// [`deploy`], with no other test's deployment running meanwhile.
-fn deploy_alone(scenario: &str, name: &str, extra: &[&str]) -> Deployment {
-    let share = Share::alone();
-    let port = free_port();
-    let listen = format!("tcp/127.0.0.1:{port}");
-    spawn_run(scenario, name, port, &["--listen", &listen], extra, share)
 }
 
 fn spawn_run(
