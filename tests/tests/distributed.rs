@@ -245,6 +245,57 @@ fn algorithm1_ends_on_every_seed_and_the_guard_is_exercised() {
     );
 }
 
+/// Agents that bring nothing to some tasks (w̄_ij = 0: out of their reach late in a
+/// mission), and instances in which nobody brings anything anywhere (J_LHR = 0, so
+/// Algorithm 1 starts at β = 0): Algorithm 1 still ends with every agent agreeing, no
+/// useful agent is void, and no agent sits in a coalition it brings nothing to. (A state
+/// with β = 0 was once refused as malformed, and such a round never ended.)
+#[test]
+fn agents_that_bring_nothing_somewhere_or_anywhere_still_agree() {
+    let mut r = rng(15);
+    for case in 0..80 {
+        let n = r.random_range(5..=12);
+        let t = r.random_range(2..=4);
+        let mut inst = random_instance(&mut r, n, t);
+        let share = if case % 8 == 0 {
+            1.0
+        } else {
+            r.random_range(0.1..0.7)
+        };
+        for w in inst.w.iter_mut() {
+            if r.random_bool(share) {
+                *w = 0.0;
+            }
+        }
+        let mut cfg = config(true);
+        cfg.slot_us = if case % 2 == 1 { 3000 } else { 0 };
+        let out = run_instance(&inst, cfg, &Topology::Complete, &jittery(case), case);
+        assert!(
+            out.report.finished,
+            "case {case}: not finished: {:?}",
+            out.states
+        );
+        let d = out
+            .agreed()
+            .unwrap_or_else(|| panic!("case {case}: agents disagree"));
+        for i in 0..n {
+            assert!(
+                d.partition[i] != VOID || !inst.useful(i),
+                "case {case}: useful agent {i} left void"
+            );
+            if let Some(j) = agent::partition::slot_task(d.partition[i]) {
+                assert!(
+                    inst.w(i, j) > 0.0,
+                    "case {case}: agent {i} sits in task {j}, which it brings nothing"
+                );
+            }
+        }
+        if share == 1.0 {
+            assert!(d.partition.iter().all(|&x| x == VOID), "case {case}");
+        }
+    }
+}
+
 #[test]
 fn same_seed_same_partition() {
     let mut r = rng(13);

@@ -134,6 +134,13 @@ fn best_move_among(
     // The moves of the best candidate, whose sorted vector is in `best_buf`.
     let mut best: Option<(Moves, usize)> = None;
     let mut consider = |mv: &[(usize, u16)]| {
+        // No move puts an agent into a task it brings nothing to (one out of its reach).
+        if mv
+            .iter()
+            .any(|&(k, dest)| dest != VOID && gain(k, dest) <= 0.0)
+        {
+            return;
+        }
         // Coordinate changes: (task, delta), at most four.
         let mut ch: [(usize, f64); TOUCH] = [(0, 0.0); TOUCH];
         let mut m = 0;

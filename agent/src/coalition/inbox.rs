@@ -101,7 +101,8 @@ impl CoalitionAgent {
             && c.satisfied.len() == bits::words(n)
             && c.search.nominal.is_finite()
             && c.search.beta.is_finite()
-            && c.search.beta > 0.0
+            // Zero when J_LHR is: no member brings anything to any task.
+            && c.search.beta >= 0.0
             && c.search
                 .best
                 .as_ref()
