@@ -8,7 +8,7 @@ use serde::Serialize;
 
 use crate::coalition::{self, CoalitionAgent, Decision};
 use crate::geometry::ObstacleMap;
-use crate::mission::costs::{abstract_row, centers, AgentState};
+use crate::mission::costs::{round_row, AgentState};
 use crate::mission::{Instance, Scenario};
 use crate::partition::{slot_task, Partition};
 use crate::position::TaskAllocation;
@@ -122,7 +122,8 @@ pub struct Round {
 }
 
 /// Runs coalition formation and position allocation for `members` (scenario agent indices)
-/// in states `states` (aligned with `members`).
+/// in states `states` (aligned with `members`), with all of t_f ahead (the rows of
+/// [`round_row`] at t = 0).
 pub fn run_round(
     s: &Scenario,
     members: &[usize],
@@ -132,7 +133,6 @@ pub fn run_round(
     opts: &Options,
 ) -> Result<Round, AllocError> {
     let map = ObstacleMap::new(&s.circles());
-    let cs = centers(s);
     // Sorted by id, as the state machines order members.
     let mut order: Vec<usize> = (0..members.len()).collect();
     order.sort_by_key(|&k| s.agents[members[k]].id);
@@ -151,7 +151,7 @@ pub fn run_round(
     let mut costs_ns = Vec::with_capacity(n);
     for (k, &id) in ids.iter().enumerate() {
         let t0 = Instant::now();
-        let row = abstract_row(&s.model, &map, &cs, &st[k]).map_err(|e| AllocError::Path {
+        let row = round_row(s, &map, &st[k], 0.0).map_err(|e| AllocError::Path {
             agent: id,
             source: e,
         })?;

@@ -108,6 +108,13 @@ pub fn reach(v_max: f64, u_max: f64, time_left: f64) -> f64 {
     (0.9 * v_max * time_left - v_max * v_max / u_max).max(0.0)
 }
 
+/// The longest path any agent can fly and still stop by t_f, from `time_left` seconds: already
+/// at `v_max` along it, it cruises and then brakes at `u_max`. Farther is out of reach
+/// whatever its state ([`reach`] is what one can count on; this is what none exceeds).
+pub fn farthest(v_max: f64, u_max: f64, time_left: f64) -> f64 {
+    (v_max * time_left - 0.5 * v_max * v_max / u_max).max(0.0)
+}
+
 /// Within each class of positions of equal efficiency, Proposition 4 is indifferent to who
 /// stands where; this re-assigns the members of each class to the class's positions by the
 /// minimum total of squared shortest-path distances (Kuhn–Munkres). The sorted objective

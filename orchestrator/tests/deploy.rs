@@ -1081,7 +1081,10 @@ impl Drop for Netns {
 /// round 5 when it reconnects up to about 6 s late. Runs have been seen in which the token
 /// came back about 5 s late (cause unknown): with a 14 s cut, and the clock taking in
 /// returned tokens only up to the previous round's decision, that made it round 6, and
-/// agent 1, held up by it, ended 40 m short.
+/// agent 1, held up by it, ended 40 m short. The round that takes it back re-forms every
+/// coalition and sends no agent to a task it cannot reach by t_f
+/// (`agent::mission::costs::round_row`); before that rule, a run on CI took agent 0 back
+/// at round 5 and sent agent 1 some 850 m across, to end 156 m short.
 #[test]
 fn an_agent_cut_off_beyond_the_lease_rejoins() {
     let tag = format!("sr{}", std::process::id() % 100_000);

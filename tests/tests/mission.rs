@@ -175,25 +175,41 @@ fn the_simulator_gives_the_same_mission_on_any_number_of_threads() {
 }
 
 /// A goal that cannot be reached by t_f does not stop the mission: the agent flies as far
-/// as it can, safely, and the outcome says it is not parked and why.
+/// as it can, safely, and the outcome says it is not parked and why. With t_f = 110 s the
+/// radars, about 1.1 km away, are within what no agent can exceed (so the rounds send the
+/// agents there) but beyond what they can count on; with t_f = 40 s they are beyond what any
+/// agent can fly, and no agent is sent anywhere: each holds where it is.
 #[test]
 fn an_unreachable_goal_is_reported_not_parked_with_the_reason() {
-    let mut s = scenario("small-4.toml");
-    // 40 s is far too short to reach radars about a kilometre away.
-    s.horizon.t_f = 40.0;
-    s.horizon.t_h = 30.0;
-    s.horizon.replan_every = 20.0;
-    s.failures.clear();
-    let r = fly(&s);
-    let o = &r.outcome;
-    assert!(o.check.holds, "{:?}", o.check);
-    assert!(!o.all_parked);
-    for p in &o.parked {
-        let why = p
-            .reason
-            .as_deref()
-            .expect("a reason for every agent not parked");
-        assert!(why.contains("out of reach"), "agent {}: {why}", p.agent);
+    for t_f in [110.0, 40.0] {
+        let mut s = scenario("small-4.toml");
+        s.horizon.t_f = t_f;
+        s.horizon.t_h = 30.0;
+        s.horizon.replan_every = 20.0;
+        s.failures.clear();
+        let r = fly(&s);
+        let o = &r.outcome;
+        assert!(o.check.holds, "t_f = {t_f}: {:?}", o.check);
+        if t_f > 100.0 {
+            assert!(!o.all_parked);
+            for p in &o.parked {
+                let why = p
+                    .reason
+                    .as_deref()
+                    .expect("a reason for every agent not parked");
+                assert!(why.contains("out of reach"), "agent {}: {why}", p.agent);
+            }
+        } else {
+            assert!(r
+                .rounds
+                .iter()
+                .all(|rd| rd.assignment.iter().all(|a| a.task.is_none())));
+            assert!(!o.every_task_satisfied);
+            for a in &r.agents {
+                let (first, last) = (&a.samples[0], a.samples.last().unwrap());
+                assert_eq!(first.p, last.p, "agent {} moved", a.id);
+            }
+        }
     }
 }
 
@@ -592,21 +608,104 @@ fn a_lost_agent_flies_on_is_kept_clear_of_and_rejoins() {
     }
 }
 
-/// A generated mission whose agents, flying to tasks far apart, leave the last round's
-/// communication graph by R_comm split (Assumption 4 no longer holds): the round goes on as
-/// over the deployment's router (every member hears every other), the loop records it
-/// (event `disconnected`), and the mission ends collision-free with every task satisfied.
-/// (Before, the whole mission ended with an error at that round.)
+/// A round late in the mission sends no agent to a task it cannot reach by t_f. In
+/// `small-8` an agent cut off in some round is taken back at t = 100, 120 or 140 s; the
+/// round that takes it back re-forms every coalition, and balancing the three radars again
+/// would move agents between them, some 430–850 m apart. Before the rule of
+/// [`agent::mission::costs::round_row`], over every agent cut off in round 1, 2 or 3 and
+/// taken back at 60–140 s (120 missions), rounds sent agents beyond their reach 173 times
+/// and 128 agents other than the one taken back ended short; each of the four cases here
+/// had such a round (with the rule: once in the 120, a kept assignment whose agent had
+/// fallen 7 m behind, and 5 agents short). Here every agent assigned a task in any round
+/// could still reach its task's rings (the shortest path less the ring's radius within
+/// [`agent::position::farthest`] of the time left; one that can reach no task is left
+/// void), every task is satisfied, and every survivor parks but the one taken back, which
+/// hovered where its last plan left it and may have nothing in reach.
+#[test]
+fn a_late_round_sends_no_agent_beyond_its_reach() {
+    let s = scenario("small-8.toml");
+    let map = ObstacleMap::new(&s.circles());
+    for (x, lost_in, back_at) in [(4, 1, 120.0), (0, 1, 120.0), (2, 2, 100.0), (7, 3, 140.0)] {
+        let mut d = CutOff {
+            inner: mission_loop::InProcess::new(Options::for_scenario(&s)),
+            agent: x,
+            lost_in,
+            back_at: Some(back_at),
+            lost: false,
+        };
+        let r = mission_loop::run_with(&s, &mut d, mission_loop::TOLERANCE, &mut |_| {})
+            .unwrap_or_else(|e| panic!("{e}"))
+            .0;
+        let o = &r.outcome;
+        assert!(o.check.holds, "back at {back_at}: {:?}", o.check);
+        assert!(o.every_task_satisfied, "back at {back_at}: {:?}", o.rsi);
+        assert_eq!(
+            r.events
+                .iter()
+                .filter(|e| e.kind == mission_loop::EventKind::Rejoined)
+                .count(),
+            1,
+            "back at {back_at}: {:?}",
+            r.events
+        );
+        let at = |id: u32, t: f64| {
+            let track = r.agents.iter().find(|a| a.id == id).expect("a track");
+            track
+                .samples
+                .iter()
+                .find(|x| (x.t - t).abs() < 1e-6)
+                .map(|x| x.p)
+                .expect("a sample at the window's start")
+        };
+        for rd in &r.rounds {
+            let reach = agent::position::farthest(
+                s.dynamics.v_max,
+                s.dynamics.u_max,
+                s.horizon.t_f - rd.window_start,
+            );
+            for a in &rd.assignment {
+                let Some(j) = a.task else { continue };
+                let d = map
+                    .path_length(at(a.agent, rd.window_start), s.tasks[j].center)
+                    .unwrap()
+                    - agent::mission::costs::position_radius(&s, j);
+                assert!(
+                    d <= reach,
+                    "back at {back_at}: round {} (t = {} s) sends agent {} to task {j}, \
+                     {d:.0} m beyond its ring's near side, {reach:.0} m in reach",
+                    rd.index,
+                    rd.window_start,
+                    a.agent
+                );
+            }
+        }
+        // Every survivor parks but the one taken back.
+        for p in &o.parked {
+            if p.agent == x {
+                let why = p.reason.as_deref().unwrap_or("");
+                assert!(
+                    p.reason.is_none() || p.distance < 5.0 || why.contains("out of reach"),
+                    "back at {back_at}: {p:?}"
+                );
+            } else {
+                assert!(p.reason.is_none(), "back at {back_at}: {p:?}");
+            }
+        }
+    }
+}
+
+/// A mission whose agents, flying to tasks far apart, leave the communication graph by
+/// R_comm split (Assumption 4 no longer holds): `small-4` with R_comm = 615 m and its second
+/// radar 247 m farther south, 780 m from the first, so that the two coalitions, parked on
+/// rings of 60 m, hear nobody of the other. The rounds go on as over the deployment's router
+/// (every member hears every other), the loop records them (event `disconnected`), and the
+/// mission ends collision-free with every task satisfied and every agent parked. (Before,
+/// the whole mission ended with an error at that round.)
 #[test]
 fn a_mission_whose_agents_split_the_radio_graph_goes_on() {
-    let s = agent::mission::generate::family(agent::mission::generate::FamilyParams {
-        agents: 60,
-        tasks: 3,
-        obstacles: 3,
-        seed: 215,
-        r_comm: Some(615.0),
-        failure: true,
-    });
+    let mut s = scenario("small-4.toml");
+    s.algorithm.r_comm = Some(615.0);
+    s.tasks[1].center[1] -= 247.0;
     let r = fly(&s);
     let split: Vec<f64> = r
         .events
@@ -619,4 +718,5 @@ fn a_mission_whose_agents_split_the_radio_graph_goes_on() {
         "the graph never split: the test lost its case"
     );
     assert_flown_safely(&s.name, &s, &r);
+    assert!(r.outcome.all_parked, "{:?}", r.outcome.parked);
 }

@@ -112,6 +112,35 @@ pub fn abstract_row(
     Ok(row)
 }
 
+/// One agent's row for a round whose window starts at mission time `t`: [`abstract_row`],
+/// except that a task the agent cannot reach by t_f brings nothing, w̄_ij = 0 (c̄_ij as
+/// Eq. 17 has it). Out of reach means that the shortest path to the radar, less the task's
+/// position radius r_pj, is longer than [`crate::position::farthest`] of the time left:
+/// every position of the task is then farther than any agent can fly and stop by t_f. A best
+/// response of the game never picks a task where the agent brings nothing (MinKP
+/// eligibility asks for w̄_ij > 0), so a round late in the mission does not send an agent
+/// across to a task it cannot reach: a coalition re-formed at t = 100 s of a 170 s mission
+/// once sent one 850 m away, and it ended 156 m short. Tasks nearly out of reach are left
+/// to position allocation, which gives positions beyond [`crate::position::reach`] the
+/// lowest weight. An agent that can reach no task brings nothing anywhere and is left void:
+/// counted on at its full resource (measured: an agent taken back at t = 100 s, hovering
+/// 900 m from every radar), the game relied on it and its task ended unsatisfied.
+pub fn round_row(
+    s: &Scenario,
+    map: &ObstacleMap,
+    st: &AgentState,
+    t: f64,
+) -> Result<Row, PathError> {
+    let mut row = abstract_row(&s.model, map, &centers(s), st)?;
+    let farthest = crate::position::farthest(s.dynamics.v_max, s.dynamics.u_max, s.horizon.t_f - t);
+    for j in 0..row.w.len() {
+        if row.d[j] - position_radius(s, j) > farthest {
+            row.w[j] = row.w[j].min(0.0);
+        }
+    }
+    Ok(row)
+}
+
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Row {
     pub d: Vec<f64>,
@@ -176,4 +205,42 @@ pub fn dummy_lhr(s: &Scenario, map: &ObstacleMap, states: &[AgentState]) -> Resu
         num += best;
     }
     Ok(num / s.requirements().iter().sum::<f64>())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A task the agent can reach by t_f weighs as Eq. 17 has it; the same task late in the
+    /// mission, when its near side is beyond reach, weighs nothing, and its cost stays.
+    #[test]
+    fn a_task_out_of_reach_brings_nothing() {
+        let text = include_str!("../../../scenarios/small-8.toml");
+        let s = Scenario::from_toml(text, "small-8.toml").expect("small-8");
+        let map = ObstacleMap::new(&s.circles());
+        let st = start_states(&s)[0];
+        let early = round_row(&s, &map, &st, 0.0).unwrap();
+        assert_eq!(
+            early,
+            abstract_row(&s.model, &map, &centers(&s), &st).unwrap()
+        );
+        assert!(early.w.iter().all(|&w| w > 0.0), "{early:?}");
+        // About 1.1 km from every radar; 90 s before t_f none flies farther than 883 m.
+        let late = round_row(&s, &map, &st, s.horizon.t_f - 90.0).unwrap();
+        for j in 0..s.tasks.len() {
+            let near = late.d[j] - position_radius(&s, j);
+            let reach = crate::position::farthest(s.dynamics.v_max, s.dynamics.u_max, 90.0);
+            assert_eq!(late.c[j], early.c[j]);
+            if near > reach {
+                assert_eq!(late.w[j], 0.0);
+            } else {
+                assert_eq!(late.w[j], early.w[j]);
+            }
+        }
+        assert!(late.w.contains(&0.0), "{late:?}");
+        // 40 s before t_f every radar is out of reach.
+        let none = round_row(&s, &map, &st, s.horizon.t_f - 40.0).unwrap();
+        assert!(none.w.iter().all(|&w| w == 0.0), "{none:?}");
+        assert_eq!(none.c, early.c);
+    }
 }

@@ -10,7 +10,7 @@ use super::rules::{self, Facts, Settled};
 use super::{Context, Memory, Own, STAGE_COALITION, STAGE_PLANNING, STAGE_POSITION};
 use crate::coalition::{self, CoalitionAgent};
 use crate::geometry::{Circle, ObstacleMap};
-use crate::mission::costs::{abstract_row, centers, AgentState};
+use crate::mission::costs::{round_row, AgentState};
 use crate::node::Micros;
 use crate::partition::slot_task;
 use crate::planner::agent::{Member, PlannerAgent, PlanningRound};
@@ -65,8 +65,8 @@ impl RoundAgent {
             position: own.p,
             k_a: own.k_a,
         };
-        let row = abstract_row(&s.model, &ctx.map, &centers(s), &state)
-            .map_err(|e| format!("agent {}: {e}", own.id))?;
+        let row =
+            round_row(s, &ctx.map, &state, ctx.t).map_err(|e| format!("agent {}: {e}", own.id))?;
         let initial = if ctx.fresh {
             None
         } else {

@@ -253,7 +253,9 @@ pub fn untangle_coalitions(
                 }
                 let ra = rsi[ja] + (inst.w(b, ja) - inst.w(a, ja)) / inst.r[ja];
                 let rb = rsi[jb] + (inst.w(a, jb) - inst.w(b, jb)) / inst.r[jb];
-                if ra >= floor && rb >= floor {
+                // Nor is a member swapped into a task it brings nothing to (one out of its reach).
+                let useful = inst.w(a, jb) > 0.0 && inst.w(b, ja) > 0.0;
+                if useful && ra >= floor && rb >= floor {
                     best = Some((gain, a, b));
                 }
             }
