@@ -16,8 +16,9 @@
 //!   agree.
 
 use agent::coalition::improve::best_move;
+use agent::mission::Instance;
 use agent::node::Micros;
-use agent::partition::VOID;
+use agent::partition::{Slot, VOID};
 use agent::sim::{Network, Topology};
 use rand::Rng;
 use swarm_tests::*;
@@ -30,6 +31,16 @@ fn jittery(seed: u64) -> Network {
         codec: false,
         mission: MISSION,
         garbage: 0.0,
+    }
+}
+
+/// Condition 1 at the end: no agent that brings something to some task is left void.
+fn assert_no_useful_agent_void(inst: &Instance, p: &[Slot], case: u64) {
+    for (i, &slot) in p.iter().enumerate() {
+        assert!(
+            slot != VOID || !inst.useful(i),
+            "case {case}: useful agent {i} left void"
+        );
     }
 }
 
@@ -51,11 +62,8 @@ fn agreement_on_random_graphs_with_random_delivery() {
         let d = out
             .agreed()
             .unwrap_or_else(|| panic!("case {case}: agents disagree"));
+        assert_no_useful_agent_void(&inst, &d.partition, case);
         for i in 0..n {
-            assert!(
-                d.partition[i] != VOID || !inst.useful(i),
-                "case {case}: useful agent {i} left void"
-            );
             assert!(
                 best_move(&inst, &d.partition, i).is_none(),
                 "case {case}: agent {i} can still improve"
@@ -226,12 +234,7 @@ fn algorithm1_ends_on_every_seed_and_the_guard_is_exercised() {
             guards += 1;
         }
         // Conditions 1 and 2 at the end.
-        for i in 0..n {
-            assert!(
-                d.partition[i] != VOID || !inst.useful(i),
-                "case {case}: C1 fails at the end"
-            );
-        }
+        assert_no_useful_agent_void(&inst, &d.partition, case);
         assert!(
             inst.min_rsi(&d.partition) > 0.0,
             "case {case}: a task got nothing"
@@ -278,15 +281,12 @@ fn agents_that_bring_nothing_somewhere_or_anywhere_still_agree() {
         let d = out
             .agreed()
             .unwrap_or_else(|| panic!("case {case}: agents disagree"));
-        for i in 0..n {
-            assert!(
-                d.partition[i] != VOID || !inst.useful(i),
-                "case {case}: useful agent {i} left void"
-            );
-            if let Some(j) = agent::partition::slot_task(d.partition[i]) {
+        assert_no_useful_agent_void(&inst, &d.partition, case);
+        for (i, &slot) in d.partition.iter().enumerate() {
+            if let Some(j) = agent::partition::slot_task(slot) {
                 assert!(
                     inst.w(i, j) > 0.0,
-                    "case {case}: agent {i} sits in task {j}, which it brings nothing"
+                    "case {case}: agent {i} sits in task {j}, which it brings nothing to"
                 );
             }
         }
