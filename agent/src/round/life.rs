@@ -500,7 +500,9 @@ impl AgentLife {
             }
             self.out = true;
         } else {
-            tracing::info!(
+            // Debug, not info: the clock logs the loss once; in the simulator every agent's
+            // copy would print it.
+            tracing::debug!(
                 agent = id,
                 "a token went: the clock will restart the round without it"
             );
