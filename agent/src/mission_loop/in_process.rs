@@ -51,7 +51,11 @@ impl InProcess {
                 )
             })
             .clone();
-        AgentLife::new(scenario, map, self.opts.round.clone(), id, STASH_CAP)
+        let mut life = AgentLife::new(scenario, map, self.opts.round.clone(), id, STASH_CAP)?;
+        // Every agent's life runs here: one line per agent per lost member would bury the
+        // progress.
+        life.log_losses = false;
+        Ok(life)
     }
 }
 

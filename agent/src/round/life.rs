@@ -79,6 +79,8 @@ use crate::node::{secs_us, Micros};
 use crate::planner::grid::Grid;
 use crate::planner::plan::{carry, fly_step, Plan};
 
+/// What an agent notes when a member's token went and stayed away.
+const TOKEN_WENT: &str = "a token went: the clock will restart the round without it";
 /// What an agent whose own token went does: the clock will drop it from the rounds.
 pub const LOST_MYSELF: &str =
     "my own liveliness token went: flying my plan until the clock takes me back";
@@ -282,6 +284,10 @@ pub struct AgentLife {
     pub reaches_all: bool,
     /// Coalition tables shared with the other agents of the same process (memory only).
     pub table_cache: Option<TableCache>,
+    /// Whether a member's token going is logged at info (else at debug): on in an agent's
+    /// own process; the simulator, which runs every agent's life, turns it off (one line per
+    /// agent per lost member hid its progress).
+    pub log_losses: bool,
     /// The latest round order (naming it or not) and, with the real-time clock, when its
     /// window begins on this agent's clock and the time scale.
     last: Option<(Order, Option<(Micros, f64)>)>,
@@ -334,6 +340,7 @@ impl AgentLife {
             refused: Refused::default(),
             reaches_all: true,
             table_cache: None,
+            log_losses: true,
             last: None,
             autonomous: None,
             unordered: None,
@@ -499,13 +506,10 @@ impl AgentLife {
                 tracing::warn!("{LOST_MYSELF}");
             }
             self.out = true;
+        } else if self.log_losses {
+            tracing::info!(agent = id, "{TOKEN_WENT}");
         } else {
-            // Debug, not info: the clock logs the loss once; in the simulator every agent's
-            // copy would print it.
-            tracing::debug!(
-                agent = id,
-                "a token went: the clock will restart the round without it"
-            );
+            tracing::debug!(agent = id, "{TOKEN_WENT}");
         }
     }
 
