@@ -392,6 +392,31 @@ fn jamming_50_balanced_on_positions_meets_every_goal_with_a_higher_bound() {
     assert_acceptance(&s, &r, 0.977);
 }
 
+/// Planning's stopping that does not wait for close neighbours (`algorithm.stop_unpressed`):
+/// the paper's mission still meets every goal with fewer solves (measured: bound 0.9753,
+/// min separation 15.78 m, 2 056 solves against 2 991), and `small-8` stays safe (there it
+/// takes more: 291 against 250).
+#[test]
+fn stopping_without_waiting_for_unpressed_neighbours_is_safe_and_takes_fewer_solves() {
+    let solves =
+        |r: &mission_loop::Results| -> u32 { r.rounds.iter().map(|rd| rd.planning.solves).sum() };
+    let mut s = scenario("jamming-50.toml");
+    let waiting = fly(&s);
+    s.algorithm.stop_unpressed = Some(true);
+    let r = fly(&s);
+    assert_acceptance(&s, &r, 0.97);
+    assert!(
+        solves(&r) < solves(&waiting),
+        "{} solves against {} waiting",
+        solves(&r),
+        solves(&waiting)
+    );
+    let mut s = scenario("small-8.toml");
+    s.algorithm.stop_unpressed = Some(true);
+    let r = fly(&s);
+    assert_flown_safely("small-8, stop_unpressed", &s, &r);
+}
+
 /// A plan that contradicts the one already received from the same neighbour for the same
 /// iteration is refused and counted (the first stays), and one claiming an iteration beyond
 /// the bound is dropped, before and after the first is consumed.

@@ -60,7 +60,9 @@ fn one_seed(seed: u64) -> u64 {
         dt_inner: h.dt_inner,
         dt_outer: h.dt_outer,
     };
-    let set = swarm::Settings::for_scenario(&s);
+    let mut set = swarm::Settings::for_scenario(&s);
+    // Every other seed with the stopping that does not wait for close neighbours.
+    set.stop_unpressed = seed % 2 == 1;
     let d = s.dynamics;
     let obstacles = s.circles();
     let m = Margins {

@@ -129,6 +129,7 @@ pub fn family(p: FamilyParams) -> Scenario {
             r_comm: p.r_comm,
             progress: None,
             balance_positions: None,
+            stop_unpressed: None,
         },
         ally: Ally {
             rcs: 5.0,

@@ -316,10 +316,11 @@ impl PlannerAgent {
                 .iter()
                 .filter(|(id, _)| u.close.contains(id))
                 .all(|(_, m)| m.last || m.quiet);
+            let free = swarm::free(&self.grid, &u, &self.settings);
             self.out.apply(k, u);
-            if swarm::stops(k, quiet, all_quiet, &self.settings) {
+            if swarm::stops(k, quiet, all_quiet, free, &self.settings) {
                 self.done = true;
-                self.out.converged = quiet && all_quiet;
+                self.out.converged = swarm::settled(quiet, all_quiet, free);
             }
             // Inputs of iteration k are consumed.
             for n in self.near.values_mut() {

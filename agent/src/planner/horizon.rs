@@ -147,6 +147,7 @@ pub(crate) mod tests {
             right_hand: swarm::RIGHT_HAND,
             band: 5.0,
             quiet_window: TIMES.replan_every,
+            stop_unpressed: false,
         }
     }
 

@@ -6,7 +6,7 @@
 use super::corridor::Peer;
 use super::grid::Grid;
 use super::plan::Plan;
-use super::swarm::{iterate, neighbours, stops, AgentInput, AgentOutcome, Settings};
+use super::swarm::{free, iterate, neighbours, settled, stops, AgentInput, AgentOutcome, Settings};
 use crate::geometry::{ObstacleMap, Vec2};
 
 /// The sequential reference's result.
@@ -84,11 +84,12 @@ pub fn plan_swarm(
         for (i, u) in updates.into_iter().enumerate() {
             let Some((u, all_quiet)) = u else { continue };
             let q = u.change < s.eps;
+            let free = free(grid, &u, &s);
             out[i].apply(k, u);
             quiet[i] = q;
-            if stops(k, q, all_quiet, &s) {
+            if stops(k, q, all_quiet, free, &s) {
                 stop_now[i] = true;
-                out[i].converged = q && all_quiet;
+                out[i].converged = settled(q, all_quiet, free);
             }
         }
         for i in 0..n {

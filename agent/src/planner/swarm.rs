@@ -17,7 +17,14 @@
 //! **Stopping.** After iteration k an agent stops when its plan moved less than ε_SCP and so
 //! did every close neighbour's iteration k − 1 (or that neighbour had stopped), or at
 //! [`Settings::max_iters`]. It then keeps its plan; its neighbours treat it as fixed and take
-//! the whole gap to it. "Moved" is the largest move of a main state inside the horizon; for
+//! the whole gap to it. With [`Settings::stop_unpressed`] (the scenario's
+//! `algorithm.stop_unpressed`), an agent that no neighbour presses (no relative step of the
+//! current plans within [`Settings::band`] of r_col) does not wait for its close neighbours
+//! but in the last horizon, which reaches t_f ([`free`]; when an agent stops never matters
+//! to safety: (g) of [`super`]). On `jamming-50` that takes about a third fewer solves, but
+//! leaves more agents short at t_f (docs/planner.md, "Stopping without waiting"), so it is
+//! off unless asked for.
+//! "Moved" is the largest move of a main state inside the horizon; for
 //! an agent that no neighbour presses (no relative step of the current plans within
 //! [`Settings::band`] of r_col), of a state inside the window flown before the next round
 //! ([`Settings::quiet_window`]) only, unless the horizon reaches t_f: the rest of such an
@@ -66,6 +73,9 @@ pub struct Settings {
     /// An agent no neighbour presses is quiet when its plan's first this many seconds moved
     /// less than ε_SCP (see the module docs): the replanning interval, s.
     pub quiet_window: f64,
+    /// An agent no neighbour presses stops when its own move is quiet, without waiting for
+    /// its close neighbours (but in the last horizon): [`free`].
+    pub stop_unpressed: bool,
 }
 
 /// ρ of the control regulariser: with the pure path-length objective the timing along the
@@ -111,6 +121,7 @@ impl Settings {
             right_hand: RIGHT_HAND,
             band: 5.0,
             quiet_window: s.horizon.replan_every,
+            stop_unpressed: s.algorithm.stop_unpressed.unwrap_or(false),
         }
     }
 
@@ -529,10 +540,24 @@ fn objective_terms(
 }
 
 /// Whether an agent stops after iteration `k` (see the module docs): `quiet` is whether its
-/// own iteration moved less than ε_SCP, `neighbours_quiet` whether every neighbour's
-/// previous iteration did (or it had stopped).
-pub fn stops(k: u32, quiet: bool, neighbours_quiet: bool, s: &Settings) -> bool {
-    k >= s.max_iters || (quiet && neighbours_quiet)
+/// own iteration moved less than ε_SCP, `neighbours_quiet` whether every close neighbour's
+/// previous iteration did (or it had stopped), `free` whether it need not wait for them
+/// ([`free`]).
+pub fn stops(k: u32, quiet: bool, neighbours_quiet: bool, free: bool, s: &Settings) -> bool {
+    k >= s.max_iters || settled(quiet, neighbours_quiet, free)
+}
+
+/// Whether an agent's iteration has settled: its own move was quiet, and either it is
+/// [`free`] or every close neighbour's move was quiet too.
+pub fn settled(quiet: bool, neighbours_quiet: bool, free: bool) -> bool {
+    quiet && (neighbours_quiet || free)
+}
+
+/// Whether an agent's stopping need not wait for its close neighbours: with
+/// [`Settings::stop_unpressed`], when no neighbour presses it (`u`'s [`Update::pressed_by`]
+/// is empty) and its horizon does not reach t_f.
+pub fn free(grid: &Grid, u: &Update, s: &Settings) -> bool {
+    s.stop_unpressed && u.pressed_by.is_empty() && grid.stop_from().is_some()
 }
 
 /// One agent's result of a round.
