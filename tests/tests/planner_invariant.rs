@@ -21,11 +21,17 @@ use rayon::prelude::*;
 /// Seeds of the suite: several tens of small scenarios (6–12 agents, 2–3 tasks, 1–2
 /// obstacles), each flown to t_f.
 const SEEDS: u64 = 30;
+/// Further seeds flown with `algorithm.stop_unpressed` (stopping without waiting for close
+/// neighbours).
+const UNPRESSED_SEEDS: u64 = 10;
 
 #[test]
 fn every_update_keeps_every_plan_flyable_and_every_pair_safe() {
     // The seeds on every core: each one's checks are its own.
-    let updates: u64 = (0..SEEDS).into_par_iter().map(one_seed).sum();
+    let updates: u64 = (0..SEEDS + UNPRESSED_SEEDS)
+        .into_par_iter()
+        .map(one_seed)
+        .sum();
     assert!(updates > 10_000, "only {updates} plans checked");
 }
 
@@ -61,8 +67,7 @@ fn one_seed(seed: u64) -> u64 {
         dt_outer: h.dt_outer,
     };
     let mut set = swarm::Settings::for_scenario(&s);
-    // Every other seed with the stopping that does not wait for close neighbours.
-    set.stop_unpressed = seed % 2 == 1;
+    set.stop_unpressed = seed >= SEEDS;
     let d = s.dynamics;
     let obstacles = s.circles();
     let m = Margins {
