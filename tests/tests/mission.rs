@@ -308,17 +308,28 @@ fn state_machines_match_the_reference_under_any_delivery() {
         }
         net
     });
-    let s = settings();
-    let reference = agent::planner::reference::plan_swarm(&grid, &map, &agents, s, &mut |_, _| {});
-    let want: Vec<Plan> = reference.agents.iter().map(|o| o.plan.clone()).collect();
-    assert!(reference.rounds > 2, "{} iterations", reference.rounds);
-    assert_eq!(want[6], agents[6].start, "the parked agent moved");
-    let refs: Vec<&Plan> = want.iter().collect();
-    let rep = agent::planner::check::check_safe(&grid, &refs, map.circles());
-    assert!(rep.holds(s.r_col, s.v_max, s.u_max, 0.0), "{rep:?}");
-    for (k, net) in nets.enumerate() {
-        let got = distributed(&grid, &map, &agents, s, &net);
-        assert_eq!(got, want, "network {k}: the outcome depends on delivery");
+    let nets: Vec<Network> = nets.collect();
+    // The default stopping, and the one that does not wait for close neighbours.
+    for unpressed in [false, true] {
+        let s = swarm::Settings {
+            stop_unpressed: unpressed,
+            ..settings()
+        };
+        let reference =
+            agent::planner::reference::plan_swarm(&grid, &map, &agents, s, &mut |_, _| {});
+        let want: Vec<Plan> = reference.agents.iter().map(|o| o.plan.clone()).collect();
+        assert!(reference.rounds > 2, "{} iterations", reference.rounds);
+        assert_eq!(want[6], agents[6].start, "the parked agent moved");
+        let refs: Vec<&Plan> = want.iter().collect();
+        let rep = agent::planner::check::check_safe(&grid, &refs, map.circles());
+        assert!(rep.holds(s.r_col, s.v_max, s.u_max, 0.0), "{rep:?}");
+        for (k, net) in nets.iter().enumerate() {
+            let got = distributed(&grid, &map, &agents, s, net);
+            assert_eq!(
+                got, want,
+                "network {k}, stop_unpressed {unpressed}: the outcome depends on delivery"
+            );
+        }
     }
 }
 

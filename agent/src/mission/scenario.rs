@@ -85,8 +85,8 @@ pub struct AlgorithmParams {
     #[serde(default)]
     pub balance_positions: Option<bool>,
     /// Path planning's stopping: true lets an agent that no neighbour presses stop as soon
-    /// as its own move is quiet, without waiting for its close neighbours to settle (but in
-    /// the last horizon): about a third fewer solves, and more agents short at t_f
+    /// as its own move is quiet, without waiting for its close neighbours to settle (except
+    /// in the last horizon): about a third fewer solves, and more agents short at t_f
     /// (`planner::swarm`'s stopping). Absent: off.
     #[serde(default)]
     pub stop_unpressed: Option<bool>,

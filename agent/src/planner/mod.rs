@@ -107,9 +107,9 @@
 //! lets the corridor skip, exactly, the steps at which two neighbours are too far apart to
 //! meet.
 //!
-//! **(g) Stopping and the iteration bound.** An agent that stops (quiet, or at
-//! [`swarm::Settings::max_iters`]) keeps its current iterate, which is in the invariant;
-//! neighbours that go on treat it as fixed (c).
+//! **(g) Stopping and the iteration bound.** An agent that stops (quiet, with its
+//! neighbours or on its own ([`swarm::free`]), or at [`swarm::Settings::max_iters`]) keeps its
+//! current iterate, which is in the invariant; neighbours that go on treat it as fixed (c).
 //!
 //! **(h) Rounds hand over.** Each agent takes up its plan at the start of the window it was
 //! planned for. The next round's start plan of each agent is its current safe part,

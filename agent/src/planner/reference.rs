@@ -84,12 +84,12 @@ pub fn plan_swarm(
         for (i, u) in updates.into_iter().enumerate() {
             let Some((u, all_quiet)) = u else { continue };
             let q = u.change < s.eps;
-            let free = free(grid, &u, &s);
+            let is_free = free(grid, &u, &s);
             out[i].apply(k, u);
             quiet[i] = q;
-            if stops(k, q, all_quiet, free, &s) {
+            if stops(k, q, all_quiet, is_free, &s) {
                 stop_now[i] = true;
-                out[i].converged = settled(q, all_quiet, free);
+                out[i].converged = settled(q, all_quiet, is_free);
             }
         }
         for i in 0..n {

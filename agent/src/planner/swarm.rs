@@ -17,19 +17,17 @@
 //! **Stopping.** After iteration k an agent stops when its plan moved less than ε_SCP and so
 //! did every close neighbour's iteration k − 1 (or that neighbour had stopped), or at
 //! [`Settings::max_iters`]. It then keeps its plan; its neighbours treat it as fixed and take
-//! the whole gap to it. With [`Settings::stop_unpressed`] (the scenario's
-//! `algorithm.stop_unpressed`), an agent that no neighbour presses (no relative step of the
-//! current plans within [`Settings::band`] of r_col) does not wait for its close neighbours
-//! but in the last horizon, which reaches t_f ([`free`]; when an agent stops never matters
-//! to safety: (g) of [`super`]). On `jamming-50` that takes about a third fewer solves, but
-//! leaves more agents short at t_f (docs/planner.md, "Stopping without waiting"), so it is
-//! off unless asked for.
-//! "Moved" is the largest move of a main state inside the horizon; for
+//! the whole gap to it. "Moved" is the largest move of a main state inside the horizon; for
 //! an agent that no neighbour presses (no relative step of the current plans within
 //! [`Settings::band`] of r_col), of a state inside the window flown before the next round
 //! ([`Settings::quiet_window`]) only, unless the horizon reaches t_f: the rest of such an
 //! agent's plan is the next round's iteration 0, and its iterations refine it from there.
 //! Agents in contention, and every agent in the last horizon, judge the whole horizon.
+//! With [`Settings::stop_unpressed`] (the scenario's `algorithm.stop_unpressed`), an agent
+//! that no neighbour presses does not wait for its close neighbours, except in the last
+//! horizon, which reaches t_f ([`free`]; when an agent stops never matters to safety: (g) of
+//! [`super`]). On `jamming-50` that takes about a third fewer solves, but leaves more agents
+//! short at t_f (docs/planner.md, "Stopping without waiting"), so it is off unless asked for.
 //!
 //! **Right-hand rule** (liveness). Where a neighbour's plane presses the agent (the current
 //! relative step within [`Settings::band`] of r_col) and the agent's guidance heads into it,
@@ -74,7 +72,7 @@ pub struct Settings {
     /// less than ε_SCP (see the module docs): the replanning interval, s.
     pub quiet_window: f64,
     /// An agent no neighbour presses stops when its own move is quiet, without waiting for
-    /// its close neighbours (but in the last horizon): [`free`].
+    /// its close neighbours (except in the last horizon): [`free`].
     pub stop_unpressed: bool,
 }
 

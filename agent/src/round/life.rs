@@ -286,7 +286,7 @@ pub struct AgentLife {
     pub table_cache: Option<TableCache>,
     /// Whether a member's token going is logged at info (else at debug): on in an agent's
     /// own process; the simulator, which runs every agent's life, turns it off (one line per
-    /// agent per lost member hid its progress).
+    /// agent per lost member would bury its progress lines).
     pub log_losses: bool,
     /// The latest round order (naming it or not) and, with the real-time clock, when its
     /// window begins on this agent's clock and the time scale.
