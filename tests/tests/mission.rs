@@ -13,7 +13,7 @@
 //!   the reason.
 
 use std::path::PathBuf;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use agent::geometry::ObstacleMap;
 use agent::mission::Scenario;
@@ -36,6 +36,16 @@ fn fly(s: &Scenario) -> mission_loop::Results {
     mission_loop::run(s, &Options::for_scenario(s), &mut |_| {})
         .unwrap_or_else(|e| panic!("{}: {e}", s.name))
         .0
+}
+
+/// The paper's mission as it is, flown once for every test that looks at it.
+fn jamming_50() -> &'static (Scenario, mission_loop::Results) {
+    static FLOWN: OnceLock<(Scenario, mission_loop::Results)> = OnceLock::new();
+    FLOWN.get_or_init(|| {
+        let s = scenario("jamming-50.toml");
+        let r = fly(&s);
+        (s, r)
+    })
 }
 
 /// Recomputes the hard check from the samples alone (independent of `outcome.check`), in
@@ -364,9 +374,8 @@ fn assert_acceptance(s: &Scenario, r: &mission_loop::Results, bound: f64) {
 /// (measured 0.9750, min separation 15.76 m), and the failures.
 #[test]
 fn jamming_50_acceptance() {
-    let s = scenario("jamming-50.toml");
-    let r = fly(&s);
-    assert_acceptance(&s, &r, 0.97);
+    let (s, r) = jamming_50();
+    assert_acceptance(s, r, 0.97);
     // Half of task 1's agents (rounded) failed at 35 s.
     let first = &r.rounds[1];
     let on_task_1 = first
@@ -411,16 +420,16 @@ fn jamming_50_balanced_on_positions_meets_every_goal_with_a_higher_bound() {
 fn stopping_without_waiting_for_unpressed_neighbours_is_safe_and_takes_fewer_solves() {
     let solves =
         |r: &mission_loop::Results| -> u32 { r.rounds.iter().map(|rd| rd.planning.solves).sum() };
-    let mut s = scenario("jamming-50.toml");
-    let waiting = fly(&s);
+    let (s, waiting) = jamming_50();
+    let mut s = s.clone();
     s.algorithm.stop_unpressed = Some(true);
     let r = fly(&s);
     assert_acceptance(&s, &r, 0.97);
     assert!(
-        solves(&r) < solves(&waiting),
+        solves(&r) < solves(waiting),
         "{} solves against {} waiting",
         solves(&r),
-        solves(&waiting)
+        solves(waiting)
     );
     let mut s = scenario("small-8.toml");
     s.algorithm.stop_unpressed = Some(true);

@@ -316,11 +316,11 @@ impl PlannerAgent {
                 .iter()
                 .filter(|(id, _)| u.close.contains(id))
                 .all(|(_, m)| m.last || m.quiet);
-            let free = swarm::free(&self.grid, &u, &self.settings);
+            let stop = swarm::stopping(&self.grid, k, &u, quiet, all_quiet, &self.settings);
             self.out.apply(k, u);
-            if swarm::stops(k, quiet, all_quiet, free, &self.settings) {
+            if let Some(converged) = stop {
                 self.done = true;
-                self.out.converged = swarm::settled(quiet, all_quiet, free);
+                self.out.converged = converged;
             }
             // Inputs of iteration k are consumed.
             for n in self.near.values_mut() {

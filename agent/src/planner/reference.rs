@@ -6,7 +6,7 @@
 use super::corridor::Peer;
 use super::grid::Grid;
 use super::plan::Plan;
-use super::swarm::{free, iterate, neighbours, settled, stops, AgentInput, AgentOutcome, Settings};
+use super::swarm::{iterate, neighbours, stopping, AgentInput, AgentOutcome, Settings};
 use crate::geometry::{ObstacleMap, Vec2};
 
 /// The sequential reference's result.
@@ -84,12 +84,12 @@ pub fn plan_swarm(
         for (i, u) in updates.into_iter().enumerate() {
             let Some((u, all_quiet)) = u else { continue };
             let q = u.change < s.eps;
-            let is_free = free(grid, &u, &s);
+            let stop = stopping(grid, k, &u, q, all_quiet, &s);
             out[i].apply(k, u);
             quiet[i] = q;
-            if stops(k, q, all_quiet, is_free, &s) {
+            if let Some(converged) = stop {
                 stop_now[i] = true;
-                out[i].converged = settled(q, all_quiet, is_free);
+                out[i].converged = converged;
             }
         }
         for i in 0..n {

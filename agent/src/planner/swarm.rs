@@ -537,18 +537,21 @@ fn objective_terms(
     linear
 }
 
-/// Whether an agent stops after iteration `k` (see the module docs): `quiet` is whether its
-/// own iteration moved less than ε_SCP, `neighbours_quiet` whether every close neighbour's
-/// previous iteration did (or it had stopped), `free` whether it need not wait for them
-/// ([`free`]).
-pub fn stops(k: u32, quiet: bool, neighbours_quiet: bool, free: bool, s: &Settings) -> bool {
-    k >= s.max_iters || settled(quiet, neighbours_quiet, free)
-}
-
-/// Whether an agent's iteration has settled: its own move was quiet, and either it is
-/// [`free`] or every close neighbour's move was quiet too.
-pub fn settled(quiet: bool, neighbours_quiet: bool, free: bool) -> bool {
-    quiet && (neighbours_quiet || free)
+/// Whether an agent stops after its iteration `k`, whose update is `u` (see the module
+/// docs): `None` to go on, `Some(converged)` to stop — converged when it settled (`quiet`:
+/// its own move was less than ε_SCP, and `neighbours_quiet`: so was every close neighbour's
+/// previous iteration, or it had stopped; or it is [`free`]), not when the iteration bound
+/// stopped it.
+pub fn stopping(
+    grid: &Grid,
+    k: u32,
+    u: &Update,
+    quiet: bool,
+    neighbours_quiet: bool,
+    s: &Settings,
+) -> Option<bool> {
+    let settled = quiet && (neighbours_quiet || free(grid, u, s));
+    (settled || k >= s.max_iters).then_some(settled)
 }
 
 /// Whether an agent's stopping need not wait for its close neighbours: with
