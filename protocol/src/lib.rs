@@ -12,7 +12,7 @@ pub mod control;
 pub mod keys;
 
 /// Version of the wire format. Bump on any change of [`Body`] or of the header.
-pub const PROTOCOL_VERSION: u16 = 6;
+pub const PROTOCOL_VERSION: u16 = 7;
 
 /// Size of the fixed header: version (u16 LE), mission (u64 LE), sender (u32 LE).
 pub const HEADER_LEN: usize = 2 + 8 + 4;
@@ -167,6 +167,17 @@ pub struct Nominal {
     pub v: Vec<[f64; 2]>,
 }
 
+/// The sender holds iteration `iter` of every member of its round that neighbours it (or
+/// that member's last plan, when it stopped at or before `iter`). Rounds that gate their
+/// iterations on it ([`Nominal`]s of iteration `iter` + 1 wait for it from every member
+/// neighbour) bound what a member that is lost in the middle of a round may be flying by
+/// what its neighbours hold of it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Ready {
+    pub tag: RoundTag,
+    pub iter: u32,
+}
+
 /// Every message body on the wire.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Body {
@@ -175,6 +186,7 @@ pub enum Body {
     Coalition(std::sync::Arc<Coalition>),
     Nominal(std::sync::Arc<Nominal>),
     Claim(Claim),
+    Ready(Ready),
 }
 
 impl Body {
@@ -191,7 +203,7 @@ impl Body {
                     && c.search.best.as_ref().is_none_or(|b| b.min_rsi.is_finite())
             }
             Body::Nominal(n) => all(&n.goal) && points(&n.p) && points(&n.v),
-            Body::Claim(_) => true,
+            Body::Claim(_) | Body::Ready(_) => true,
         }
     }
 
@@ -203,6 +215,7 @@ impl Body {
             Body::Coalition(c) => c.tag,
             Body::Nominal(n) => n.tag,
             Body::Claim(c) => c.tag,
+            Body::Ready(r) => r.tag,
         }
     }
 }

@@ -251,6 +251,7 @@ fn distributed(
                 map: m.clone(),
                 settings: s,
                 retransmit_us: Some(50_000),
+                gated: false,
             };
             PlannerAgent::new(round, a.clone(), &members, &[])
         })
@@ -460,6 +461,7 @@ fn a_contradicting_or_absurd_plan_is_refused() {
             map: Arc::new(map.clone()),
             settings: s,
             retransmit_us: None,
+            gated: false,
         };
         PlannerAgent::new(round, a.clone(), &members, &[])
     };
@@ -516,6 +518,7 @@ fn members_keep_clear_of_an_agent_out_of_the_round() {
             map: Arc::new(map.clone()),
             settings,
             retransmit_us: None,
+            gated: false,
         };
         let mut nodes = vec![PlannerAgent::new(round, me, &members, out)];
         let rep = sim::run(

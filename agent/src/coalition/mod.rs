@@ -407,7 +407,7 @@ impl CoalitionAgent {
             Body::Coalition(c) => self.on_coalition(c),
             Body::Claim(c) => self.on_claim(k, c),
             // Path planning's messages are not for this state machine.
-            Body::Nominal(_) => self.stats.dropped += 1,
+            Body::Nominal(_) | Body::Ready(_) => self.stats.dropped += 1,
         }
     }
 

@@ -28,10 +28,11 @@ use std::sync::Arc;
 use protocol::control::OutPlan;
 use protocol::{AgentId, Body, Nominal, RoundTag};
 
-use super::corridor::Peer;
+use super::convex::HalfPlane;
+use super::corridor::{self, Peer};
 use super::grid::Grid;
 use super::swarm::{self, AgentInput, AgentOutcome, Settings};
-use crate::geometry::{ObstacleMap, Vec2};
+use crate::geometry::{dot, ObstacleMap, Vec2};
 use crate::node::Micros;
 
 /// A live member as every agent sees it at the round's start.
@@ -44,6 +45,14 @@ pub struct Member {
 /// What one neighbour has published in this round.
 #[derive(Debug, Default)]
 struct Neighbour {
+    /// A member of the round (not an agent out of it, whose plan came with the order).
+    member: bool,
+    /// The latest iteration it said it holds of each of its member neighbours
+    /// ([`protocol::Ready`]; gated rounds).
+    ready: Option<u32>,
+    /// Its plan of the highest iteration received (its last, once it stopped), kept after
+    /// it was consumed: what [`PlannerAgent::ghost`] is built from.
+    latest: Option<Arc<Nominal>>,
     /// Plans by iteration, not yet consumed.
     iters: BTreeMap<u32, Arc<Nominal>>,
     /// Its last plan, once it stopped.
@@ -82,6 +91,18 @@ impl Neighbour {
     }
 }
 
+/// What a member that left a gated round may be flying, as one of its neighbours knows it
+/// ([`PlannerAgent::ghost`]).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Ghost {
+    /// Exactly this plan: its safe states on the round's grid.
+    Plan { p: Vec<Vec2>, v: Vec<Vec2> },
+    /// A plan beyond these half-planes: every plan of the neighbour that keeps them (within
+    /// their tolerances) keeps the invariant's item 2 with it, on every step they are on
+    /// (on the other steps the two cannot meet). The neighbour's own plan keeps them.
+    Planes(Vec<HalfPlane>),
+}
+
 /// Counters of one agent's round.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Stats {
@@ -112,6 +133,8 @@ pub struct PlannerAgent {
     retransmit_us: Option<u64>,
     next_retransmit: Option<Micros>,
     stats: Stats,
+    /// The highest iteration it announced holding of every member neighbour (gated rounds).
+    ready_sent: Option<u32>,
 }
 
 /// What every member's planner shares in a round.
@@ -124,6 +147,11 @@ pub struct PlanningRound {
     pub settings: Settings,
     /// Re-send the latest nominal on this period (lossy or late-joining links).
     pub retransmit_us: Option<u64>,
+    /// Gate every iteration k ≥ 1 on a [`protocol::Ready`] of iteration k − 1 from every
+    /// member neighbour, so that no member computes an iteration beyond one more than its
+    /// neighbours hold of it: what lets them drop it alone ([`PlannerAgent::ghost`]).
+    /// The outcome is the same as without (only the timing differs).
+    pub gated: bool,
 }
 
 impl PlannerAgent {
@@ -140,6 +168,7 @@ impl PlannerAgent {
         let mut a = Self::build(round, input, members, out);
         a.publish(false);
         a.advance();
+        a.announce_ready();
         a
     }
 
@@ -158,6 +187,7 @@ impl PlannerAgent {
         } else {
             a.cut();
         }
+        a.announce_ready();
         a
     }
 
@@ -172,14 +202,24 @@ impl PlannerAgent {
             mission,
             grid,
             map,
-            settings,
+            mut settings,
             retransmit_us,
+            gated,
         } = round;
+        settings.gated = gated;
         let id = input.id;
         let mut near: BTreeMap<AgentId, Neighbour> = members
             .iter()
             .filter(|m| m.id != id && swarm::neighbours(m.p0, input.p0, settings.r_comm))
-            .map(|m| (m.id, Neighbour::default()))
+            .map(|m| {
+                (
+                    m.id,
+                    Neighbour {
+                        member: true,
+                        ..Neighbour::default()
+                    },
+                )
+            })
             .collect();
         let states = grid.inner + 1;
         for o in out {
@@ -227,6 +267,7 @@ impl PlannerAgent {
             retransmit_us,
             next_retransmit: None,
             stats: Stats::default(),
+            ready_sent: None,
         }
     }
 
@@ -246,6 +287,99 @@ impl PlannerAgent {
         self.out.converged = false;
         self.out.cut = true;
         self.publish(false);
+    }
+
+    /// What the member neighbour `lost` may be flying, if it is lost now, in a gated round:
+    /// `None` when the round is not gated, `lost` is not a member neighbour, or this agent
+    /// holds none of its plans of this round (then it flies its plan of the round before).
+    ///
+    /// Why it is bounded: the lost agent L flies its latest iterate (the planner's case (h)).
+    /// Let m be the highest iteration of L this agent A holds. L computed m; it computed
+    /// m + 1 only if A announced holding m and published its own iteration m (or its last at
+    /// or before m), and never m + 2, for that needs A to hold m + 1. So L flies L_m or
+    /// L_{m+1}: L_m exactly when A never announced m or has no plan L could have used; else
+    /// either, and both keep L's side of the pair's planes built from L_m and the plan of A
+    /// that L used: A's side of those planes is returned (both constructions when L may have
+    /// used A's iteration m or its last: L_m satisfies each, having built it, and L_{m+1}
+    /// the one it was computed in). A's own plan keeps them: A's iteration m and its last
+    /// built them, and A's iteration m + 1, if any, was computed in them.
+    pub fn ghost(&self, lost: AgentId) -> Option<Ghost> {
+        if !self.settings.gated {
+            return None;
+        }
+        let n = self.near.get(&lost).filter(|n| n.member)?;
+        let l = n.latest.as_ref()?;
+        let exactly = || {
+            Some(Ghost::Plan {
+                p: l.p.clone(),
+                v: l.v.clone(),
+            })
+        };
+        if l.last {
+            return exactly();
+        }
+        let m = l.iter;
+        if self.ready_sent.is_none_or(|r| r < m) {
+            return exactly();
+        }
+        let pair = self.history.iter().find(|h| !h.last && h.iter == m);
+        let fixed = self.history.iter().find(|h| h.last && h.iter <= m);
+        if pair.is_none() && fixed.is_none() {
+            return exactly();
+        }
+        let margins = self.settings.margins();
+        let theirs = Peer {
+            id: lost,
+            p: &l.p,
+            v: &l.v,
+            goal: l.goal,
+            fixed: false,
+        };
+        let mut planes = Vec::new();
+        if let Some(mine) = pair {
+            let (hs, _) = corridor::neighbour_planes(
+                &self.grid,
+                self.id,
+                self.input.goal,
+                &[],
+                &mine.p,
+                &[theirs],
+                &margins,
+            );
+            planes.extend(hs);
+        }
+        if let Some(mine) = fixed {
+            // L's planes against this agent's stopped plan (not turned in gated rounds), and
+            // this agent's side of each: through its own point, with what L left of the gap.
+            let me = Peer {
+                id: self.id,
+                p: &mine.p,
+                v: &mine.v,
+                goal: self.input.goal,
+                fixed: true,
+            };
+            let (hs, _) =
+                corridor::neighbour_planes(&self.grid, lost, l.goal, &[], &l.p, &[me], &margins);
+            for h in hs {
+                let q = mine.p[h.point.state];
+                let normal = [-h.normal[0], -h.normal[1]];
+                let bow = margins.pair_bow(self.grid.dt[h.point.state - 1]);
+                let spare = h.offset - dot(h.normal, q) - margins.r_col - bow - h.tolerance;
+                planes.push(HalfPlane {
+                    point: h.point,
+                    normal,
+                    offset: dot(normal, q),
+                    tolerance: swarm::TOLERANCE.min(spare).max(0.0),
+                });
+            }
+        }
+        Some(Ghost::Planes(planes))
+    }
+
+    /// The highest iteration of neighbour `of` this agent holds (its last counts as its
+    /// iteration), if any.
+    pub fn held(&self, of: AgentId) -> Option<u32> {
+        self.near.get(&of)?.latest.as_ref().map(|l| l.iter)
     }
 
     /// The agent's result, once it stopped.
@@ -282,6 +416,15 @@ impl PlannerAgent {
         while !self.done {
             let k = self.out.iters + 1;
             if !self.near.values().all(|n| n.for_iter(k).is_some()) {
+                return;
+            }
+            // Gated: every member neighbour holds this agent's iteration k − 1.
+            if self.settings.gated
+                && !self
+                    .near
+                    .values()
+                    .all(|n| !n.member || n.ready.is_some_and(|r| r + 1 >= k))
+            {
                 return;
             }
             let theirs: Vec<(AgentId, Arc<Nominal>)> = self
@@ -332,9 +475,31 @@ impl PlannerAgent {
 
     /// Handles a message received from `from`.
     pub fn handle_message(&mut self, _now: Micros, from: AgentId, body: &Body) {
-        let Body::Nominal(n) = body else {
-            self.stats.dropped += 1;
-            return;
+        let n = match body {
+            Body::Nominal(n) => n,
+            Body::Ready(r) => {
+                match self.near.get_mut(&from) {
+                    Some(peer)
+                        if self.settings.gated
+                            && peer.member
+                            && r.tag == self.tag
+                            && r.iter <= self.settings.max_iters =>
+                    {
+                        self.stats.received += 1;
+                        if peer.ready.is_none_or(|x| r.iter > x) {
+                            peer.ready = Some(r.iter);
+                            self.advance();
+                            self.announce_ready();
+                        }
+                    }
+                    _ => self.stats.dropped += 1,
+                }
+                return;
+            }
+            _ => {
+                self.stats.dropped += 1;
+                return;
+            }
         };
         let states = self.grid.inner + 1;
         let finite = |v: &[Vec2]| v.iter().flatten().all(|x| x.is_finite());
@@ -364,6 +529,13 @@ impl PlannerAgent {
         if (n.iter, n.last) > *p {
             *p = (n.iter, n.last);
         }
+        if peer
+            .latest
+            .as_ref()
+            .is_none_or(|l| !l.last && (n.last || n.iter > l.iter))
+        {
+            peer.latest = Some(n.clone());
+        }
         if n.last {
             if peer.last.is_none() {
                 peer.last = Some(n.clone());
@@ -371,9 +543,43 @@ impl PlannerAgent {
         } else if n.iter >= self.out.iters && !self.done {
             peer.iters.insert(n.iter, n.clone());
         } else {
-            return; // already consumed (a retransmission)
+            // Already consumed (a retransmission), or this agent has stopped: it may hold
+            // more of it now.
+            self.announce_ready();
+            return;
         }
         self.advance();
+        self.announce_ready();
+    }
+
+    /// Gated rounds: announces the highest iteration it holds of every member neighbour (a
+    /// neighbour's last plan counts for every iteration), once it is higher than before.
+    fn announce_ready(&mut self) {
+        if !self.settings.gated {
+            return;
+        }
+        let held = self
+            .near
+            .values()
+            .filter(|n| n.member)
+            .map(|n| match &n.latest {
+                Some(l) if l.last => Some(u32::MAX),
+                Some(l) => Some(l.iter),
+                None => None,
+            })
+            .min()
+            .unwrap_or(Some(u32::MAX));
+        // Every neighbour stopped (or none): nobody waits for it.
+        let Some(h) = held.filter(|&h| h != u32::MAX) else {
+            return;
+        };
+        if self.ready_sent.is_none_or(|r| h > r) {
+            self.ready_sent = Some(h);
+            self.outbox.push_back(Body::Ready(protocol::Ready {
+                tag: self.tag,
+                iter: h,
+            }));
+        }
     }
 
     /// Decodes and handles a frame; anything that is not one of ours is counted and dropped.
@@ -389,6 +595,12 @@ impl PlannerAgent {
             if now >= at {
                 if let Some(m) = self.history.last() {
                     self.outbox.push_back(Body::Nominal(m.clone()));
+                }
+                if let Some(iter) = self.ready_sent {
+                    self.outbox.push_back(Body::Ready(protocol::Ready {
+                        tag: self.tag,
+                        iter,
+                    }));
                 }
                 // A neighbour whose latest plan is iteration j needs this agent's iteration j
                 // next, which may have been lost while this one went on: re-send those too

@@ -150,19 +150,21 @@ fn reach_time(grid: &Grid, k: usize) -> f64 {
 }
 
 /// The half-planes of agent `me` (bound for `goal`) against its neighbours (see the module
-/// docs), and the contacts they come from.
+/// docs), and the contacts they come from. `own` holds the positions of the agent's current
+/// safe states 0..=inner. Planes against a neighbour that has stopped are turned towards
+/// `guide` (the guidance position of every state; empty: not turned).
 pub fn neighbour_planes(
     grid: &Grid,
     me: AgentId,
     goal: Vec2,
     guide: &[Vec2],
-    own: &Plan,
+    own: &[Vec2],
     peers: &[Peer],
     m: &Margins,
 ) -> (Vec<HalfPlane>, Vec<Contact>) {
     let mut out = Vec::new();
     let mut contacts = Vec::new();
-    let p0 = own.safe_p(0);
+    let p0 = own[0];
     for (q, peer) in peers.iter().enumerate() {
         let gap0 = dist(p0, peer.p[0]);
         for k in 0..grid.inner {
@@ -172,7 +174,7 @@ pub fn neighbour_planes(
             if gap0 > 2.0 * m.v_max * reach_time(grid, k) + r_target {
                 continue;
             }
-            let mine = safe_chord(own, k);
+            let mine = [own[k], own[k + 1]];
             let theirs = [peer.p[k], peer.p[k + 1]];
             if peer.fixed {
                 // It will not move: the plane is this agent's alone, turned towards its

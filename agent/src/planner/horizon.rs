@@ -148,6 +148,7 @@ pub(crate) mod tests {
             band: 5.0,
             quiet_window: TIMES.replan_every,
             stop_unpressed: false,
+            gated: false,
         }
     }
 
@@ -482,6 +483,7 @@ pub(crate) mod tests {
                             map: map.clone(),
                             settings: s,
                             retransmit_us: None,
+                            gated: false,
                         },
                         AgentInput::new(&grid, &map, i as u32, st.clone(), g),
                         &members,
@@ -551,5 +553,172 @@ pub(crate) mod tests {
             }
         }
         assert!(spread >= 12, "the cuts hardly differed: {spread} of 24");
+    }
+
+    /// A planner agent whose link goes at a given simulated time: from then on nothing it
+    /// sends arrives (what it sent before still does), and with `deaf` nothing reaches it
+    /// either. It goes on computing with whatever it hears.
+    struct Severed {
+        inner: PlannerAgent,
+        at: u64,
+        deaf: bool,
+    }
+
+    impl Node for Severed {
+        fn id(&self) -> protocol::AgentId {
+            self.inner.id()
+        }
+        fn handle_message(&mut self, now: Micros, from: protocol::AgentId, msg: &Body) {
+            if !(self.deaf && now.as_us() >= self.at) {
+                self.inner.handle_message(now, from, msg)
+            }
+        }
+        fn handle_bytes(&mut self, now: Micros, bytes: &[u8]) {
+            if !(self.deaf && now.as_us() >= self.at) {
+                self.inner.handle_bytes(now, bytes)
+            }
+        }
+        fn handle_timeout(&mut self, now: Micros) {
+            self.inner.handle_timeout(now)
+        }
+        fn poll_transmit(&mut self, now: Micros) -> Option<Body> {
+            loop {
+                let b = self.inner.poll_transmit(now)?;
+                if now.as_us() < self.at {
+                    return Some(b);
+                }
+            }
+        }
+        fn poll_timeout(&self) -> Option<Micros> {
+            self.inner.poll_timeout()
+        }
+        fn is_done(&self) -> bool {
+            self.inner.outcome().is_some()
+        }
+    }
+
+    /// Eight agents of a ring crossing at its centre in a gated round, over a network with
+    /// random delays; one of them loses its link at a random moment (only what it sends, or
+    /// both ways) and goes on with what it hears, the others stall waiting for it, then every
+    /// deadline comes. For every neighbour, what it may be flying
+    /// ([`PlannerAgent::ghost`]) bounds what the lost agent flies: the very plan, or
+    /// half-planes that the neighbour's own plan keeps and that keep any plan keeping them
+    /// r_col + the step's pair bow from the lost agent's plan on every step. Without the
+    /// gating the lost agent runs two iterations ahead of what some neighbour holds, and
+    /// that neighbour's planes no longer bound it. Gated, the plans still do not depend on
+    /// the delivery order.
+    #[test]
+    fn what_a_member_lost_in_a_gated_round_flies_is_bounded_by_what_its_neighbours_hold() {
+        use crate::planner::agent::{Ghost, Member, PlanningRound};
+        use crate::sim::{self, Network, Topology};
+        use rand::{Rng, SeedableRng};
+        let s = settings(ASAP);
+        let (a, b) = ring(8, 120.0);
+        let grid = Arc::new(grid_at(0.0));
+        let map = Arc::new(ObstacleMap::new(&[]));
+        let starts: Vec<Plan> = a.iter().map(|&p| Plan::hover(&grid, p)).collect();
+        let members: Vec<Member> = starts
+            .iter()
+            .enumerate()
+            .map(|(i, p)| Member {
+                id: i as u32,
+                p0: p.p[0],
+            })
+            .collect();
+        let tag = protocol::RoundTag { round: 0, epoch: 0 };
+        let agents = |gated: bool, lost: usize, at: u64, deaf: bool| -> Vec<Severed> {
+            starts
+                .iter()
+                .zip(&b)
+                .enumerate()
+                .map(|(i, (st, &g))| Severed {
+                    inner: PlannerAgent::new(
+                        PlanningRound {
+                            tag,
+                            mission: 7,
+                            grid: grid.clone(),
+                            map: map.clone(),
+                            settings: s,
+                            retransmit_us: None,
+                            gated,
+                        },
+                        AgentInput::new(&grid, &map, i as u32, st.clone(), g),
+                        &members,
+                        &[],
+                    ),
+                    at: if i == lost { at } else { u64::MAX },
+                    deaf,
+                })
+                .collect()
+        };
+        let net = |seed| Network {
+            delay_us: (200, 5000),
+            ..Network::ideal(7, seed)
+        };
+        let run = |nodes: &mut Vec<Severed>, seed| {
+            sim::run(
+                nodes,
+                &Topology::Complete,
+                &net(seed),
+                10_000_000_000,
+                10_000_000,
+            )
+        };
+        // Gated, the plans do not depend on the delivery order either.
+        let mut whole = agents(true, 0, u64::MAX, false);
+        let end = run(&mut whole, 0).end_us;
+        let mut other = agents(true, 0, u64::MAX, false);
+        run(&mut other, 99);
+        for (x, y) in whole.iter().zip(&other) {
+            let (x, y) = (x.inner.outcome().unwrap(), y.inner.outcome().unwrap());
+            assert_eq!((x.iters, &x.plan), (y.iters, &y.plan));
+        }
+        let m = s.margins();
+        let (mut exact, mut bounded, mut ahead) = (0, 0, 0);
+        for seed in 1..=24u64 {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let lost = rng.random_range(0..8usize);
+            let at = rng.random_range(0..end);
+            let deaf = seed % 3 == 0;
+            let mut nodes = agents(true, lost, at, deaf);
+            run(&mut nodes, seed);
+            for n in &mut nodes {
+                n.inner.cut();
+            }
+            let flown = &nodes[lost].inner.outcome().unwrap().plan;
+            let (fp, _) = flown.safe_states(&grid);
+            let their = nodes[lost].inner.outcome().unwrap().iters;
+            for (j, n) in nodes.iter().enumerate().filter(|(j, _)| *j != lost) {
+                let id = lost as u32;
+                let own = &n.inner.outcome().unwrap().plan;
+                let what = format!("seed {seed}: agent {j} about {lost} (lost at {at} µs)");
+                match n.inner.ghost(id) {
+                    None => assert_eq!(their, 0, "{what}: no bound, but it planned"),
+                    Some(Ghost::Plan { p, .. }) => {
+                        exact += 1;
+                        assert_eq!(p, fp, "{what}: not the plan it flies");
+                    }
+                    Some(Ghost::Planes(hs)) => {
+                        bounded += 1;
+                        if Some(their) > n.inner.held(id) {
+                            ahead += 1;
+                        }
+                        for h in &hs {
+                            assert!(h.holds(&grid, own), "{what}: its own plan breaks {h:?}");
+                            let k = h.point.state;
+                            let gap = h.offset
+                                - h.tolerance
+                                - crate::geometry::dot(h.normal, flown.safe_p(k));
+                            let need = m.r_col + m.pair_bow(grid.dt[k - 1]);
+                            assert!(gap >= need - 1e-9, "{what}: state {k}, {gap} < {need}");
+                        }
+                    }
+                }
+            }
+        }
+        assert!(
+            exact >= 20 && bounded >= 20 && ahead >= 3,
+            "too few cases: {exact} exact, {bounded} bounded, {ahead} ahead of their bound"
+        );
     }
 }

@@ -74,6 +74,10 @@ pub struct Settings {
     /// An agent no neighbour presses stops when its own move is quiet, without waiting for
     /// its close neighbours (except in the last horizon): [`free`].
     pub stop_unpressed: bool,
+    /// The round gates its iterations on [`protocol::Ready`] (a property of the round, set
+    /// by [`super::agent::PlannerAgent`] from [`super::agent::PlanningRound::gated`]): planes
+    /// against stopped neighbours are then not turned towards the guidance.
+    pub gated: bool,
 }
 
 /// ρ of the control regulariser: with the pure path-length objective the timing along the
@@ -120,10 +124,12 @@ impl Settings {
             band: 5.0,
             quiet_window: s.horizon.replan_every,
             stop_unpressed: s.algorithm.stop_unpressed.unwrap_or(false),
+            gated: false,
         }
     }
 
-    fn margins(&self) -> Margins {
+    /// The corridor's geometry of these settings.
+    pub fn margins(&self) -> Margins {
         Margins {
             r_col: self.r_col,
             delta: self.delta,
@@ -317,8 +323,12 @@ pub fn iterate(
     s: &Settings,
 ) -> Update {
     let m = s.margins();
+    let (own_p, _) = own.safe_states(grid);
+    // In gated rounds the planes against a stopped neighbour are not turned: the neighbour
+    // must be able to rebuild them (`super::agent::PlannerAgent::ghost`).
+    let guide: &[Vec2] = if s.gated { &[] } else { &a.guide };
     let (mut planes, contacts) =
-        corridor::neighbour_planes(grid, a.id, a.goal, &a.guide, own, peers, &m);
+        corridor::neighbour_planes(grid, a.id, a.goal, guide, &own_p, peers, &m);
     let (hard, soft) = corridor::obstacle_planes(grid, own, map.circles(), &a.guide, &m);
     planes.extend(hard);
     // The solver gets the planes that bound the feasible set; a solution is taken only if

@@ -264,6 +264,7 @@ impl RoundAgent {
                     map,
                     settings: self.ctx.settings.plan,
                     retransmit_us: self.ctx.settings.plan_retransmit_us,
+                    gated: false,
                 };
                 // Past the deadline it plans nothing: iteration 0 is its plan.
                 let mut planner = if self.cut {
@@ -282,9 +283,9 @@ impl RoundAgent {
 
     pub fn handle_message(&mut self, now: Micros, from: AgentId, body: &Body) {
         match body {
-            Body::Nominal(n) => match &mut self.planner {
+            Body::Nominal(_) | Body::Ready(_) => match &mut self.planner {
                 Some(p) => p.handle_message(now, from, body),
-                None if n.tag == self.ctx.tag && self.ids.binary_search(&from).is_ok() => {
+                None if body.tag() == self.ctx.tag && self.ids.binary_search(&from).is_ok() => {
                     self.early.push((from, body.clone()))
                 }
                 None => self.stats.dropped += 1,
