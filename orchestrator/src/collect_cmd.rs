@@ -230,24 +230,40 @@ impl Decider for Replay {
     }
 
     fn decide(&mut self, _s: &Scenario, call: &RoundCall) -> Result<Decisions, MissionError> {
-        let got = self.by_round.get(&(call.index, call.epoch));
-        let mut reports = Vec::with_capacity(call.live.len());
-        let mut missing = Vec::new();
-        for a in call.live {
-            match got.and_then(|g| g.get(&a.id)) {
-                Some(r) => reports.push(r.clone()),
-                None => missing.push(a.id),
-            }
-        }
-        if missing.is_empty() {
+        let live: Vec<AgentId> = call.live.iter().map(|a| a.id).collect();
+        let covers = |g: &BTreeMap<AgentId, RoundReport>| live.iter().all(|id| g.contains_key(id));
+        // The call's epoch, or a later one of the same round whose members are the live
+        // ones: agents that ran the schedule alone and dropped members themselves decide in
+        // an epoch of their own.
+        let found = self
+            .by_round
+            .get(&(call.index, call.epoch))
+            .filter(|g| covers(g))
+            .map(|g| (call.epoch, g))
+            .or_else(|| {
+                self.by_round
+                    .range((call.index, call.epoch + 1)..(call.index + 1, 0))
+                    .find(|(_, g)| covers(g) && g.values().all(|r| r.members == live))
+                    .map(|((_, e), g)| (*e, g))
+            });
+        if let Some((epoch, g)) = found {
             return Ok(Decisions {
-                reports,
+                reports: live.iter().map(|id| g[id].clone()).collect(),
                 wall_ms: 0.0,
                 late_s: None,
                 lost: Vec::new(),
                 blinked: Vec::new(),
+                epoch: (epoch != call.epoch).then_some(epoch),
             });
         }
+        let missing: Vec<AgentId> = match self.by_round.get(&(call.index, call.epoch)) {
+            Some(g) => live
+                .iter()
+                .copied()
+                .filter(|id| !g.contains_key(id))
+                .collect(),
+            None => live.clone(),
+        };
         // The round went on to a later epoch among fewer members: the clock lost the
         // others (the loop restarts it one epoch per lost agent).
         let next = (call.index, call.epoch + 1)..(call.index + 1, 0);
@@ -269,6 +285,7 @@ impl Decider for Replay {
                     late_s: None,
                     lost,
                     blinked: Vec::new(),
+                    epoch: None,
                 });
             }
         }

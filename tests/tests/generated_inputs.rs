@@ -310,6 +310,9 @@ fn real_round() -> &'static Corpus {
             t: 0.0,
             out: Arc::new([]),
             fresh: false,
+            gated: false,
+            walls: Arc::new([]),
+            far: Arc::new([]),
         });
         let ids: Vec<_> = s.agents.iter().map(|a| a.id).collect();
         let mut nodes: Vec<Recording> = s

@@ -184,6 +184,10 @@ pub struct Decisions {
     /// Agents whose tokens went and came back within the grace since the last decision
     /// (a link that blinked: not a failure), with how long each was away, s.
     pub blinked: Vec<(AgentId, f64)>,
+    /// The epoch the reports were decided in, when it is not the call's: rounds the agents
+    /// announced to themselves, the ground station gone, after dropping members themselves
+    /// (an epoch of their own, `crate::round::life`).
+    pub epoch: Option<u32>,
 }
 
 /// Runs the rounds of a mission: the in-process simulator ([`InProcess`]) or agent
@@ -407,7 +411,7 @@ pub fn run_recorded(
         };
         let call = RoundCall {
             index,
-            epoch,
+            epoch: decisions.epoch.unwrap_or(epoch),
             t,
             computed_at,
             live: &live,

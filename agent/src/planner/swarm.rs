@@ -156,6 +156,10 @@ pub struct AgentInput {
     /// the farthest point of it in sight ([`AgentInput::target`]).
     pub route: Vec<Vec2>,
     pub blockers: Vec<crate::geometry::Circle>,
+    /// Half-planes on the safe part that every plan of the round keeps, besides its
+    /// corridor: this agent's side of the bounds of agents it dropped from the rounds while
+    /// they may still be flying (`crate::round::life`). Its start plan keeps them.
+    pub walls: Vec<HalfPlane>,
     /// The SOCP rows of the round's grid that every solve of this agent shares.
     pub frame: Arc<Frame>,
 }
@@ -176,6 +180,7 @@ impl AgentInput {
             guide,
             route: Vec::new(),
             blockers: Vec::new(),
+            walls: Vec::new(),
             frame: Arc::new(Frame::new(grid)),
         }
     }
@@ -331,6 +336,7 @@ pub fn iterate(
         corridor::neighbour_planes(grid, a.id, a.goal, guide, &own_p, peers, &m);
     let (hard, soft) = corridor::obstacle_planes(grid, own, map.circles(), &a.guide, &m);
     planes.extend(hard);
+    planes.extend(a.walls.iter().copied());
     // The solver gets the planes that bound the feasible set; a solution is taken only if
     // it keeps all of them, each to its own tolerance (the dropped ones are implied
     // exactly, but not to the same rounding).

@@ -9,7 +9,7 @@ use protocol::{AgentId, Body};
 use super::rules::{self, Facts, Settled};
 use super::{Context, Memory, Own, STAGE_COALITION, STAGE_PLANNING, STAGE_POSITION};
 use crate::coalition::{self, CoalitionAgent};
-use crate::geometry::{Circle, ObstacleMap};
+use crate::geometry::{Circle, ObstacleMap, Vec2};
 use crate::mission::costs::{round_row, AgentState};
 use crate::node::Micros;
 use crate::partition::slot_task;
@@ -161,6 +161,23 @@ impl RoundAgent {
             ..Refused::default()
         }
     }
+    /// What member `id` may be flying if it is lost now, as this agent knows it (gated rounds,
+    /// once planning began: [`PlannerAgent::ghost`]).
+    pub fn ghost(&self, id: AgentId) -> Option<crate::planner::agent::Ghost> {
+        self.planner.as_ref()?.ghost(id)
+    }
+
+    /// Where member `id` was at the round's start, once coalition formation knows.
+    pub fn start_of(&self, id: AgentId) -> Option<Vec2> {
+        let k = self.ids.binary_search(&id).ok()?;
+        Some(self.coalition.member_states()?.get(k)?.position)
+    }
+
+    /// Whether member `id` neighbours this agent in planning (once planning began).
+    pub fn neighbours_with(&self, id: AgentId) -> Option<bool> {
+        Some(self.planner.as_ref()?.neighbours().any(|n| n == id))
+    }
+
     /// |K_i| once the planner exists.
     pub fn neighbours(&self) -> usize {
         self.planner.as_ref().map_or(0, |p| p.neighbours().count())
@@ -256,7 +273,8 @@ impl RoundAgent {
                     },
                 };
                 let (map, moving) = planning_map(&self.ctx);
-                let input = AgentInput::new(grid, &map, self.own.id, start, st.assigned.goal);
+                let mut input = AgentInput::new(grid, &map, self.own.id, start, st.assigned.goal);
+                input.walls = self.ctx.walls.to_vec();
                 let round = PlanningRound {
                     tag: self.ctx.tag,
                     mission: self.ctx.mission,
@@ -264,7 +282,7 @@ impl RoundAgent {
                     map,
                     settings: self.ctx.settings.plan,
                     retransmit_us: self.ctx.settings.plan_retransmit_us,
-                    gated: false,
+                    gated: self.ctx.gated,
                 };
                 // Past the deadline it plans nothing: iteration 0 is its plan.
                 let mut planner = if self.cut {
@@ -437,7 +455,7 @@ fn planning_map(ctx: &Context) -> (Arc<ObstacleMap>, Vec<OutPlan>) {
             .is_some_and(|&c| o.p.iter().all(|&q| q == c) && o.v.iter().all(|&v| v == [0.0, 0.0]))
     };
     let (hovering, moving): (Vec<&OutPlan>, Vec<&OutPlan>) = ctx.out.iter().partition(|o| still(o));
-    if hovering.is_empty() {
+    if hovering.is_empty() && ctx.far.is_empty() {
         return (ctx.map.clone(), moving.into_iter().cloned().collect());
     }
     let d = &ctx.scenario.dynamics;
@@ -448,6 +466,7 @@ fn planning_map(ctx: &Context) -> (Arc<ObstacleMap>, Vec<OutPlan>) {
         center: o.p[0],
         radius,
     }));
+    circles.extend(ctx.far.iter().copied());
     (
         Arc::new(ObstacleMap::new(&circles)),
         moving.into_iter().cloned().collect(),

@@ -61,7 +61,7 @@
 //! being decided, and a call that starts a round ([`AgentLife::round`] changes) is the
 //! round's set-up (its cost row).
 
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::sync::Arc;
 
 use protocol::control::{Control, OutPlan, Refused, RoundReport, StageTimes, Trajectory};
@@ -73,10 +73,12 @@ pub use super::stash::STASH_BYTES;
 use super::tokens::Tokens;
 use super::{agent_seed, Context, Memory, Own, RoundAgent, Settings, Settled};
 use crate::coalition::TableCache;
-use crate::geometry::{ObstacleMap, Vec2};
+use crate::geometry::{Circle, ObstacleMap, Vec2};
 use crate::mission::Scenario;
 use crate::node::{secs_us, Micros};
-use crate::planner::grid::Grid;
+use crate::planner::agent::Ghost;
+use crate::planner::convex::HalfPlane;
+use crate::planner::grid::{self, Grid};
 use crate::planner::plan::{carry, fly_step, Plan};
 
 /// What an agent notes when a member's token went and stayed away.
@@ -249,6 +251,27 @@ impl Flight {
     }
 }
 
+/// What an agent that this agent dropped from the rounds itself (the ground station gone)
+/// may be flying, as this agent knows it: kept for the rest of the mission
+/// ([`AgentLife::run_schedule`]).
+#[derive(Debug, Clone, PartialEq)]
+enum Bound {
+    /// Exactly this plan (safe states on the grid of the round from `t0`): it is carried
+    /// as an out agent's plan, which the planner keeps clear of.
+    Exact { t0: f64, plan: OutPlan },
+    /// Beyond this agent's side of these half-planes (on the safe states of the grid from
+    /// `t0`, whose last is `last`); after that grid's horizon, beyond those at state
+    /// `last`, or outside `far` if there are none.
+    Planes {
+        t0: f64,
+        planes: Vec<HalfPlane>,
+        last: usize,
+        far: Circle,
+    },
+    /// Inside this disc (it was no neighbour of this agent).
+    Far(Circle),
+}
+
 /// The round being decided (or decided and still answering its neighbours).
 struct Current {
     order: Order,
@@ -296,6 +319,16 @@ pub struct AgentLife {
     autonomous: Option<f64>,
     /// Going on alone: the round of the clock's last order, whose plan it does not fly.
     unordered: Option<u32>,
+    /// Members whose tokens went and stayed away.
+    gone: BTreeSet<AgentId>,
+    /// A member's token went since the last input was handled.
+    fresh_loss: bool,
+    /// Running the schedule alone: the agents it dropped from the rounds itself, and what
+    /// each may be flying.
+    dropped: Vec<(AgentId, Bound)>,
+    /// Running the schedule alone: what each member may be flying if it is lost now, from
+    /// the latest round that planned (kept round to round).
+    basis: BTreeMap<AgentId, Bound>,
 }
 
 impl AgentLife {
@@ -344,6 +377,10 @@ impl AgentLife {
             last: None,
             autonomous: None,
             unordered: None,
+            gone: BTreeSet::new(),
+            fresh_loss: false,
+            dropped: Vec::new(),
+            basis: BTreeMap::new(),
         })
     }
 
@@ -461,6 +498,7 @@ impl AgentLife {
             }
         }
         self.check_decided();
+        self.restart_without_lost(now);
         self.run_schedule(now);
     }
 
@@ -506,7 +544,10 @@ impl AgentLife {
                 tracing::warn!("{LOST_MYSELF}");
             }
             self.out = true;
-        } else if self.log_losses {
+            return;
+        }
+        self.fresh_loss |= self.gone.insert(id);
+        if self.log_losses {
             tracing::info!(agent = id, "{TOKEN_WENT}");
         } else {
             tracing::debug!(agent = id, "{TOKEN_WENT}");
@@ -732,6 +773,7 @@ impl AgentLife {
                 h.t_f
             )));
         }
+        self.note_bases();
         // Not decided by the time it is given up: dropped, and the agent flies the plan it
         // has.
         if let Some(c) = self.current.as_ref().filter(|c| !c.decided) {
@@ -744,15 +786,17 @@ impl AgentLife {
         let window = at + secs_us(h.replan_every / scale);
         let steps = (h.replan_every / h.dt_inner).round() as usize;
         let len = Grid::for_scenario(&self.scenario, t).inner + 1;
+        let out: Vec<OutPlan> = o.out.iter().map(|p| shifted(p, steps, len)).collect();
+        let (members, out, epoch) = self.with_drops(o.members.clone(), out, t, len);
         let order = Order {
             tag: RoundTag {
                 round: o.tag.round + 1,
-                epoch: 0,
+                epoch,
             },
             t,
-            members: o.members.clone(),
+            members,
             deadline_in_s: Some(window.as_us().saturating_sub(now.as_us()) as f64 * 1e-6),
-            out: o.out.iter().map(|p| shifted(p, steps, len)).collect(),
+            out: out.into(),
             rejoined: Vec::new(),
         };
         tracing::info!(round = order.tag.round, t, "announced the round to myself");
@@ -761,6 +805,211 @@ impl AgentLife {
         if order.members.contains(&self.me) {
             self.begin(now, order);
         }
+    }
+
+    /// Running the schedule alone: `members` and `out` of a round for the window from `t`
+    /// (grids of `len` states) without the members it drops now ([`AgentLife::drop_lost`]),
+    /// each dropped one's exact plan among the out agents', and the round's epoch.
+    fn with_drops(
+        &mut self,
+        mut members: Vec<AgentId>,
+        mut out: Vec<OutPlan>,
+        t: f64,
+        len: usize,
+    ) -> (Vec<AgentId>, Vec<OutPlan>, u32) {
+        let dt = self.scenario.horizon.dt_inner;
+        for (id, b) in self.drop_lost(&members) {
+            members.retain(|&m| m != id);
+            if let Bound::Exact { t0, plan } = &b {
+                let since = ((t - t0) / dt).round() as usize;
+                out.push(shifted(plan, since, len));
+            }
+            self.dropped.push((id, b));
+        }
+        (
+            members,
+            out,
+            epoch_of(self.dropped.iter().map(|(id, _)| *id)),
+        )
+    }
+
+    /// Running the schedule alone: a member of the current round, which has not begun
+    /// planning, is gone: the round starts again at once without it (an epoch of its own),
+    /// as the next window's would. What it may be flying is what it flew before: in a gated
+    /// round it computes nothing before this agent holds its iteration 0, which needs this
+    /// agent's planning to have begun. (Once planning has begun, the drop waits for the
+    /// next window: that round cannot be decided without it, and each flies the plan it
+    /// has.)
+    fn restart_without_lost(&mut self, now: Micros) {
+        if !std::mem::take(&mut self.fresh_loss) || self.autonomous.is_none() || self.ended {
+            return;
+        }
+        let Some(c) = self.current.as_ref() else {
+            return;
+        };
+        if c.decided
+            || c.node.stage() >= super::STAGE_PLANNING
+            || Some(c.order.tag.round) == self.unordered
+        {
+            return;
+        }
+        let Some((o, window, scale)) = self.real_clock().map(|(o, at, x)| (o.clone(), at, x))
+        else {
+            return;
+        };
+        if o.tag != c.order.tag {
+            return;
+        }
+        let len = Grid::for_scenario(&self.scenario, o.t).inner + 1;
+        let (members, out, epoch) = self.with_drops(o.members.clone(), o.out.to_vec(), o.t, len);
+        if members.len() == o.members.len() {
+            return;
+        }
+        let order = Order {
+            tag: RoundTag {
+                round: o.tag.round,
+                epoch,
+            },
+            t: o.t,
+            members,
+            deadline_in_s: Some(window.as_us().saturating_sub(now.as_us()) as f64 * 1e-6),
+            out: out.into(),
+            rejoined: Vec::new(),
+        };
+        tracing::info!(
+            round = order.tag.round,
+            "restarted the round I announced without members that are gone"
+        );
+        self.latest = Some(order.tag);
+        self.last = Some((order.clone(), Some((window, scale))));
+        self.begin(now, order);
+    }
+
+    /// Running the schedule alone, as it leaves a round it announced to itself: what each
+    /// member may be flying if it is lost now ([`Bound`]). From a round that planned: what
+    /// it holds of a neighbour ([`crate::planner::agent::PlannerAgent::ghost`]), or the
+    /// disc a non-neighbour cannot leave (reach(T_H) of its start, plus r_col). Where it
+    /// holds nothing of a neighbour of this round, or the round did not plan, that member
+    /// has computed nothing in it (a gated round's first iteration waits for this agent to
+    /// hold its iteration 0) and flies the plan of the round before: the basis stays.
+    fn note_bases(&mut self) {
+        let Some(c) = &self.current else {
+            return;
+        };
+        if self.autonomous.is_none() || Some(c.order.tag.round) == self.unordered {
+            return;
+        }
+        let s = &self.scenario;
+        let d = &s.dynamics;
+        let reach = grid::reach_at_rest(d.v_max, d.u_max, s.horizon.t_h);
+        let t0 = c.order.t;
+        let last = Grid::for_scenario(s, t0).inner;
+        for &id in c.order.members.iter().filter(|&&m| m != self.me) {
+            let Some(p0) = c.node.start_of(id) else {
+                continue;
+            };
+            let far = Circle {
+                center: p0,
+                radius: reach + d.r_col,
+            };
+            let b = match (c.node.neighbours_with(id), c.node.ghost(id)) {
+                (Some(false), _) => Bound::Far(far),
+                (_, Some(Ghost::Plan { p, v })) => Bound::Exact {
+                    t0,
+                    plan: OutPlan { agent: id, p, v },
+                },
+                (_, Some(Ghost::Planes(planes))) => Bound::Planes {
+                    t0,
+                    planes,
+                    last,
+                    far,
+                },
+                _ => continue,
+            };
+            self.basis.insert(id, b);
+        }
+    }
+
+    /// Running the schedule alone, at a round's announcement: the members of `members`
+    /// whose tokens went and stayed away, with what each may be flying, to drop from the
+    /// rounds — all of them, or none: only while this agent still sees a strict majority
+    /// of `members` (so that an agent cut off from the others, which sees them all go,
+    /// drops nobody and stays in rounds that cannot be decided, flying the plan it has),
+    /// and only when it has a bound for each (see [`AgentLife::note_bases`]).
+    fn drop_lost(&self, members: &[AgentId]) -> Vec<(AgentId, Bound)> {
+        let lost: Vec<AgentId> = members
+            .iter()
+            .copied()
+            .filter(|m| *m != self.me && self.gone.contains(m))
+            .collect();
+        if lost.is_empty() {
+            return Vec::new();
+        }
+        let left = members.len() - lost.len();
+        let why = if 2 * left <= members.len() {
+            Some(format!(
+                "only {left} of the round's {} members are left",
+                members.len()
+            ))
+        } else {
+            lost.iter()
+                .find(|id| !self.basis.contains_key(id))
+                .map(|id| format!("I hold no bound on what agent {id} flies"))
+        };
+        if let Some(why) = why {
+            tracing::warn!(?lost, "members are gone but I cannot drop them: {why}");
+            return Vec::new();
+        }
+        tracing::info!(
+            ?lost,
+            "dropping members that are gone from the rounds I announce"
+        );
+        lost.into_iter()
+            .filter_map(|id| Some((id, self.basis.get(&id)?.clone())))
+            .collect()
+    }
+
+    /// This agent's side of the bounds of the agents it dropped, on `g`'s safe states: the
+    /// half-planes and the discs ([`Bound`]; exact plans go as out agents' plans).
+    fn bounds_on(&self, g: &Grid) -> (Vec<HalfPlane>, Vec<Circle>) {
+        let dt = self.scenario.horizon.dt_inner;
+        let mut walls = Vec::new();
+        let mut discs = Vec::new();
+        for (_, b) in &self.dropped {
+            match b {
+                Bound::Exact { .. } => {}
+                Bound::Far(c) => discs.push(*c),
+                Bound::Planes {
+                    t0,
+                    planes,
+                    last,
+                    far,
+                } => {
+                    let shift = ((g.t0 - t0) / dt).round().max(0.0) as usize;
+                    let mut beyond = false;
+                    for k in 1..=g.inner {
+                        let at = (k + shift).min(*last);
+                        let here: Vec<HalfPlane> = planes
+                            .iter()
+                            .filter(|h| h.point.state == at)
+                            .map(|h| {
+                                let mut h = *h;
+                                h.point.state = k;
+                                h
+                            })
+                            .collect();
+                        if k + shift > *last && here.is_empty() {
+                            beyond = true;
+                        }
+                        walls.extend(here);
+                    }
+                    if beyond {
+                        discs.push(*far);
+                    }
+                }
+            }
+        }
+        (walls, discs)
     }
 
     /// Starts the round `o` names (taken back first, if the order says so).
@@ -789,6 +1038,7 @@ impl AgentLife {
         }
         self.out = false;
         let grid = Arc::new(Grid::for_scenario(&s, o.t));
+        let (walls, far) = self.bounds_on(&grid);
         let ctx = Arc::new(Context {
             scenario: s.clone(),
             map: self.map.clone(),
@@ -799,6 +1049,9 @@ impl AgentLife {
             t: o.t,
             out: o.out.clone(),
             fresh: !o.rejoined.is_empty(),
+            gated: self.autonomous.is_some(),
+            walls: walls.into(),
+            far: far.into(),
         });
         let own = Own {
             id: self.me,
@@ -895,6 +1148,27 @@ impl AgentLife {
         self.ended = true;
         self.events.push_back(e);
     }
+}
+
+/// The epoch of the rounds an agent announces to itself after dropping `dropped` (0 for
+/// none): a digest of the set, so that agents that dropped different sets never take each
+/// other's frames for their round's (such rounds cannot be decided; safe, but without
+/// progress).
+fn epoch_of(dropped: impl Iterator<Item = AgentId>) -> u32 {
+    let mut ids: Vec<AgentId> = dropped.collect();
+    if ids.is_empty() {
+        return 0;
+    }
+    ids.sort_unstable();
+    ids.dedup();
+    // FNV-1a over the sorted ids; never 0.
+    let mut h: u32 = 0x811c_9dc5;
+    for id in ids {
+        for b in id.to_le_bytes() {
+            h = (h ^ u32::from(b)).wrapping_mul(0x0100_0193);
+        }
+    }
+    h.max(1)
 }
 
 /// `s` seconds after `now` (before it, for negative `s`; saturating at 0).
@@ -1715,6 +1989,196 @@ mod tests {
                 e => panic!("expected the end at t_f, got {e:?}"),
             }
         }
+    }
+
+    /// The ground station gone, a member's token goes and stays away: at the next window
+    /// each of the others drops it from the round it announces (an epoch of its own), with
+    /// what it may be flying — here its very plan (they hold its last) as an out agent's —
+    /// and they decide that round among themselves, clear of that plan in continuous time.
+    /// An agent that sees most of the members go drops nobody.
+    #[test]
+    fn without_the_orchestrator_the_agents_drop_a_lost_member_themselves() {
+        use crate::geometry::{dist, dot};
+        use crate::planner::corridor::{pair_margin, Margins};
+        let s = scenario();
+        let all = ids(&s);
+        let at = |secs: f64| Micros::ZERO + (secs * 1e6) as u64;
+        let scale = 4.0;
+        let window = s.horizon.replan_every / scale;
+        // Rounds 0 and 1 ordered by the clock, which dies; round 2 decided alone.
+        let alone = || {
+            let mut ls = lives(&s);
+            for l in &mut ls {
+                l.settings.outlives_orchestrator = true;
+            }
+            tell(&mut ls, order(&s, 0, 0, &all));
+            decide(&mut ls, &s);
+            tell(
+                &mut ls,
+                on_clock(order(&s, 1, 0, &all), window, Some(scale)),
+            );
+            decide(&mut ls, &s);
+            for l in &mut ls {
+                l.handle(at(1.0), Input::OrchestratorGone);
+                assert!(matches!(l.poll_event(), Some(Event::PlanDropped { .. })));
+                l.handle(at(window), Input::Timeout);
+                assert_eq!(l.round(), Some(RoundTag { round: 2, epoch: 0 }));
+            }
+            let reports = decide(&mut ls, &s);
+            (ls, reports)
+        };
+        // An agent that sees two of the four go drops nobody.
+        let (mut few, _) = alone();
+        let gone = all[3];
+        few[0].handle(at(1.5 * window), Input::TokenGone(gone));
+        few[0].handle(at(1.5 * window), Input::TokenGone(all[1]));
+        few[0].handle(at(2.0 * window), Input::Timeout);
+        assert_eq!(few[0].round(), Some(RoundTag { round: 3, epoch: 0 }));
+        // Gone while round 3's coalition formation runs (before planning): round 3 starts
+        // again at once without it.
+        let (mut early, _) = alone();
+        early.pop();
+        for l in &mut early {
+            l.handle(at(2.0 * window), Input::Timeout);
+            assert_eq!(l.round(), Some(RoundTag { round: 3, epoch: 0 }));
+            l.handle(at(2.0 * window), Input::TokenGone(gone));
+            let tag = l.round().expect("round 3");
+            assert_eq!(tag.round, 3);
+            assert_ne!(tag.epoch, 0, "restarted without it");
+        }
+        for r in decide(&mut early, &s) {
+            assert_eq!((r.round, r.members.len()), (3, 3));
+        }
+        // The others see one go.
+        let (mut ls, round_2) = alone();
+        let lost = ls.pop().expect("four lives");
+        assert_eq!(lost.id(), gone);
+        let flown = round_2
+            .iter()
+            .find(|r| r.agent == gone)
+            .and_then(|r| Plan::from_wire(r.plan.as_ref()?))
+            .expect("its plan of round 2");
+        for l in &mut ls {
+            l.handle(at(1.5 * window), Input::TokenGone(gone));
+            l.handle(at(2.0 * window), Input::Timeout);
+            let tag = l.round().expect("round 3");
+            assert_eq!(tag.round, 3);
+            assert_ne!(tag.epoch, 0, "a member dropped: an epoch of its own");
+        }
+        // Each keeps clear of what the dropped agent may be flying, on round 3's grid: its
+        // plan exactly, as an out agent's; or half-planes that its plan stays beyond by
+        // r_col and the pair bow (its last frame went down with it: they hold only its
+        // iteration before); or a disc it cannot leave.
+        let d = &s.dynamics;
+        let m = Margins {
+            r_col: d.r_col,
+            delta: 0.0,
+            v_max: d.v_max,
+            u_max: d.u_max,
+        };
+        let mut walls = 0;
+        for l in &ls {
+            let c = l.current.as_ref().expect("round 3");
+            let g3 = Grid::for_scenario(&s, c.order.t);
+            let theirs = carry(&s, &flown, &g3).expect("carried");
+            assert_eq!(l.dropped.len(), 1);
+            match &l.dropped[0].1 {
+                Bound::Exact { .. } => {
+                    let kept = c
+                        .order
+                        .out
+                        .iter()
+                        .find(|p| p.agent == gone)
+                        .expect("its plan");
+                    let want = theirs.safe_states(&g3);
+                    assert_eq!((&kept.p, &kept.v), (&want.0, &want.1));
+                }
+                Bound::Planes { .. } => {
+                    let (hs, _) = l.bounds_on(&g3);
+                    assert!(!hs.is_empty());
+                    for h in &hs {
+                        let k = h.point.state;
+                        let gap = h.offset - h.tolerance - dot(h.normal, theirs.safe_p(k));
+                        let need = m.r_col + m.pair_bow(g3.dt[k - 1]);
+                        assert!(gap >= need - 1e-9, "state {k}: {gap} < {need}");
+                    }
+                    walls += hs.len();
+                }
+                Bound::Far(disc) => {
+                    for k in 0..=g3.inner {
+                        assert!(dist(theirs.safe_p(k), disc.center) <= disc.radius - d.r_col);
+                    }
+                }
+            }
+        }
+        assert!(walls > 0, "no case with half-planes");
+        let round_3 = decide(&mut ls, &s);
+        let rest: Vec<AgentId> = all.iter().copied().filter(|&a| a != gone).collect();
+        let g3 = Grid::for_scenario(&s, 3.0 * s.horizon.replan_every);
+        let theirs = carry(&s, &flown, &g3).expect("its plan carried to round 3");
+        for r in &round_3 {
+            assert_eq!(r.members, rest);
+            let mine = Plan::from_wire(r.plan.as_ref().expect("a plan")).expect("a plan");
+            assert!(
+                pair_margin(&g3, &mine, &theirs, &m) >= -1e-9,
+                "agent {} against the dropped agent's plan",
+                r.agent
+            );
+        }
+    }
+
+    /// A dropped agent's half-planes, built on the grid of the round it was lost in, land
+    /// on a later round's states by time: the same moment's plane while that grid lasts,
+    /// then those of its last state (both at rest); with none there, its disc.
+    #[test]
+    fn a_dropped_agents_planes_move_with_time_onto_later_grids() {
+        use crate::planner::convex::{Branch, Point};
+        let s = scenario();
+        let mut l = lives(&s).remove(0);
+        let plane = |state: usize| HalfPlane {
+            point: Point {
+                branch: Branch::Safe,
+                state,
+                mid: false,
+            },
+            normal: [1.0, 0.0],
+            offset: state as f64,
+            tolerance: 0.0,
+        };
+        let g0 = Grid::for_scenario(&s, 0.0);
+        let last = g0.inner;
+        let far = Circle {
+            center: [0.0, 0.0],
+            radius: 300.0,
+        };
+        l.dropped.push((
+            7,
+            Bound::Planes {
+                t0: 0.0,
+                planes: (1..=last).map(plane).collect(),
+                last,
+                far,
+            },
+        ));
+        let g1 = Grid::for_scenario(&s, 20.0);
+        let (walls, discs) = l.bounds_on(&g1);
+        assert!(discs.is_empty());
+        assert_eq!(walls.len(), g1.inner);
+        for h in &walls {
+            let k = h.point.state;
+            assert_eq!(h.offset, (k + 20).min(last) as f64, "state {k}");
+        }
+        // Planes only early in the old horizon: after it, the disc.
+        l.dropped[0].1 = Bound::Planes {
+            t0: 0.0,
+            planes: (1..=10).map(plane).collect(),
+            last,
+            far,
+        };
+        assert_eq!(l.bounds_on(&g1), (Vec::new(), vec![far]));
+        // On its own grid the steps without planes are those the two cannot meet at.
+        let (walls, discs) = l.bounds_on(&g0);
+        assert_eq!((walls.len(), discs), (10, Vec::new()));
     }
 
     /// Out of the rounds: an agent left out stops deciding and keeps no frames of rounds

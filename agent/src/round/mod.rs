@@ -153,6 +153,15 @@ pub struct Context {
     /// coalition formation from no partition (the one in force is not common knowledge: a
     /// rejoining agent may hold an older one) and adopts what it finds.
     pub fresh: bool,
+    /// The round gates its planning iterations ([`crate::planner::agent::PlanningRound::gated`]):
+    /// the rounds agents announce to themselves without the ground station, so that they
+    /// can drop a member lost in them.
+    pub gated: bool,
+    /// This agent's side of the bounds of agents it dropped from the rounds itself while
+    /// they may still be flying, on this round's grid: half-planes its plans keep, and discs
+    /// its planner keeps out of (`life`).
+    pub walls: Arc<[crate::planner::convex::HalfPlane]>,
+    pub far: Arc<[crate::geometry::Circle]>,
 }
 
 /// Why a round could not produce an allocation.

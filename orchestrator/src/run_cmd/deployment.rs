@@ -285,6 +285,7 @@ impl Decider for Deployment<'_> {
                 late_s: None,
                 lost: gone,
                 blinked: std::mem::take(&mut self.blinked),
+                epoch: None,
             });
         }
         let lost = rt.block_on(async {
@@ -414,6 +415,7 @@ impl Decider for Deployment<'_> {
                 late_s: None,
                 lost,
                 blinked: std::mem::take(&mut self.blinked),
+                epoch: None,
             });
         }
         let wall_s = t0.elapsed().as_secs_f64();
@@ -471,6 +473,7 @@ impl Decider for Deployment<'_> {
             late_s,
             lost: Vec::new(),
             blinked: std::mem::take(&mut self.blinked),
+            epoch: None,
         })
     }
 
