@@ -890,20 +890,7 @@ fn the_ground_station_dies(secure: bool) {
         "deploy-alone"
     };
     let mut d = deploy(scenario, name, &args);
-    let t0 = Instant::now();
-    while !(0..8).any(|id| agent_log(&d.dir, id).contains("decided round=3")) {
-        assert!(
-            t0.elapsed() < Duration::from_secs(90),
-            "round 3 never decided"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let mut child = d.guard.0.take().unwrap();
-    signal(child.id(), "-KILL");
-    let _ = child.wait();
-    // Its router outlives it while the agents fly (killed by the test if it stays).
-    let routers: Vec<KillOnDrop> = routers_on(d.port).into_iter().map(KillOnDrop).collect();
-    assert_eq!(routers.len(), 1, "the router it started is not running");
+    let routers = kill_the_ground_station_after_round_3(&mut d);
     // At most (170 − 40) / 4 = 32.5 s of the mission were left.
     let took = wait_no_agents(d.port, Duration::from_secs(38));
     // The router ends 5 s after the last token went.
@@ -946,16 +933,7 @@ fn the_ground_station_dies(secure: bool) {
         alone += 1;
     }
     assert!(alone >= 6, "only {alone} agents flew on alone");
-    orchestrator_ok(&[
-        "collect",
-        records.to_str().unwrap(),
-        "--out",
-        d.dir.join("collected").to_str().unwrap(),
-    ]);
-    let results: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(d.dir.join("collected").join("results.json")).unwrap(),
-    )
-    .unwrap();
+    let results = collected(&d);
     let o = &results["outcome"];
     assert_eq!(o["check"]["holds"], true, "{}", o["check"]);
     // Over QUIC the router notices the dead orchestrator only when the lease it announced
@@ -964,6 +942,123 @@ fn the_ground_station_dies(secure: bool) {
     assert_eq!(o["all_parked"], true, "{o}");
     assert!(d.dir.join("collected").join("summary.md").exists());
     eprintln!("{alone} agents finished alone; the last left {took:?} after the orchestrator died");
+}
+
+/// Waits (at most 90 s) until an agent of `d` decided round 3, then SIGKILLs the
+/// orchestrator; returns the router it started, which outlives it while the agents fly
+/// (killed on drop if it stays).
+fn kill_the_ground_station_after_round_3(d: &mut Deployment) -> Vec<KillOnDrop> {
+    let t0 = Instant::now();
+    while !(0..8).any(|id| agent_log(&d.dir, id).contains("decided round=3")) {
+        assert!(
+            t0.elapsed() < Duration::from_secs(90),
+            "round 3 never decided"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut child = d.guard.0.take().unwrap();
+    signal(child.id(), "-KILL");
+    let _ = child.wait();
+    let routers: Vec<KillOnDrop> = routers_on(d.port).into_iter().map(KillOnDrop).collect();
+    assert_eq!(routers.len(), 1, "the router it started is not running");
+    routers
+}
+
+/// `orchestrator collect` of `d`'s flight records into DIR/collected: its results.json.
+fn collected(d: &Deployment) -> serde_json::Value {
+    orchestrator_ok(&[
+        "collect",
+        d.dir.join("records").to_str().unwrap(),
+        "--out",
+        d.dir.join("collected").to_str().unwrap(),
+    ]);
+    serde_json::from_str(
+        &std::fs::read_to_string(d.dir.join("collected").join("results.json")).unwrap(),
+    )
+    .unwrap()
+}
+
+/// The ground station dies, then an agent process is killed once it decided round 5 on
+/// its own: the others drop it from the rounds they announce themselves (an epoch of their
+/// own, without it), keep clear of what it may be flying, and finish the mission;
+/// `collect` gives a results.json that passes the checks, with the killed agent out of the
+/// rounds from round 6 on (flying, in the record, the plan it last decided).
+#[test]
+fn the_agents_drop_a_member_lost_after_their_ground_station_died() {
+    let mut d = deploy(
+        "scenarios/small-8.toml",
+        "deploy-alone-drop",
+        &["--clock", "realtime", "--time-scale", "4"],
+    );
+    let routers = kill_the_ground_station_after_round_3(&mut d);
+    let records = d.dir.join("records");
+    let decided = |id: u64, round: u64| {
+        std::fs::read_to_string(records.join(format!("agent-{id}.json")))
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .is_some_and(|r| {
+                r["reports"]
+                    .as_array()
+                    .is_some_and(|a| a.iter().any(|x| x["round"] == round))
+            })
+    };
+    // The first agent whose record holds round 5 (decided alone) is killed.
+    let t0 = Instant::now();
+    let victim = loop {
+        if let Some(id) = (0..8).find(|&id| decided(id, 5)) {
+            break id;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(40),
+            "no agent decided round 5"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    signal(agent_pid(d.port, victim), "-KILL");
+    // At most (170 − 80) / 4 = 22.5 s of the mission were left.
+    wait_no_agents(d.port, Duration::from_secs(30));
+    drop(routers);
+    let mut survivors = 0;
+    for id in (0..8).filter(|&id| id != victim) {
+        let r: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(records.join(format!("agent-{id}.json"))).unwrap(),
+        )
+        .unwrap();
+        let end = r["end"]
+            .as_str()
+            .unwrap_or_else(|| panic!("agent {id}'s record has no end"));
+        if end.contains("failed by the orchestrator") {
+            continue;
+        }
+        assert!(end.contains("the mission is over"), "agent {id}: {end}");
+        assert!(
+            agent_log(&d.dir, id).contains("dropping members that are gone")
+                || agent_log(&d.dir, id).contains("without members that are gone"),
+            "agent {id} never dropped agent {victim}"
+        );
+        // Its last round: among the others only, in an epoch of their own.
+        let last = r["reports"].as_array().unwrap().last().unwrap().clone();
+        let members: Vec<u64> = last["members"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|m| m.as_u64().unwrap())
+            .collect();
+        assert!(!members.contains(&victim), "agent {id}: {members:?}");
+        assert_ne!(last["epoch"], 0, "agent {id}");
+        assert!(last["round"].as_u64().unwrap() >= 7, "agent {id}: {last}");
+        survivors += 1;
+    }
+    assert!(survivors >= 5, "only {survivors} agents finished");
+    let results = collected(&d);
+    let o = &results["outcome"];
+    assert_eq!(o["check"]["holds"], true, "{}", o["check"]);
+    let lost = events_of(&results, "lost");
+    assert!(
+        lost.iter().any(|e| e["agent"] == victim),
+        "no event says agent {victim} was lost: {lost:?}"
+    );
+    eprintln!("agent {victim} killed; {survivors} finished without it");
 }
 
 /// Network namespaces and a veth pair of the test's own, removed on drop (the processes in

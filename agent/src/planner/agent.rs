@@ -14,6 +14,14 @@
 //! come with the round's order, not from their messages, and the agent takes the whole gap
 //! of each pair (the planner's case (c)).
 //!
+//! **Gated rounds** ([`PlanningRound::gated`]: the rounds agents announce to themselves
+//! without the ground station). Besides its plans an agent then announces, in a
+//! [`protocol::Ready`], the highest iteration it holds of every member neighbour, and it
+//! computes iteration k only once every member neighbour announced holding its k − 1. The
+//! plans are the same for any delivery order; what a member lost in such a round may be
+//! flying is then bounded by what each neighbour holds of it ([`PlannerAgent::ghost`]; the
+//! planner's case (k)).
+//!
 //! Messages of another round, from agents that are not neighbours, of the wrong length or
 //! with values that are not finite are counted and dropped; iterations already consumed
 //! are ignored. With a retransmission interval the agent re-sends its latest message on a

@@ -153,6 +153,32 @@
 //! continued plan, already in 𝒮, so the round starts in the invariant. (A process that
 //! really died is treated the same way: nobody flies into where it might still be.)
 //!
+//! **(k) Agents dropped by their neighbours alone** (no clock: the ground station died,
+//! `crate::round::life`). The rounds agents announce to themselves are *gated*
+//! ([`agent::PlanningRound::gated`]): agent i computes iteration k only once every member
+//! neighbour j has announced holding i's iteration k − 1 ([`protocol::Ready`]). Let L be
+//! lost during such a round and m the highest of L's iterations that its neighbour A
+//! holds. L flies its latest iterate (h), which is m or m + 1: it computed m; m + 1 needs
+//! A's announcement of holding m and A's iteration m (or A's last, at or before m); m + 2
+//! would need A to hold m + 1. So if A never announced m, or published no plan L could
+//! have used, L flies exactly L_m. Otherwise L_m and L_{m+1} both lie on L's side of the
+//! pair's planes of (b) or (c) built from L_m and the plan of A that L used for m + 1
+//! (L_m built them, L_{m+1} was computed in them): A rebuilds them from the same data —
+//! in gated rounds the planes against a stopped neighbour are not turned towards the
+//! guidance, which A does not know — and keeps its own side of both constructions when
+//! L may have taken either ([`agent::PlannerAgent::ghost`]). A's own plan keeps them: its
+//! iteration m and its last built them, its iteration m + 1 was computed in them. By (b)
+//! any plan of A on its side keeps item 2 with whatever L flies, on every step they are
+//! on; on the other steps the two cannot meet by (f)'s reach. In the rounds after, A keeps
+//! those planes by time (the same moment's plane while L's grid lasts; after it both rest,
+//! so the planes of its last state; where there are none the two could not meet by then,
+//! and L stays in the disc of reach(T_H) round its start, which A keeps out of as an
+//! obstacle, (d)); L's exact plan, when known, is an out agent's, (j); an agent that was no
+//! neighbour is inside that disc, and A outside it by (f). A gated round's iteration 1
+//! waits for A to hold L's iteration 0, so when A holds nothing of L in a round, L flies
+//! its plan of the round before, whose bound A kept. Feasibility: every kept plane holds
+//! A's current plan, by induction from the plan that built it, so (e) holds as before.
+//!
 //! The test `tests/tests/planner_invariant.rs` checks items 1–3 and the continuous-time
 //! separation after every iteration of every agent over tens of generated scenarios, and
 //! every iterate beside every neighbour's previous one; the hand-over cases have unit tests

@@ -272,6 +272,17 @@ enum Bound {
     Far(Circle),
 }
 
+impl Bound {
+    /// What kind of bound it is, for the logs.
+    fn kind(&self) -> &'static str {
+        match self {
+            Bound::Exact { .. } => "its plan",
+            Bound::Planes { .. } => "half-planes",
+            Bound::Far(_) => "its reach",
+        }
+    }
+}
+
 /// The round being decided (or decided and still answering its neighbours).
 struct Current {
     order: Order,
@@ -960,13 +971,17 @@ impl AgentLife {
             tracing::warn!(?lost, "members are gone but I cannot drop them: {why}");
             return Vec::new();
         }
+        let dropped: Vec<(AgentId, Bound)> = lost
+            .into_iter()
+            .filter_map(|id| Some((id, self.basis.get(&id)?.clone())))
+            .collect();
+        let bounds: Vec<&str> = dropped.iter().map(|(_, b)| b.kind()).collect();
         tracing::info!(
-            ?lost,
+            lost = ?dropped.iter().map(|(id, _)| id).collect::<Vec<_>>(),
+            ?bounds,
             "dropping members that are gone from the rounds I announce"
         );
-        lost.into_iter()
-            .filter_map(|id| Some((id, self.basis.get(&id)?.clone())))
-            .collect()
+        dropped
     }
 
     /// This agent's side of the bounds of the agents it dropped, on `g`'s safe states: the
