@@ -479,6 +479,10 @@ impl AgentLife {
                 if self.tokens.agent_back(now, id).is_some() {
                     tracing::info!(agent = id, "a token came back within the grace");
                 }
+                // Back before this agent dropped it (alone): a member again.
+                if !self.dropped.iter().any(|(d, _)| *d == id) {
+                    self.gone.remove(&id);
+                }
             }
             Input::OrchestratorGone => {
                 if self.tokens.orchestrator_gone(&self.settings.graces, now) {
@@ -2049,6 +2053,12 @@ mod tests {
         few[0].handle(at(1.5 * window), Input::TokenGone(all[1]));
         few[0].handle(at(2.0 * window), Input::Timeout);
         assert_eq!(few[0].round(), Some(RoundTag { round: 3, epoch: 0 }));
+        // A token that comes back before the drop: still a member.
+        let (mut blink, _) = alone();
+        blink[0].handle(at(1.5 * window), Input::TokenGone(gone));
+        blink[0].handle(at(1.6 * window), Input::TokenBack(gone));
+        blink[0].handle(at(2.0 * window), Input::Timeout);
+        assert_eq!(blink[0].round(), Some(RoundTag { round: 3, epoch: 0 }));
         // Gone while round 3's coalition formation runs (before planning): round 3 starts
         // again at once without it.
         let (mut early, _) = alone();
