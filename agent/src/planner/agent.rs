@@ -61,6 +61,8 @@ struct Neighbour {
     /// Its plan of the highest iteration received (its last, once it stopped), kept after
     /// it was consumed: what [`PlannerAgent::ghost`] is built from.
     latest: Option<Arc<Nominal>>,
+    /// Its iteration 0 (the plan it flew into the round, continued), once received.
+    first: Option<Arc<Nominal>>,
     /// Plans by iteration, not yet consumed.
     iters: BTreeMap<u32, Arc<Nominal>>,
     /// Its last plan, once it stopped.
@@ -384,6 +386,13 @@ impl PlannerAgent {
         Some(Ghost::Planes(planes))
     }
 
+    /// Member neighbour `of`'s iteration 0 — the plan it flew into the round, continued onto
+    /// its grid — once received: its positions and velocities at the safe states.
+    pub fn start_plan(&self, of: AgentId) -> Option<(Vec<Vec2>, Vec<Vec2>)> {
+        let f = self.near.get(&of).filter(|n| n.member)?.first.as_ref()?;
+        Some((f.p.clone(), f.v.clone()))
+    }
+
     /// The highest iteration of neighbour `of` this agent holds (its last counts as its
     /// iteration), if any.
     pub fn held(&self, of: AgentId) -> Option<u32> {
@@ -543,6 +552,9 @@ impl PlannerAgent {
             .is_none_or(|l| !l.last && (n.last || n.iter > l.iter))
         {
             peer.latest = Some(n.clone());
+        }
+        if n.iter == 0 && peer.first.is_none() {
+            peer.first = Some(n.clone());
         }
         if n.last {
             if peer.last.is_none() {

@@ -176,7 +176,9 @@
 //! obstacle, (d)); L's exact plan, when known, is an out agent's, (j); an agent that was no
 //! neighbour is inside that disc, and A outside it by (f). A gated round's iteration 1
 //! waits for A to hold L's iteration 0, so when A holds nothing of L in a round, L flies
-//! its plan of the round before, whose bound A kept. Feasibility: every kept plane holds
+//! its plan of the round before, whose bound A kept (the round of the clock's last order,
+//! which is not gated, is flown by nobody: through its window every agent flies its
+//! iteration 0 of it, an exact bound). Feasibility: every kept plane holds
 //! A's current plan, by induction from the plan that built it, so (e) holds as before.
 //!
 //! The test `tests/tests/planner_invariant.rs` checks items 1–3 and the continuous-time

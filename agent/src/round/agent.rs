@@ -167,6 +167,12 @@ impl RoundAgent {
         self.planner.as_ref()?.ghost(id)
     }
 
+    /// Member `id`'s iteration 0 of this round's planning, once received
+    /// ([`PlannerAgent::start_plan`]).
+    pub fn start_plan(&self, id: AgentId) -> Option<(Vec<Vec2>, Vec<Vec2>)> {
+        self.planner.as_ref()?.start_plan(id)
+    }
+
     /// Where member `id` was at the round's start, once coalition formation knows.
     pub fn start_of(&self, id: AgentId) -> Option<Vec2> {
         let k = self.ids.binary_search(&id).ok()?;

@@ -907,13 +907,18 @@ impl AgentLife {
     /// holds nothing of a neighbour of this round, or the round did not plan, that member
     /// has computed nothing in it (a gated round's first iteration waits for this agent to
     /// hold its iteration 0) and flies the plan of the round before: the basis stays.
+    ///
+    /// The round of the clock's last order is not gated, but its plan is flown by nobody:
+    /// through its window every member flies the plan it flew into it, its iteration 0,
+    /// which is then its exact bound where this agent holds it.
     fn note_bases(&mut self) {
         let Some(c) = &self.current else {
             return;
         };
-        if self.autonomous.is_none() || Some(c.order.tag.round) == self.unordered {
+        if self.autonomous.is_none() {
             return;
         }
+        let unordered = Some(c.order.tag.round) == self.unordered;
         let s = &self.scenario;
         let d = &s.dynamics;
         let reach = grid::reach_at_rest(d.v_max, d.u_max, s.horizon.t_h);
@@ -929,6 +934,13 @@ impl AgentLife {
             };
             let b = match (c.node.neighbours_with(id), c.node.ghost(id)) {
                 (Some(false), _) => Bound::Far(far),
+                _ if unordered => match c.node.start_plan(id) {
+                    Some((p, v)) => Bound::Exact {
+                        t0,
+                        plan: OutPlan { agent: id, p, v },
+                    },
+                    None => continue,
+                },
                 (_, Some(Ghost::Plan { p, v })) => Bound::Exact {
                     t0,
                     plan: OutPlan { agent: id, p, v },
@@ -2024,14 +2036,14 @@ mod tests {
         let at = |secs: f64| Micros::ZERO + (secs * 1e6) as u64;
         let scale = 4.0;
         let window = s.horizon.replan_every / scale;
-        // Rounds 0 and 1 ordered by the clock, which dies; round 2 decided alone.
-        let alone = || {
+        // Rounds 0 and 1 ordered by the clock, which dies; round 2 announced alone.
+        let to_round_2 = || {
             let mut ls = lives(&s);
             for l in &mut ls {
                 l.settings.outlives_orchestrator = true;
             }
             tell(&mut ls, order(&s, 0, 0, &all));
-            decide(&mut ls, &s);
+            let round_0 = decide(&mut ls, &s);
             tell(
                 &mut ls,
                 on_clock(order(&s, 1, 0, &all), window, Some(scale)),
@@ -2043,12 +2055,45 @@ mod tests {
                 l.handle(at(window), Input::Timeout);
                 assert_eq!(l.round(), Some(RoundTag { round: 2, epoch: 0 }));
             }
+            (ls, round_0)
+        };
+        // ... and decided alone.
+        let alone = || {
+            let (mut ls, _) = to_round_2();
             let reports = decide(&mut ls, &s);
             (ls, reports)
         };
+        // Gone in the first window flown alone (round 1's, whose plan nobody flies: each
+        // flies its plan in force, round 0's): the others restart round 2 without it, its
+        // plan in force exactly as an out agent's.
+        let (mut first, round_0) = to_round_2();
+        let gone = all[3];
+        first.pop();
+        let in_force = round_0
+            .iter()
+            .find(|r| r.agent == gone)
+            .and_then(|r| Plan::from_wire(r.plan.as_ref()?))
+            .expect("its plan of round 0");
+        let g2 = Grid::for_scenario(&s, 2.0 * s.horizon.replan_every);
+        let want = carry(&s, &in_force, &g2).expect("carried").safe_states(&g2);
+        for l in &mut first {
+            l.handle(at(window), Input::TokenGone(gone));
+            let c = l.current.as_ref().expect("round 2");
+            assert_eq!(c.order.tag.round, 2);
+            assert_ne!(c.order.tag.epoch, 0, "restarted without it");
+            let kept = c
+                .order
+                .out
+                .iter()
+                .find(|p| p.agent == gone)
+                .expect("its plan");
+            assert_eq!((&kept.p, &kept.v), (&want.0, &want.1));
+        }
+        for r in decide(&mut first, &s) {
+            assert_eq!((r.round, r.members.len()), (2, 3));
+        }
         // An agent that sees two of the four go drops nobody.
         let (mut few, _) = alone();
-        let gone = all[3];
         few[0].handle(at(1.5 * window), Input::TokenGone(gone));
         few[0].handle(at(1.5 * window), Input::TokenGone(all[1]));
         few[0].handle(at(2.0 * window), Input::Timeout);
