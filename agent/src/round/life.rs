@@ -332,6 +332,9 @@ pub struct AgentLife {
     unordered: Option<u32>,
     /// Members whose tokens went and stayed away.
     gone: BTreeSet<AgentId>,
+    /// Running the schedule alone: the members of the clock's last order, of which it must
+    /// still see a strict majority to drop anyone.
+    quorum_of: Vec<AgentId>,
     /// A member's token went since the last input was handled.
     fresh_loss: bool,
     /// Running the schedule alone: the agents it dropped from the rounds itself, and what
@@ -389,6 +392,7 @@ impl AgentLife {
             autonomous: None,
             unordered: None,
             gone: BTreeSet::new(),
+            quorum_of: Vec::new(),
             fresh_loss: false,
             dropped: Vec::new(),
             basis: BTreeMap::new(),
@@ -676,6 +680,10 @@ impl AgentLife {
         );
         self.autonomous = Some(self.mission_time(now).unwrap_or(t));
         self.unordered = Some(round);
+        self.quorum_of = self
+            .real_clock()
+            .map(|(o, _, _)| o.members.clone())
+            .unwrap_or_default();
         self.drop_unordered_plan();
         self.run_schedule(now);
     }
@@ -960,9 +968,12 @@ impl AgentLife {
     /// Running the schedule alone, at a round's announcement: the members of `members`
     /// whose tokens went and stayed away, with what each may be flying, to drop from the
     /// rounds — all of them, or none: only while this agent still sees a strict majority
-    /// of `members` (so that an agent cut off from the others, which sees them all go,
-    /// drops nobody and stays in rounds that cannot be decided, flying the plan it has),
-    /// and only when it has a bound for each (see [`AgentLife::note_bases`]).
+    /// of the members of the clock's last order, a set every agent alone shares (so that
+    /// an agent cut off from the others, which sees them all go, drops nobody and stays in
+    /// rounds that cannot be decided, flying the plan it has; and of two groups cut off
+    /// from each other at most one drops the other, even after their views of earlier
+    /// losses differed), and only when it has a bound for each (see
+    /// [`AgentLife::note_bases`]).
     fn drop_lost(&self, members: &[AgentId]) -> Vec<(AgentId, Bound)> {
         let lost: Vec<AgentId> = members
             .iter()
@@ -972,11 +983,16 @@ impl AgentLife {
         if lost.is_empty() {
             return Vec::new();
         }
-        let left = members.len() - lost.len();
-        let why = if 2 * left <= members.len() {
+        let base = if self.quorum_of.is_empty() {
+            members
+        } else {
+            &self.quorum_of
+        };
+        let left = base.iter().filter(|m| !self.gone.contains(m)).count();
+        let why = if 2 * left <= base.len() {
             Some(format!(
-                "only {left} of the round's {} members are left",
-                members.len()
+                "only {left} of the {} members of the clock's last order are left",
+                base.len()
             ))
         } else {
             lost.iter()
@@ -2194,6 +2210,17 @@ mod tests {
                 "agent {} against the dropped agent's plan",
                 r.agent
             );
+        }
+        // A second member gone leaves two of the clock's last four: nobody drops it (the
+        // round stays among the three, in the same epoch).
+        let epoch = round_3[0].epoch;
+        let second = rest[2];
+        for l in ls.iter_mut().filter(|l| l.id() != second) {
+            l.handle(at(2.5 * window), Input::TokenGone(second));
+            l.handle(at(3.0 * window), Input::Timeout);
+            let c = l.current.as_ref().expect("round 4");
+            assert_eq!((c.order.tag.round, c.order.tag.epoch), (4, epoch));
+            assert_eq!(c.order.members, rest);
         }
     }
 
