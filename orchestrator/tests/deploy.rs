@@ -985,9 +985,27 @@ fn collected(d: &Deployment) -> serde_json::Value {
 /// rounds from round 6 on (flying, in the record, the plan it last decided).
 #[test]
 fn the_agents_drop_a_member_lost_after_their_ground_station_died() {
+    a_member_is_lost_alone(false);
+}
+
+/// The same with the agent frozen (SIGSTOP) for 13 s, beyond Zenoh's lease and the token
+/// grace, then let go: the others drop it as if dead; it flies on what it had — rounds
+/// that nobody else is in cannot be decided — and ends at t_f; the collected results,
+/// with its own record of the rounds it decided, pass the checks.
+#[test]
+fn the_agents_drop_a_member_frozen_after_their_ground_station_died() {
+    a_member_is_lost_alone(true);
+}
+
+fn a_member_is_lost_alone(freeze: bool) {
+    let name = if freeze {
+        "deploy-alone-freeze"
+    } else {
+        "deploy-alone-drop"
+    };
     let mut d = deploy(
         "scenarios/small-8.toml",
-        "deploy-alone-drop",
+        name,
         &["--clock", "realtime", "--time-scale", "4"],
     );
     let routers = kill_the_ground_station_after_round_3(&mut d);
@@ -1014,7 +1032,14 @@ fn the_agents_drop_a_member_lost_after_their_ground_station_died() {
         );
         std::thread::sleep(Duration::from_millis(5));
     };
-    signal(agent_pid(d.port, victim), "-KILL");
+    let pid = agent_pid(d.port, victim);
+    if freeze {
+        signal(pid, "-STOP");
+        std::thread::sleep(Duration::from_secs(13));
+        signal(pid, "-CONT");
+    } else {
+        signal(pid, "-KILL");
+    }
     // At most (170 − 80) / 4 = 22.5 s of the mission were left.
     wait_no_agents(d.port, Duration::from_secs(30));
     drop(routers);
@@ -1058,7 +1083,16 @@ fn the_agents_drop_a_member_lost_after_their_ground_station_died() {
         lost.iter().any(|e| e["agent"] == victim),
         "no event says agent {victim} was lost: {lost:?}"
     );
-    eprintln!("agent {victim} killed; {survivors} finished without it");
+    if freeze {
+        // Let go, it flew to t_f and ended its record.
+        let r: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(records.join(format!("agent-{victim}.json"))).unwrap(),
+        )
+        .unwrap();
+        let end = r["end"].as_str().unwrap_or_default();
+        assert!(end.contains("the mission is over"), "agent {victim}: {end}");
+    }
+    eprintln!("agent {victim} lost; {survivors} finished without it");
 }
 
 /// Network namespaces and a veth pair of the test's own, removed on drop (the processes in
