@@ -133,6 +133,9 @@ pub struct Stats {
     pub sent: u64,
     /// Of them, claims of a state it waited to evolve ([`Claim`]).
     pub claims: u64,
+    /// Of them, coalition states ([`Coalition`]): before its first, no member can hold a
+    /// state with this agent's bit set, so none has decided the round.
+    pub states: u64,
     /// Received states that dominated ours and were adopted.
     pub adopted: u64,
     /// Frames dropped: undecodable, another mission or version, a non-member sender, or
@@ -473,8 +476,11 @@ impl CoalitionAgent {
         }
         self.process(now);
         let b = self.out.pop_front();
-        if b.is_some() {
+        if let Some(body) = &b {
             self.stats.sent += 1;
+            if matches!(body, Body::Coalition(_)) {
+                self.stats.states += 1;
+            }
             if let Some(p) = self.cfg.retransmit_us {
                 self.next_retransmit = Some(now + p);
             }

@@ -107,10 +107,15 @@ impl Neighbour {
 pub enum Ghost {
     /// Exactly this plan: its safe states on the round's grid.
     Plan { p: Vec<Vec2>, v: Vec<Vec2> },
-    /// A plan beyond these half-planes: every plan of the neighbour that keeps them (within
+    /// A plan beyond one of these sets of half-planes (the pair's planes of (b) against the
+    /// neighbour's iteration, or those of (c) against its last plan: either may be what
+    /// the lost agent was computed in): every plan of the neighbour that keeps both (within
     /// their tolerances) keeps the invariant's item 2 with it, on every step they are on
-    /// (on the other steps the two cannot meet). The neighbour's own plan keeps them.
-    Planes(Vec<HalfPlane>),
+    /// (on the other steps the two cannot meet). The neighbour's own plan keeps both.
+    Planes {
+        pair: Vec<HalfPlane>,
+        fixed: Vec<HalfPlane>,
+    },
 }
 
 /// Counters of one agent's round.
@@ -160,7 +165,8 @@ pub struct PlanningRound {
     /// Gate every iteration k ≥ 1 on a [`protocol::Ready`] of iteration k − 1 from every
     /// member neighbour, so that no member computes an iteration beyond one more than its
     /// neighbours hold of it: what lets them drop it alone ([`PlannerAgent::ghost`]).
-    /// The outcome is the same as without (only the timing differs).
+    /// The plans do not depend on the delivery order; they differ from an ungated round's
+    /// only in that planes against a stopped neighbour are not turned towards the guidance.
     pub gated: bool,
 }
 
@@ -345,7 +351,7 @@ impl PlannerAgent {
             goal: l.goal,
             fixed: false,
         };
-        let mut planes = Vec::new();
+        let (mut planes, mut stopped) = (Vec::new(), Vec::new());
         if let Some(mine) = pair {
             let (hs, _) = corridor::neighbour_planes(
                 &self.grid,
@@ -375,7 +381,7 @@ impl PlannerAgent {
                 let normal = [-h.normal[0], -h.normal[1]];
                 let bow = margins.pair_bow(self.grid.dt[h.point.state - 1]);
                 let spare = h.offset - dot(h.normal, q) - margins.r_col - bow - h.tolerance;
-                planes.push(HalfPlane {
+                stopped.push(HalfPlane {
                     point: h.point,
                     normal,
                     offset: dot(normal, q),
@@ -383,7 +389,10 @@ impl PlannerAgent {
                 });
             }
         }
-        Some(Ghost::Planes(planes))
+        Some(Ghost::Planes {
+            pair: planes,
+            fixed: stopped,
+        })
     }
 
     /// Member neighbour `of`'s iteration 0 — the plan it flew into the round, continued onto

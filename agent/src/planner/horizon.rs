@@ -698,20 +698,30 @@ pub(crate) mod tests {
                         exact += 1;
                         assert_eq!(p, fp, "{what}: not the plan it flies");
                     }
-                    Some(Ghost::Planes(hs)) => {
+                    Some(Ghost::Planes { pair, fixed }) => {
                         bounded += 1;
                         if Some(their) > n.inner.held(id) {
                             ahead += 1;
                         }
-                        for h in &hs {
+                        // Its own plan keeps every plane; the lost agent's plan is beyond
+                        // every plane of one of the two sets (the one it was computed in).
+                        for h in pair.iter().chain(&fixed) {
                             assert!(h.holds(&grid, own), "{what}: its own plan breaks {h:?}");
-                            let k = h.point.state;
-                            let gap = h.offset
-                                - h.tolerance
-                                - crate::geometry::dot(h.normal, flown.safe_p(k));
-                            let need = m.r_col + m.pair_bow(grid.dt[k - 1]);
-                            assert!(gap >= need - 1e-9, "{what}: state {k}, {gap} < {need}");
                         }
+                        let beyond = |hs: &[crate::planner::convex::HalfPlane]| {
+                            !hs.is_empty()
+                                && hs.iter().all(|h| {
+                                    let k = h.point.state;
+                                    let gap = h.offset
+                                        - h.tolerance
+                                        - crate::geometry::dot(h.normal, flown.safe_p(k));
+                                    gap >= m.r_col + m.pair_bow(grid.dt[k - 1]) - 1e-9
+                                })
+                        };
+                        assert!(
+                            beyond(&pair) || beyond(&fixed),
+                            "{what}: the plan it flies is beyond neither set"
+                        );
                     }
                 }
             }

@@ -175,8 +175,13 @@
 //! and L stays in the disc of reach(T_H) round its start, which A keeps out of as an
 //! obstacle, (d)); L's exact plan, when known, is an out agent's, (j); an agent that was no
 //! neighbour is inside that disc, and A outside it by (f). A gated round's iteration 1
-//! waits for A to hold L's iteration 0, so when A holds nothing of L in a round, L flies
-//! its plan of the round before, whose bound A kept (the round of the clock's last order,
+//! waits for every neighbour's `Ready` of iteration 0, so when A holds nothing of a
+//! neighbour L in a round (or has not begun planning it), L flies its plan of the round
+//! before, whose bound A kept (a non-neighbour is bounded by its disc from that round's
+//! start, known from the members' start states). All this bounds what L flies if it flies
+//! what the planner gives it — its latest iterate from the window's start, (h): a vehicle
+//! whose agent's process died in the middle of a round and which keeps flying the plan in
+//! force instead is not covered (the round of the clock's last order,
 //! which is not gated, is flown by nobody: through its window every agent flies its
 //! iteration 0 of it, an exact bound). Feasibility: every kept plane holds
 //! A's current plan, by induction from the plan that built it, so (e) holds as before.

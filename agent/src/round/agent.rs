@@ -173,6 +173,12 @@ impl RoundAgent {
         self.planner.as_ref()?.start_plan(id)
     }
 
+    /// Whether it broadcast a coalition state in this round: before that no member can have
+    /// decided the round (its bit is set in no state), so none has planned it.
+    pub fn took_part(&self) -> bool {
+        self.coalition.stats().states > 0
+    }
+
     /// Where member `id` was at the round's start, once coalition formation knows.
     pub fn start_of(&self, id: AgentId) -> Option<Vec2> {
         let k = self.ids.binary_search(&id).ok()?;

@@ -8,12 +8,15 @@
 //! - **Orders.** A round the clock announces ([`Control::Round`]) that names this agent and
 //!   is later than any it has seen starts it; anything older or equal is ignored. A higher
 //!   epoch of the same round restarts it with the members the clock names.
-//! - **Lost members are the clock's to drop.** An agent whose liveliness token went may have
-//!   failed, or its link may be cut while it flies on. The clock restarts the round without
-//!   it (epoch + 1 per lost member) and names it in the order's `out` with the plan it flies:
-//!   the members plan around it as around a neighbour that does not move. An agent does not
-//!   restart a round by itself: only the clock's order says which plans members must keep
-//!   clear of, so that every member plans against the same set.
+//! - **Lost members are the clock's to drop** while it runs. An agent whose liveliness token
+//!   went may have failed, or its link may be cut while it flies on. The clock restarts the
+//!   round without it (epoch + 1 per lost member) and names it in the order's `out` with the
+//!   plan it flies: the members plan around it as around a neighbour that does not move. An
+//!   agent does not restart a clock's round by itself: only the clock's order says which
+//!   plans members must keep clear of, so that every member plans against the same set.
+//!   Without the clock (the ground station died) each agent drops lost members from the
+//!   rounds it announces itself, with a bound on what each may be flying
+//!   (`AgentLife::run_schedule`).
 //! - **Out, then back.** An agent that an order leaves out is out: it stops deciding (its
 //!   own token going only marks it so; the clock's order decides), keeps flying the plan in force — its safe part, then
 //!   hovering, continued at every window's start as the clock does — and waits. An order
@@ -556,7 +559,8 @@ impl AgentLife {
     }
 
     /// Agent `id`'s token went and stayed away: the clock will drop it from the rounds (and
-    /// say so in its next order); this agent only notes it.
+    /// say so in its next order); this agent notes it (and, running the schedule alone,
+    /// drops it itself: [`AgentLife::drop_lost`]).
     fn lose(&mut self, id: AgentId) {
         if id == self.me {
             if !self.out {
@@ -566,10 +570,15 @@ impl AgentLife {
             return;
         }
         self.fresh_loss |= self.gone.insert(id);
-        if self.log_losses {
-            tracing::info!(agent = id, "{TOKEN_WENT}");
+        let what = if self.autonomous.is_some() {
+            "a token went: I drop it from the rounds I announce, if I can"
         } else {
-            tracing::debug!(agent = id, "{TOKEN_WENT}");
+            TOKEN_WENT
+        };
+        if self.log_losses {
+            tracing::info!(agent = id, "{what}");
+        } else {
+            tracing::debug!(agent = id, "{what}");
         }
     }
 
@@ -760,14 +769,17 @@ impl AgentLife {
     }
 
     /// Running the schedule alone: at each window's start (once the round for it is
-    /// decided) it announces the next round to itself, as the clock would have — the same
-    /// members and out agents as the clock's last order (their plans continued), epoch 0,
-    /// its deadline at that round's window start — so every member announces the same
-    /// order. At t_f it ends ([`Event::Exit`]). What it does not do: drop a member lost
-    /// meanwhile (no round can then be decided: each is given up half a window after its
-    /// deadline, and the agent flies the plan it has: safe, without progress), or take an
-    /// out agent back. Round orders of a clock that comes back are ignored (its flight since
-    /// is its own); a stop or failure command still ends it.
+    /// decided) it announces the next round to itself, as the clock would have — the
+    /// members and out agents of the clock's last order (their plans continued), less the
+    /// members it dropped itself ([`AgentLife::drop_lost`]: their exact plans join the out
+    /// agents', their other bounds the planner's walls and discs), in the epoch of the
+    /// dropped set ([`epoch_of`]; 0 for none), its deadline at that round's window start —
+    /// so every member that saw the same losses announces the same order. At t_f it ends
+    /// ([`Event::Exit`]). A round that cannot be decided (a member gone that is not
+    /// dropped, or views of the losses that differ) is given up half a window after its
+    /// deadline, and the agent flies the plan it has: safe, without progress. It takes no
+    /// out agent back. Round orders of a clock that comes back are ignored (its flight
+    /// since is its own); a stop or failure command still ends it.
     fn run_schedule(&mut self, now: Micros) {
         if self.autonomous.is_none() || self.ended {
             return;
@@ -861,8 +873,8 @@ impl AgentLife {
     /// as the next window's would. What it may be flying is what it flew before: in a gated
     /// round it computes nothing before this agent holds its iteration 0, which needs this
     /// agent's planning to have begun. (Once planning has begun, the drop waits for the
-    /// next window: that round cannot be decided without it, and each flies the plan it
-    /// has.)
+    /// next window: meanwhile each is cut at the window's start and flies its latest
+    /// iterate, the planner's case (h).)
     fn restart_without_lost(&mut self, now: Micros) {
         if !std::mem::take(&mut self.fresh_loss) || self.autonomous.is_none() || self.ended {
             return;
@@ -883,6 +895,8 @@ impl AgentLife {
         if o.tag != c.order.tag {
             return;
         }
+        // What this round, not yet planning, tells of the members (non-neighbours' discs).
+        self.note_bases();
         let len = Grid::for_scenario(&self.scenario, o.t).inner + 1;
         let (members, out, epoch) = self.with_drops(o.members.clone(), o.out.to_vec(), o.t, len);
         if members.len() == o.members.len() {
@@ -908,13 +922,19 @@ impl AgentLife {
         self.begin(now, order);
     }
 
-    /// Running the schedule alone, as it leaves a round it announced to itself: what each
-    /// member may be flying if it is lost now ([`Bound`]). From a round that planned: what
-    /// it holds of a neighbour ([`crate::planner::agent::PlannerAgent::ghost`]), or the
-    /// disc a non-neighbour cannot leave (reach(T_H) of its start, plus r_col). Where it
-    /// holds nothing of a neighbour of this round, or the round did not plan, that member
-    /// has computed nothing in it (a gated round's first iteration waits for this agent to
-    /// hold its iteration 0) and flies the plan of the round before: the basis stays.
+    /// Running the schedule alone, as it leaves a round it announced to itself (or restarts
+    /// it): what each member may be flying if it is lost now ([`Bound`]). For a member that
+    /// does not neighbour this agent in the round (by the planner, or before planning by
+    /// the members' start states): the disc it cannot leave, reach(T_H) of its start plus
+    /// r_col. For a neighbour: what this agent holds of it
+    /// ([`crate::planner::agent::PlannerAgent::ghost`]); where it holds nothing of it in
+    /// the round (or has not begun planning), the neighbour computed nothing in it — its
+    /// iteration 1 waits for this agent's `Ready` of its iteration 0 — and flies the plan
+    /// of the round before: the basis stays. Where the start states are not known (from
+    /// coalition formation, or from an exact plan held), the basis stays as long as this
+    /// agent has broadcast no coalition state in the round (nobody can have decided it);
+    /// after that the member may have planned with others: its basis goes (it is not
+    /// dropped).
     ///
     /// The round of the clock's last order is not gated, but its plan is flown by nobody:
     /// through its window every member flies the plan it flew into it, its iteration 0,
@@ -932,36 +952,74 @@ impl AgentLife {
         let reach = grid::reach_at_rest(d.v_max, d.u_max, s.horizon.t_h);
         let t0 = c.order.t;
         let last = Grid::for_scenario(s, t0).inner;
+        let mine = c.node.start_of(self.me).unwrap_or(self.flight.p);
+        let r_comm = self.settings.plan.r_comm;
+        let dt = s.horizon.dt_inner;
+        let mut unknown = Vec::new();
         for &id in c.order.members.iter().filter(|&&m| m != self.me) {
-            let Some(p0) = c.node.start_of(id) else {
+            // Where it started this round: as coalition formation heard, or on the exact
+            // plan this agent holds of it.
+            let p0 = c.node.start_of(id).or_else(|| match self.basis.get(&id)? {
+                Bound::Exact { t0: since, plan } => {
+                    let k = ((t0 - since) / dt).round().max(0.0) as usize;
+                    plan.p.get(k).or(plan.p.last()).copied()
+                }
+                _ => None,
+            });
+            // Whether it neighbours this agent in this round: the planner's word, or (before
+            // planning) the start states, as the planner would judge them.
+            let near = c
+                .node
+                .neighbours_with(id)
+                .or_else(|| Some(crate::planner::swarm::neighbours(p0?, mine, r_comm)));
+            let (Some(near), Some(p0)) = (near, p0) else {
+                // Where it started this round is not known here. Before this agent took part
+                // in its coalition formation nobody decided the round, so nobody planned it:
+                // the basis stays. After, it may have planned with agents this agent does not
+                // neighbour: no bound.
+                if c.node.took_part() {
+                    unknown.push(id);
+                }
                 continue;
             };
             let far = Circle {
                 center: p0,
                 radius: reach + d.r_col,
             };
-            let b = match (c.node.neighbours_with(id), c.node.ghost(id)) {
-                (Some(false), _) => Bound::Far(far),
-                _ if unordered => match c.node.start_plan(id) {
+            let b = if !near {
+                Bound::Far(far)
+            } else if unordered {
+                match c.node.start_plan(id) {
                     Some((p, v)) => Bound::Exact {
                         t0,
                         plan: OutPlan { agent: id, p, v },
                     },
+                    None => {
+                        unknown.push(id);
+                        continue;
+                    }
+                }
+            } else {
+                match c.node.ghost(id) {
+                    Some(Ghost::Plan { p, v }) => Bound::Exact {
+                        t0,
+                        plan: OutPlan { agent: id, p, v },
+                    },
+                    Some(Ghost::Planes { pair, fixed }) => Bound::Planes {
+                        t0,
+                        planes: pair.into_iter().chain(fixed).collect(),
+                        last,
+                        far,
+                    },
+                    // A neighbour this agent holds nothing of in this round (or before its
+                    // planning): it computed nothing here, its plan is the round before's.
                     None => continue,
-                },
-                (_, Some(Ghost::Plan { p, v })) => Bound::Exact {
-                    t0,
-                    plan: OutPlan { agent: id, p, v },
-                },
-                (_, Some(Ghost::Planes(planes))) => Bound::Planes {
-                    t0,
-                    planes,
-                    last,
-                    far,
-                },
-                _ => continue,
+                }
             };
             self.basis.insert(id, b);
+        }
+        for id in unknown {
+            self.basis.remove(&id);
         }
     }
 
@@ -1140,8 +1198,17 @@ impl AgentLife {
     /// one.
     fn deliver(&mut self, now: Micros, from: AgentId, body: &Body, size: usize) {
         let tag = body.tag();
+        // Alone, epochs digest the agents dropped, in no order of time: a frame of the
+        // current round in another epoch may be of the round this agent restarts next.
+        let alone_epoch = |c: &Current| {
+            self.autonomous.is_some()
+                && tag.round == c.order.tag.round
+                && tag.epoch != c.order.tag.epoch
+        };
         match &mut self.current {
-            Some(c) if tag <= c.order.tag => c.node.handle_message(now, from, body),
+            Some(c) if tag <= c.order.tag && !alone_epoch(c) => {
+                c.node.handle_message(now, from, body)
+            }
             // Out of the rounds: frames of rounds it is not in are none of its business.
             None if self.latest.is_some_and(|l| tag <= l) => {}
             _ => self.refused.stash_overflow += self.stash.keep(tag, from, body.clone(), size),
@@ -1198,9 +1265,10 @@ impl AgentLife {
 }
 
 /// The epoch of the rounds an agent announces to itself after dropping `dropped` (0 for
-/// none): a digest of the set, so that agents that dropped different sets never take each
+/// none): a digest of the set, so that agents that dropped different sets do not take each
 /// other's frames for their round's (such rounds cannot be decided; safe, but without
-/// progress).
+/// progress). A 32-bit digest: two different sets share one with odds of about one in
+/// four billion.
 fn epoch_of(dropped: impl Iterator<Item = AgentId>) -> u32 {
     let mut ids: Vec<AgentId> = dropped.collect();
     if ids.is_empty() {
