@@ -2292,6 +2292,94 @@ mod tests {
         }
     }
 
+    /// With R_comm finite and the radio graph split (`small-4` with its second radar 247 m
+    /// farther south, R_comm 615 m): a member dropped alone that did not neighbour an agent
+    /// in the round is bounded, for that agent, by the disc of reach(T_H) + r_col round its
+    /// start in the round, which the plan it flies stays in and that agent's plans stay out
+    /// of.
+    #[test]
+    fn a_member_dropped_alone_that_was_no_neighbour_is_kept_to_its_disc() {
+        use crate::geometry::dist;
+        let mut sc = (*scenario()).clone();
+        sc.algorithm.r_comm = Some(615.0);
+        sc.tasks[1].center[1] -= 247.0;
+        let s = Arc::new(sc);
+        let all = ids(&s);
+        let at = |secs: f64| Micros::ZERO + (secs * 1e6) as u64;
+        let scale = 4.0;
+        let window = s.horizon.replan_every / scale;
+        let mut ls = lives(&s);
+        for l in &mut ls {
+            l.settings.outlives_orchestrator = true;
+        }
+        tell(&mut ls, order(&s, 0, 0, &all));
+        decide(&mut ls, &s);
+        tell(
+            &mut ls,
+            on_clock(order(&s, 1, 0, &all), window, Some(scale)),
+        );
+        decide(&mut ls, &s);
+        for l in &mut ls {
+            l.handle(at(1.0), Input::OrchestratorGone);
+            assert!(matches!(l.poll_event(), Some(Event::PlanDropped { .. })));
+            l.handle(at(window), Input::Timeout);
+        }
+        // Rounds alone until two members start one more than R_comm apart.
+        let rounds = (s.horizon.t_f / s.horizon.replan_every).ceil() as u32;
+        let mut k = 2;
+        let (reports, a, b) = loop {
+            let reports = decide(&mut ls, &s);
+            let apart = reports.iter().find_map(|x| {
+                reports
+                    .iter()
+                    .find(|y| dist(x.p, y.p) > 615.0)
+                    .map(|y| (x.agent, y.agent))
+            });
+            if let Some((a, b)) = apart {
+                break (reports, a, b);
+            }
+            k += 1;
+            assert!(k + 1 < rounds, "the radio graph never split");
+            for l in &mut ls {
+                l.handle(at(f64::from(k - 1) * window), Input::Timeout);
+            }
+        };
+        let i = ls.iter().position(|l| l.id() == b).expect("b");
+        ls.remove(i);
+        let flown = reports
+            .iter()
+            .find(|r| r.agent == b)
+            .and_then(|r| Plan::from_wire(r.plan.as_ref()?))
+            .expect("its plan");
+        for l in &mut ls {
+            l.handle(at((f64::from(k) - 0.5) * window), Input::TokenGone(b));
+            l.handle(at(f64::from(k) * window), Input::Timeout);
+            assert_eq!(l.round().map(|t| t.round), Some(k + 1));
+        }
+        let keeper = ls.iter().find(|l| l.id() == a).expect("a");
+        let Some((_, Bound::Far(disc))) = keeper.dropped.first() else {
+            panic!("agent {a}: {:?}", keeper.dropped);
+        };
+        let disc = *disc;
+        let g = Grid::for_scenario(&s, f64::from(k) * s.horizon.replan_every);
+        for j in 0..=g.inner {
+            assert!(dist(flown.safe_p(j), disc.center) <= disc.radius - s.dynamics.r_col);
+        }
+        let next = decide(&mut ls, &s);
+        let mine = next
+            .iter()
+            .find(|r| r.agent == a)
+            .and_then(|r| Plan::from_wire(r.plan.as_ref()?))
+            .expect("its plan of the next round");
+        let g1 = Grid::for_scenario(&s, f64::from(k + 1) * s.horizon.replan_every);
+        for j in 0..=g1.inner {
+            assert!(
+                dist(mine.safe_p(j), disc.center) >= disc.radius,
+                "state {j}"
+            );
+        }
+    }
+
     /// A dropped agent's half-planes, built on the grid of the round it was lost in, land
     /// on a later round's states by time: the same moment's plane while that grid lasts,
     /// then those of its last state (both at rest); with none there, its disc.
