@@ -443,18 +443,10 @@ pub(crate) mod tests {
         }
     }
 
-    /// Eight agents of a ring crossing at its centre, planned by distributed agents over
-    /// a network with random delays, each stopped at a random moment by its own deadline:
-    /// whatever iterates they stop at (none, some, all the way) are safe together in
-    /// continuous time and keep the invariant. (Flying the plan in force instead of the
-    /// latest iterate when cut breaks this.)
-    #[test]
-    fn agents_cut_at_random_moments_hold_plans_that_are_safe_together() {
+    /// The planner agents of eight agents of a ring of radius 120 m, crossing at its centre
+    /// from rest, in one round from t = 0 (gated or not), and the round's grid.
+    fn crossing_ring(s: &Settings, gated: bool) -> (Arc<Grid>, Vec<PlannerAgent>) {
         use crate::planner::agent::{Member, PlanningRound};
-        use crate::planner::corridor::{pair_margin, Margins};
-        use crate::sim::{self, Network, Topology};
-        use rand::{Rng, SeedableRng};
-        let s = settings(ASAP);
         let (a, b) = ring(8, 120.0);
         let grid = Arc::new(grid_at(0.0));
         let map = Arc::new(ObstacleMap::new(&[]));
@@ -467,36 +459,60 @@ pub(crate) mod tests {
                 p0: p.p[0],
             })
             .collect();
-        let tag = protocol::RoundTag { round: 0, epoch: 0 };
+        let agents = starts
+            .iter()
+            .zip(&b)
+            .enumerate()
+            .map(|(i, (st, &g))| {
+                PlannerAgent::new(
+                    PlanningRound {
+                        tag: protocol::RoundTag { round: 0, epoch: 0 },
+                        mission: 7,
+                        grid: grid.clone(),
+                        map: map.clone(),
+                        settings: *s,
+                        retransmit_us: None,
+                        gated,
+                    },
+                    AgentInput::new(&grid, &map, i as u32, st.clone(), g),
+                    &members,
+                    &[],
+                )
+            })
+            .collect();
+        (grid, agents)
+    }
+
+    /// The network of the tests of cuts: every delivery delayed by 0.2–5 ms at random.
+    fn jittery(seed: u64) -> crate::sim::Network {
+        crate::sim::Network {
+            delay_us: (200, 5000),
+            ..crate::sim::Network::ideal(7, seed)
+        }
+    }
+
+    /// Eight agents of a ring crossing at its centre, planned by distributed agents over
+    /// a network with random delays, each stopped at a random moment by its own deadline:
+    /// whatever iterates they stop at (none, some, all the way) are safe together in
+    /// continuous time and keep the invariant. (Flying the plan in force instead of the
+    /// latest iterate when cut breaks this.)
+    #[test]
+    fn agents_cut_at_random_moments_hold_plans_that_are_safe_together() {
+        use crate::planner::corridor::{pair_margin, Margins};
+        use crate::sim::{self, Topology};
+        use rand::{Rng, SeedableRng};
+        let s = settings(ASAP);
+        // The grid of `crossing_ring`'s round.
+        let grid = grid_at(0.0);
         let agents = |cuts: &[u64]| -> Vec<Cutting> {
-            starts
-                .iter()
-                .zip(&b)
+            let (_, planners) = crossing_ring(&s, false);
+            planners
+                .into_iter()
                 .zip(cuts)
-                .enumerate()
-                .map(|(i, ((st, &g), &at))| Cutting {
-                    inner: PlannerAgent::new(
-                        PlanningRound {
-                            tag,
-                            mission: 7,
-                            grid: grid.clone(),
-                            map: map.clone(),
-                            settings: s,
-                            retransmit_us: None,
-                            gated: false,
-                        },
-                        AgentInput::new(&grid, &map, i as u32, st.clone(), g),
-                        &members,
-                        &[],
-                    ),
-                    at,
-                })
+                .map(|(inner, &at)| Cutting { inner, at })
                 .collect()
         };
-        let net = |seed| Network {
-            delay_us: (200, 5000),
-            ..Network::ideal(7, seed)
-        };
+        let net = jittery;
         let mut whole = agents(&[u64::MAX; 8]);
         let end = sim::run(
             &mut whole,
@@ -609,57 +625,29 @@ pub(crate) mod tests {
     /// the delivery order.
     #[test]
     fn what_a_member_lost_in_a_gated_round_flies_is_bounded_by_what_its_neighbours_hold() {
-        use crate::planner::agent::{Ghost, Member, PlanningRound};
-        use crate::sim::{self, Network, Topology};
+        use crate::planner::agent::Ghost;
+        use crate::sim::{self, Topology};
         use rand::{Rng, SeedableRng};
         let s = settings(ASAP);
-        let (a, b) = ring(8, 120.0);
-        let grid = Arc::new(grid_at(0.0));
-        let map = Arc::new(ObstacleMap::new(&[]));
-        let starts: Vec<Plan> = a.iter().map(|&p| Plan::hover(&grid, p)).collect();
-        let members: Vec<Member> = starts
-            .iter()
-            .enumerate()
-            .map(|(i, p)| Member {
-                id: i as u32,
-                p0: p.p[0],
-            })
-            .collect();
-        let tag = protocol::RoundTag { round: 0, epoch: 0 };
+        // The grid of `crossing_ring`'s round.
+        let grid = grid_at(0.0);
         let agents = |gated: bool, lost: usize, at: u64, deaf: bool| -> Vec<Severed> {
-            starts
-                .iter()
-                .zip(&b)
+            let (_, planners) = crossing_ring(&s, gated);
+            planners
+                .into_iter()
                 .enumerate()
-                .map(|(i, (st, &g))| Severed {
-                    inner: PlannerAgent::new(
-                        PlanningRound {
-                            tag,
-                            mission: 7,
-                            grid: grid.clone(),
-                            map: map.clone(),
-                            settings: s,
-                            retransmit_us: None,
-                            gated,
-                        },
-                        AgentInput::new(&grid, &map, i as u32, st.clone(), g),
-                        &members,
-                        &[],
-                    ),
+                .map(|(i, inner)| Severed {
+                    inner,
                     at: if i == lost { at } else { u64::MAX },
                     deaf,
                 })
                 .collect()
         };
-        let net = |seed| Network {
-            delay_us: (200, 5000),
-            ..Network::ideal(7, seed)
-        };
         let run = |nodes: &mut Vec<Severed>, seed| {
             sim::run(
                 nodes,
                 &Topology::Complete,
-                &net(seed),
+                &jittery(seed),
                 10_000_000_000,
                 10_000_000,
             )

@@ -1434,7 +1434,7 @@ mod tests {
     fn a_failure_command_heard_is_told_with_its_mission_time() {
         let s = scenario();
         let all = ids(&s);
-        let at = |secs: f64| Micros::ZERO + (secs * 1e6) as u64;
+        let at = wall;
         let mut l = lives(&s).remove(0);
         // Round 1's window (t = 20 s) begins 5 s of wall time from now, at ×4 (an order
         // that leaves this agent out: it has no plan to fly there).
@@ -2004,7 +2004,7 @@ mod tests {
     fn without_the_orchestrator_the_agents_run_the_schedule_to_t_f() {
         let s = scenario();
         let all = ids(&s);
-        let at = |secs: f64| Micros::ZERO + (secs * 1e6) as u64;
+        let at = wall;
         let scale = 4.0;
         let window = s.horizon.replan_every / scale;
         let realtime =
@@ -2106,6 +2106,38 @@ mod tests {
         }
     }
 
+    /// The time scale of the tests of agents alone.
+    const SCALE: f64 = 4.0;
+
+    /// `s`'s lives through rounds 0 and 1 ordered by the clock (round 1 on the real-time
+    /// clock at [`SCALE`]), then the orchestrator gone at 1 s of wall time: each drops round
+    /// 1's plan and, at round 1's window, announces round 2 to itself. With round 0's
+    /// reports.
+    fn alone_from_round_2(s: &Arc<Scenario>) -> (Vec<AgentLife>, Vec<RoundReport>) {
+        let all = ids(s);
+        let window = s.horizon.replan_every / SCALE;
+        let mut ls = lives(s);
+        for l in &mut ls {
+            l.settings.outlives_orchestrator = true;
+        }
+        tell(&mut ls, order(s, 0, 0, &all));
+        let round_0 = decide(&mut ls, s);
+        tell(&mut ls, on_clock(order(s, 1, 0, &all), window, Some(SCALE)));
+        decide(&mut ls, s);
+        for l in &mut ls {
+            l.handle(wall(1.0), Input::OrchestratorGone);
+            assert!(matches!(l.poll_event(), Some(Event::PlanDropped { .. })));
+            l.handle(wall(window), Input::Timeout);
+            assert_eq!(l.round(), Some(RoundTag { round: 2, epoch: 0 }));
+        }
+        (ls, round_0)
+    }
+
+    /// `secs` seconds of the simulator's wall clock.
+    fn wall(secs: f64) -> Micros {
+        Micros::ZERO + (secs * 1e6) as u64
+    }
+
     /// The ground station gone, a member's token goes and stays away: at the next window
     /// each of the others drops it from the round it announces (an epoch of its own), with
     /// what it may be flying — here its very plan (they hold its last) as an out agent's —
@@ -2117,30 +2149,10 @@ mod tests {
         use crate::planner::corridor::{pair_margin, Margins};
         let s = scenario();
         let all = ids(&s);
-        let at = |secs: f64| Micros::ZERO + (secs * 1e6) as u64;
-        let scale = 4.0;
-        let window = s.horizon.replan_every / scale;
-        // Rounds 0 and 1 ordered by the clock, which dies; round 2 announced alone.
-        let to_round_2 = || {
-            let mut ls = lives(&s);
-            for l in &mut ls {
-                l.settings.outlives_orchestrator = true;
-            }
-            tell(&mut ls, order(&s, 0, 0, &all));
-            let round_0 = decide(&mut ls, &s);
-            tell(
-                &mut ls,
-                on_clock(order(&s, 1, 0, &all), window, Some(scale)),
-            );
-            decide(&mut ls, &s);
-            for l in &mut ls {
-                l.handle(at(1.0), Input::OrchestratorGone);
-                assert!(matches!(l.poll_event(), Some(Event::PlanDropped { .. })));
-                l.handle(at(window), Input::Timeout);
-                assert_eq!(l.round(), Some(RoundTag { round: 2, epoch: 0 }));
-            }
-            (ls, round_0)
-        };
+        let at = wall;
+        let window = s.horizon.replan_every / SCALE;
+        // Rounds 0 and 1 ordered by the clock, which dies; round 2 announced alone ...
+        let to_round_2 = || alone_from_round_2(&s);
         // ... and decided alone.
         let alone = || {
             let (mut ls, _) = to_round_2();
@@ -2304,26 +2316,9 @@ mod tests {
         sc.algorithm.r_comm = Some(615.0);
         sc.tasks[1].center[1] -= 247.0;
         let s = Arc::new(sc);
-        let all = ids(&s);
-        let at = |secs: f64| Micros::ZERO + (secs * 1e6) as u64;
-        let scale = 4.0;
-        let window = s.horizon.replan_every / scale;
-        let mut ls = lives(&s);
-        for l in &mut ls {
-            l.settings.outlives_orchestrator = true;
-        }
-        tell(&mut ls, order(&s, 0, 0, &all));
-        decide(&mut ls, &s);
-        tell(
-            &mut ls,
-            on_clock(order(&s, 1, 0, &all), window, Some(scale)),
-        );
-        decide(&mut ls, &s);
-        for l in &mut ls {
-            l.handle(at(1.0), Input::OrchestratorGone);
-            assert!(matches!(l.poll_event(), Some(Event::PlanDropped { .. })));
-            l.handle(at(window), Input::Timeout);
-        }
+        let at = wall;
+        let window = s.horizon.replan_every / SCALE;
+        let (mut ls, _) = alone_from_round_2(&s);
         // Rounds alone until two members start one more than R_comm apart.
         let rounds = (s.horizon.t_f / s.horizon.replan_every).ceil() as u32;
         let mut k = 2;
