@@ -906,10 +906,7 @@ fn the_ground_station_dies(secure: bool) {
     let records = d.dir.join("records");
     let mut alone = 0;
     for id in 0..8 {
-        let r: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(records.join(format!("agent-{id}.json"))).unwrap(),
-        )
-        .unwrap();
+        let r = flight_record(&records, id).expect("a flight record");
         // Every process ended its record, the failed ones too (they leave as told).
         let end = r["end"]
             .as_str()
@@ -964,6 +961,12 @@ fn kill_the_ground_station_after_round_3(d: &mut Deployment) -> Vec<KillOnDrop> 
     routers
 }
 
+/// Agent `id`'s flight record in `records`, once it is there (and whole).
+fn flight_record(records: &std::path::Path, id: u64) -> Option<serde_json::Value> {
+    let text = std::fs::read_to_string(records.join(format!("agent-{id}.json"))).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
 /// `orchestrator collect` of `d`'s flight records into DIR/collected: its results.json.
 fn collected(d: &Deployment) -> serde_json::Value {
     orchestrator_ok(&[
@@ -1011,14 +1014,11 @@ fn a_member_is_lost_alone(freeze: bool) {
     let routers = kill_the_ground_station_after_round_3(&mut d);
     let records = d.dir.join("records");
     let decided = |id: u64, round: u64| {
-        std::fs::read_to_string(records.join(format!("agent-{id}.json")))
-            .ok()
-            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-            .is_some_and(|r| {
-                r["reports"]
-                    .as_array()
-                    .is_some_and(|a| a.iter().any(|x| x["round"] == round))
-            })
+        flight_record(&records, id).is_some_and(|r| {
+            r["reports"]
+                .as_array()
+                .is_some_and(|a| a.iter().any(|x| x["round"] == round))
+        })
     };
     // The first agent whose record holds round 5 (decided alone) is killed.
     let t0 = Instant::now();
@@ -1045,10 +1045,7 @@ fn a_member_is_lost_alone(freeze: bool) {
     drop(routers);
     let mut survivors = 0;
     for id in (0..8).filter(|&id| id != victim) {
-        let r: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(records.join(format!("agent-{id}.json"))).unwrap(),
-        )
-        .unwrap();
+        let r = flight_record(&records, id).expect("a flight record");
         let end = r["end"]
             .as_str()
             .unwrap_or_else(|| panic!("agent {id}'s record has no end"));
@@ -1085,10 +1082,7 @@ fn a_member_is_lost_alone(freeze: bool) {
     );
     if freeze {
         // Let go, it flew to t_f and ended its record.
-        let r: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(records.join(format!("agent-{victim}.json"))).unwrap(),
-        )
-        .unwrap();
+        let r = flight_record(&records, victim).expect("a flight record");
         let end = r["end"].as_str().unwrap_or_default();
         assert!(end.contains("the mission is over"), "agent {victim}: {end}");
     }

@@ -11,7 +11,7 @@
 use agent::allocate::{run_start, Options};
 use agent::mission::generate::{family, FamilyParams};
 use agent::planner::check::check_safe;
-use agent::planner::corridor::{obstacle_margin, pair_margin, Margins};
+use agent::planner::corridor::{obstacle_margin, pair_margin};
 use agent::planner::grid::Grid;
 use agent::planner::horizon::{fly, Times};
 use agent::planner::plan::Plan;
@@ -70,12 +70,7 @@ fn one_seed(seed: u64) -> u64 {
     set.stop_unpressed = seed >= SEEDS;
     let d = s.dynamics;
     let obstacles = s.circles();
-    let m = Margins {
-        r_col: d.r_col,
-        delta: 0.0,
-        v_max: d.v_max,
-        u_max: d.u_max,
-    };
+    let m = s.margins();
     // Rounding of the solver's arithmetic only.
     const ROUNDING: f64 = 1e-9;
     let mut prev: Option<(usize, Vec<Plan>)> = None;

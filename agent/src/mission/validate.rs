@@ -377,8 +377,8 @@ impl Scenario {
     }
 
     /// The corridor's geometry for this scenario's dynamics, without the planner's δ: what
-    /// validation checks the proof's margins with.
-    fn margins(&self) -> crate::planner::corridor::Margins {
+    /// validation (and the tests) check the proof's margins with.
+    pub fn margins(&self) -> crate::planner::corridor::Margins {
         crate::planner::corridor::Margins {
             r_col: self.dynamics.r_col,
             delta: 0.0,

@@ -528,10 +528,8 @@ pub(crate) mod tests {
             .collect();
         assert!(full.iter().all(|&k| k >= 3), "too easy a round: {full:?}");
         let m = Margins {
-            r_col: s.r_col,
             delta: 0.0,
-            v_max: s.v_max,
-            u_max: s.u_max,
+            ..s.margins()
         };
         let mut spread = 0;
         for seed in 1..=24u64 {

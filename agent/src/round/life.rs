@@ -1527,7 +1527,7 @@ mod tests {
     #[test]
     fn deadlines_cut_each_agent_on_its_own_and_any_mix_of_iterates_is_safe() {
         use crate::planner::check::check_safe;
-        use crate::planner::corridor::{pair_margin, Margins};
+        use crate::planner::corridor::pair_margin;
         use rand::{Rng, SeedableRng};
         let text = include_str!("../../../scenarios/small-8.toml");
         let s = Arc::new(Scenario::from_toml(text, "small-8.toml").expect("small-8"));
@@ -1549,12 +1549,7 @@ mod tests {
         .end_us;
         let grid = Grid::for_scenario(&s, 0.0);
         let d = s.dynamics;
-        let m = Margins {
-            r_col: d.r_col,
-            delta: 0.0,
-            v_max: d.v_max,
-            u_max: d.u_max,
-        };
+        let m = s.margins();
         let (mut whole, mut at_start, mut midway) = (0, 0, 0);
         for seed in 0..16u64 {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
@@ -2146,7 +2141,7 @@ mod tests {
     #[test]
     fn without_the_orchestrator_the_agents_drop_a_lost_member_themselves() {
         use crate::geometry::{dist, dot};
-        use crate::planner::corridor::{pair_margin, Margins};
+        use crate::planner::corridor::pair_margin;
         let s = scenario();
         let all = ids(&s);
         let at = wall;
@@ -2236,12 +2231,7 @@ mod tests {
         // r_col and the pair bow (its last frame went down with it: they hold only its
         // iteration before); or a disc it cannot leave.
         let d = &s.dynamics;
-        let m = Margins {
-            r_col: d.r_col,
-            delta: 0.0,
-            v_max: d.v_max,
-            u_max: d.u_max,
-        };
+        let m = s.margins();
         let mut walls = 0;
         for l in &ls {
             let c = l.current.as_ref().expect("round 3");
