@@ -251,7 +251,6 @@ fn distributed(
                 map: m.clone(),
                 settings: s,
                 retransmit_us: Some(50_000),
-                gated: false,
             };
             PlannerAgent::new(round, a.clone(), &members, &[])
         })
@@ -461,7 +460,6 @@ fn a_contradicting_or_absurd_plan_is_refused() {
             map: Arc::new(map.clone()),
             settings: s,
             retransmit_us: None,
-            gated: false,
         };
         PlannerAgent::new(round, a.clone(), &members, &[])
     };
@@ -518,7 +516,6 @@ fn members_keep_clear_of_an_agent_out_of_the_round() {
             map: Arc::new(map.clone()),
             settings,
             retransmit_us: None,
-            gated: false,
         };
         let mut nodes = vec![PlannerAgent::new(round, me, &members, out)];
         let rep = sim::run(

@@ -14,7 +14,7 @@
 //! come with the round's order, not from their messages, and the agent takes the whole gap
 //! of each pair (the planner's case (c)).
 //!
-//! **Gated rounds** ([`PlanningRound::gated`]: the rounds agents announce to themselves
+//! **Gated rounds** ([`Settings::gated`]: the rounds agents announce to themselves
 //! without the ground station). Besides its plans an agent then announces, in a
 //! [`protocol::Ready`], the highest iteration it holds of every member neighbour, and it
 //! computes iteration k only once every member neighbour announced holding its k − 1. The
@@ -65,8 +65,6 @@ struct Neighbour {
     first: Option<Arc<Nominal>>,
     /// Plans by iteration, not yet consumed.
     iters: BTreeMap<u32, Arc<Nominal>>,
-    /// Its last plan, once it stopped.
-    last: Option<Arc<Nominal>>,
     /// The latest iteration it published (for re-sending what it needs).
     progress: Option<(u32, bool)>,
     /// A digest of every plan taken from it, by (iteration, last): a later one that differs
@@ -91,10 +89,16 @@ fn digest(n: &Nominal) -> u64 {
 }
 
 impl Neighbour {
+    /// Its last plan, once it stopped (the first received: [`Neighbour::latest`] is never
+    /// replaced after it).
+    fn last(&self) -> Option<&Arc<Nominal>> {
+        self.latest.as_ref().filter(|l| l.last)
+    }
+
     /// Its plan to use for iteration k (its iteration k − 1, or its last one if that came
     /// earlier), if known.
     fn for_iter(&self, k: u32) -> Option<&Arc<Nominal>> {
-        match &self.last {
+        match self.last() {
             Some(l) if l.iter < k => Some(l),
             _ => self.iters.get(&(k - 1)),
         }
@@ -162,12 +166,6 @@ pub struct PlanningRound {
     pub settings: Settings,
     /// Re-send the latest nominal on this period (lossy or late-joining links).
     pub retransmit_us: Option<u64>,
-    /// Gate every iteration k ≥ 1 on a [`protocol::Ready`] of iteration k − 1 from every
-    /// member neighbour, so that no member computes an iteration beyond one more than its
-    /// neighbours hold of it: what lets them drop it alone ([`PlannerAgent::ghost`]).
-    /// The plans do not depend on the delivery order; they differ from an ungated round's
-    /// only in that planes against a stopped neighbour are not turned towards the guidance.
-    pub gated: bool,
 }
 
 impl PlannerAgent {
@@ -218,11 +216,9 @@ impl PlannerAgent {
             mission,
             grid,
             map,
-            mut settings,
+            settings,
             retransmit_us,
-            gated,
         } = round;
-        settings.gated = gated;
         let id = input.id;
         let mut near: BTreeMap<AgentId, Neighbour> = members
             .iter()
@@ -258,7 +254,7 @@ impl PlannerAgent {
             near.insert(
                 o.agent,
                 Neighbour {
-                    last: Some(plan),
+                    latest: Some(plan),
                     progress: Some((0, true)),
                     ..Neighbour::default()
                 },
@@ -566,9 +562,7 @@ impl PlannerAgent {
             peer.first = Some(n.clone());
         }
         if n.last {
-            if peer.last.is_none() {
-                peer.last = Some(n.clone());
-            }
+            // Kept as its latest (above), the first last received.
         } else if n.iter >= self.out.iters && !self.done {
             peer.iters.insert(n.iter, n.clone());
         } else {

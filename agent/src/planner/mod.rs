@@ -155,7 +155,7 @@
 //!
 //! **(k) Agents dropped by their neighbours alone** (no clock: the ground station died,
 //! `crate::round::life`). The rounds agents announce to themselves are *gated*
-//! ([`agent::PlanningRound::gated`]): agent i computes iteration k only once every member
+//! ([`swarm::Settings::gated`]): agent i computes iteration k only once every member
 //! neighbour j has announced holding i's iteration k − 1 ([`protocol::Ready`]). Let L be
 //! lost during such a round and m the highest of L's iterations that its neighbour A
 //! holds. L flies its latest iterate (h), which is m or m + 1: it computed m; m + 1 needs

@@ -74,9 +74,13 @@ pub struct Settings {
     /// An agent no neighbour presses stops when its own move is quiet, without waiting for
     /// its close neighbours (except in the last horizon): [`free`].
     pub stop_unpressed: bool,
-    /// The round gates its iterations on [`protocol::Ready`] (a property of the round, set
-    /// by [`super::agent::PlannerAgent`] from [`super::agent::PlanningRound::gated`]): planes
-    /// against stopped neighbours are then not turned towards the guidance.
+    /// The round gates every iteration k ≥ 1 on a [`protocol::Ready`] of iteration k − 1
+    /// from every member neighbour (a property of the round, off in a scenario's settings),
+    /// so that no member computes an iteration beyond one more than its neighbours hold of
+    /// it: what lets them drop it alone ([`super::agent::PlannerAgent::ghost`]). The plans
+    /// do not depend on the delivery order; they differ from an ungated round's only in that
+    /// planes against a stopped neighbour are not turned towards the guidance (the
+    /// neighbour must be able to rebuild them).
     pub gated: bool,
 }
 

@@ -15,7 +15,7 @@ use crate::node::Micros;
 use crate::partition::slot_task;
 use crate::planner::agent::{Member, PlannerAgent, PlanningRound};
 use crate::planner::plan::Plan;
-use crate::planner::swarm::{AgentInput, AgentOutcome};
+use crate::planner::swarm::{self, AgentInput, AgentOutcome};
 
 /// Counters of one agent's round.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -292,9 +292,11 @@ impl RoundAgent {
                     mission: self.ctx.mission,
                     grid: self.ctx.grid.clone(),
                     map,
-                    settings: self.ctx.settings.plan,
+                    settings: swarm::Settings {
+                        gated: self.ctx.gated,
+                        ..self.ctx.settings.plan
+                    },
                     retransmit_us: self.ctx.settings.plan_retransmit_us,
-                    gated: self.ctx.gated,
                 };
                 // Past the deadline it plans nothing: iteration 0 is its plan.
                 let mut planner = if self.cut {

@@ -823,20 +823,36 @@ impl AgentLife {
         let len = Grid::for_scenario(&self.scenario, t).inner + 1;
         let out: Vec<OutPlan> = o.out.iter().map(|p| shifted(p, steps, len)).collect();
         let (members, out, epoch) = self.with_drops(o.members.clone(), out, t, len);
+        let tag = RoundTag {
+            round: o.tag.round + 1,
+            epoch,
+        };
+        tracing::info!(round = tag.round, t, "announced the round to myself");
+        self.announce(now, tag, t, members, out, (window, scale));
+    }
+
+    /// Running the schedule alone: round `tag` for the window from `t`, which begins at
+    /// `clock.0` on this agent's clock (time scale `clock.1`), becomes the latest order, and
+    /// it begins that round if it is a member.
+    fn announce(
+        &mut self,
+        now: Micros,
+        tag: RoundTag,
+        t: f64,
+        members: Vec<AgentId>,
+        out: Vec<OutPlan>,
+        clock: (Micros, f64),
+    ) {
         let order = Order {
-            tag: RoundTag {
-                round: o.tag.round + 1,
-                epoch,
-            },
+            tag,
             t,
             members,
-            deadline_in_s: Some(window.as_us().saturating_sub(now.as_us()) as f64 * 1e-6),
+            deadline_in_s: Some(clock.0.as_us().saturating_sub(now.as_us()) as f64 * 1e-6),
             out: out.into(),
             rejoined: Vec::new(),
         };
-        tracing::info!(round = order.tag.round, t, "announced the round to myself");
         self.latest = Some(order.tag);
-        self.last = Some((order.clone(), Some((window, scale))));
+        self.last = Some((order.clone(), Some(clock)));
         if order.members.contains(&self.me) {
             self.begin(now, order);
         }
@@ -902,24 +918,15 @@ impl AgentLife {
         if members.len() == o.members.len() {
             return;
         }
-        let order = Order {
-            tag: RoundTag {
-                round: o.tag.round,
-                epoch,
-            },
-            t: o.t,
-            members,
-            deadline_in_s: Some(window.as_us().saturating_sub(now.as_us()) as f64 * 1e-6),
-            out: out.into(),
-            rejoined: Vec::new(),
+        let tag = RoundTag {
+            round: o.tag.round,
+            epoch,
         };
         tracing::info!(
-            round = order.tag.round,
+            round = tag.round,
             "restarted the round I announced without members that are gone"
         );
-        self.latest = Some(order.tag);
-        self.last = Some((order.clone(), Some((window, scale))));
-        self.begin(now, order);
+        self.announce(now, tag, o.t, members, out, (window, scale));
     }
 
     /// Running the schedule alone, as it leaves a round it announced to itself (or restarts

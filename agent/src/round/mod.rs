@@ -153,7 +153,7 @@ pub struct Context {
     /// coalition formation from no partition (the one in force is not common knowledge: a
     /// rejoining agent may hold an older one) and adopts what it finds.
     pub fresh: bool,
-    /// The round gates its planning iterations ([`crate::planner::agent::PlanningRound::gated`]):
+    /// The round gates its planning iterations ([`crate::planner::swarm::Settings::gated`]):
     /// the rounds agents announce to themselves without the ground station, so that they
     /// can drop a member lost in them.
     pub gated: bool,
