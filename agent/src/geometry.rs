@@ -31,15 +31,20 @@ pub fn dist(a: Vec2, b: Vec2) -> f64 {
     norm(sub(a, b))
 }
 
-/// Distance from `c` to the segment `p`–`q`.
-pub fn point_segment_distance(c: Vec2, p: Vec2, q: Vec2) -> f64 {
+/// The point of the segment `p`–`q` nearest to `c`.
+pub fn nearest_on_segment(c: Vec2, p: Vec2, q: Vec2) -> Vec2 {
     let d = sub(q, p);
     let len2 = dot(d, d);
     if len2 == 0.0 {
-        return dist(c, p);
+        return p;
     }
     let t = (dot(sub(c, p), d) / len2).clamp(0.0, 1.0);
-    dist(c, add(p, scale(d, t)))
+    add(p, scale(d, t))
+}
+
+/// Distance from `c` to the segment `p`–`q`.
+pub fn point_segment_distance(c: Vec2, p: Vec2, q: Vec2) -> f64 {
+    dist(c, nearest_on_segment(c, p, q))
 }
 
 /// A circular obstacle: the open disc of `radius` around `center` may not be entered.

@@ -15,7 +15,7 @@
 //! normal of the separating half-plane), half-plane redundancy within a bounded box, and the
 //! exact closest approach of two flown steps (for the checks).
 
-use crate::geometry::{add, dist, dot, norm, scale, sub, Vec2};
+use crate::geometry::{add, dist, dot, nearest_on_segment, norm, scale, sub, Vec2};
 
 /// The control points of the step from (p, v) with duration h ending at `p_next`.
 pub fn control_points(p: Vec2, v: Vec2, h: f64, p_next: Vec2) -> [Vec2; 3] {
@@ -39,16 +39,6 @@ pub fn nearest_point(pts: &[Vec2; 3], c: Vec2) -> Vec2 {
         }
     }
     best
-}
-
-fn nearest_on_segment(c: Vec2, p: Vec2, q: Vec2) -> Vec2 {
-    let d = sub(q, p);
-    let len2 = dot(d, d);
-    if len2 == 0.0 {
-        return p;
-    }
-    let t = (dot(sub(c, p), d) / len2).clamp(0.0, 1.0);
-    add(p, scale(d, t))
 }
 
 fn cross(a: Vec2, b: Vec2) -> f64 {

@@ -76,7 +76,7 @@ pub use super::stash::STASH_BYTES;
 use super::tokens::Tokens;
 use super::{agent_seed, Context, Memory, Own, RoundAgent, Settings, Settled};
 use crate::coalition::TableCache;
-use crate::geometry::{Circle, ObstacleMap, Vec2};
+use crate::geometry::{dist, nearest_on_segment, Circle, ObstacleMap, Vec2};
 use crate::mission::Scenario;
 use crate::node::{secs_us, Micros};
 use crate::planner::agent::Ghost;
@@ -263,8 +263,8 @@ enum Bound {
     /// as an out agent's plan, which the planner keeps clear of.
     Exact { t0: f64, plan: OutPlan },
     /// Beyond this agent's side of these half-planes (on the safe states of the grid from
-    /// `t0`, whose last is `last`); after that grid's horizon, beyond those at state
-    /// `last`, or outside `far` if there are none.
+    /// `t0`, whose last is `last`); after that grid's horizon at rest inside `far` (its
+    /// reach disc) and beyond those at state `last`, if any.
     Planes {
         t0: f64,
         planes: Vec<HalfPlane>,
@@ -1082,9 +1082,20 @@ impl AgentLife {
     }
 
     /// This agent's side of the bounds of the agents it dropped, on `g`'s safe states: the
-    /// half-planes and the discs ([`Bound`]; exact plans go as out agents' plans).
-    fn bounds_on(&self, g: &Grid) -> (Vec<HalfPlane>, Vec<Circle>) {
+    /// half-planes and the discs ([`Bound`]; exact plans go as out agents' plans). `mine`:
+    /// this agent's plan flown into the round (its iteration 0), on `g`.
+    ///
+    /// After the horizon of the grid a dropped agent's planes were built on, it is at rest
+    /// inside its reach disc `far`, and on each step there this agent keeps either the
+    /// planes of that grid's last state or, where its plan flown into the round keeps the
+    /// step (both ends, with its bow) clear of the disc, the disc's tangent plane nearest
+    /// that step: either holds the whole step clear of the dropped agent, and the plan
+    /// flown in keeps it, so the round's problems stay feasible. (The planes alone, kept
+    /// for the rest of the mission, are a wall across the plane: measured, two agents held
+    /// up 300 m short of a task behind the planes of one lost near it.)
+    fn bounds_on(&self, g: &Grid, mine: Option<&Plan>) -> (Vec<HalfPlane>, Vec<Circle>) {
         let dt = self.scenario.horizon.dt_inner;
+        let margins = self.settings.plan.margins();
         let mut walls = Vec::new();
         let mut discs = Vec::new();
         for (_, b) in &self.dropped {
@@ -1098,22 +1109,65 @@ impl AgentLife {
                     far,
                 } => {
                     let shift = ((g.t0 - t0) / dt).round().max(0.0) as usize;
+                    let at_last: Vec<&HalfPlane> =
+                        planes.iter().filter(|h| h.point.state == *last).collect();
+                    // Step j (states j − 1 and j) wholly after the old horizon: the disc's
+                    // tangent plane, if this agent's plan flown in keeps the step clear.
+                    let tangent = |j: usize| -> Option<(Vec2, f64, f64)> {
+                        let m = mine?;
+                        if at_last.is_empty() || j == 0 || j > g.inner || j - 1 + shift < *last {
+                            return None;
+                        }
+                        let (a, b) = (m.safe_p(j - 1), m.safe_p(j));
+                        let q = nearest_on_segment(far.center, a, b);
+                        let d = dist(q, far.center);
+                        let need = far.radius + margins.bow(g.dt[j - 1]);
+                        if d.is_nan() || d < need {
+                            return None;
+                        }
+                        let n = [(q[0] - far.center[0]) / d, (q[1] - far.center[1]) / d];
+                        let slack = (d - need).min(margins.delta);
+                        let base = n[0] * far.center[0] + n[1] * far.center[1] + need;
+                        Some((n, base + slack, slack))
+                    };
+                    let tangents: Vec<Option<(Vec2, f64, f64)>> =
+                        (0..=g.inner + 1).map(tangent).collect();
                     let mut beyond = false;
                     for k in 1..=g.inner {
                         let at = (k + shift).min(*last);
+                        // The planes at state `last` after the old horizon, unless both
+                        // steps at this state keep the tangent instead (the last state's
+                        // hover has no step after it).
+                        let tangent_only = k + shift > *last
+                            && tangents[k].is_some()
+                            && (k == g.inner || tangents[k + 1].is_some());
                         let here: Vec<HalfPlane> = planes
                             .iter()
-                            .filter(|h| h.point.state == at)
+                            .filter(|h| h.point.state == at && !tangent_only)
                             .map(|h| {
                                 let mut h = *h;
                                 h.point.state = k;
                                 h
                             })
                             .collect();
-                        if k + shift > *last && here.is_empty() {
+                        if k + shift > *last && at_last.is_empty() {
                             beyond = true;
                         }
                         walls.extend(here);
+                        for (j, state) in [(k, k), (k + 1, k)] {
+                            if let Some((normal, offset, tolerance)) = tangents[j] {
+                                walls.push(HalfPlane {
+                                    point: crate::planner::convex::Point {
+                                        branch: crate::planner::convex::Branch::Safe,
+                                        state,
+                                        mid: false,
+                                    },
+                                    normal,
+                                    offset,
+                                    tolerance,
+                                });
+                            }
+                        }
                     }
                     if beyond {
                         discs.push(*far);
@@ -1150,7 +1204,7 @@ impl AgentLife {
         }
         self.out = false;
         let grid = Arc::new(Grid::for_scenario(&s, o.t));
-        let (walls, far) = self.bounds_on(&grid);
+        let (walls, far) = self.bounds_on(&grid, self.flight.previous(&s, &grid).as_ref());
         let ctx = Arc::new(Context {
             scenario: s.clone(),
             map: self.map.clone(),
@@ -2257,7 +2311,7 @@ mod tests {
                     assert_eq!((&kept.p, &kept.v), (&want.0, &want.1));
                 }
                 Bound::Planes { .. } => {
-                    let (hs, _) = l.bounds_on(&g3);
+                    let (hs, _) = l.bounds_on(&g3, None);
                     assert!(!hs.is_empty());
                     for h in &hs {
                         let k = h.point.state;
@@ -2406,7 +2460,7 @@ mod tests {
             },
         ));
         let g1 = Grid::for_scenario(&s, 20.0);
-        let (walls, discs) = l.bounds_on(&g1);
+        let (walls, discs) = l.bounds_on(&g1, None);
         assert!(discs.is_empty());
         assert_eq!(walls.len(), g1.inner);
         for h in &walls {
@@ -2420,10 +2474,49 @@ mod tests {
             last,
             far,
         };
-        assert_eq!(l.bounds_on(&g1), (Vec::new(), vec![far]));
+        assert_eq!(l.bounds_on(&g1, None), (Vec::new(), vec![far]));
         // On its own grid the steps without planes are those the two cannot meet at.
-        let (walls, discs) = l.bounds_on(&g0);
+        let (walls, discs) = l.bounds_on(&g0, None);
         assert_eq!((walls.len(), discs), (10, Vec::new()));
+        // After the old horizon, where this agent's plan flown in keeps clear of the disc:
+        // the disc's tangent plane instead of the planes of the last state (x ≥ last), which
+        // would keep it from everything west of them for the rest of the mission.
+        l.dropped[0].1 = Bound::Planes {
+            t0: 0.0,
+            planes: (1..=last).map(plane).collect(),
+            last,
+            far,
+        };
+        let u_max = s.dynamics.u_max;
+        let outside = Plan::brake(&g1, [100.0, 1000.0], [0.0, 0.0], u_max).unwrap();
+        let (walls, discs) = l.bounds_on(&g1, Some(&outside));
+        assert!(discs.is_empty());
+        let beyond = last - 20 + 1;
+        for k in 1..=g1.inner {
+            let at_k: Vec<&HalfPlane> = walls.iter().filter(|h| h.point.state == k).collect();
+            assert!(!at_k.is_empty(), "state {k}");
+            for h in &at_k {
+                // Every plane holds the plan flown in, and the disc's tangents the disc.
+                assert!(h.holds(&g1, &outside), "state {k}: {h:?}");
+                if h.normal != [1.0, 0.0] {
+                    assert!(k + 1 >= beyond, "a tangent at state {k}");
+                    let n = h.normal;
+                    let edge = n[0] * far.center[0] + n[1] * far.center[1] + far.radius;
+                    assert!(h.offset - h.tolerance >= edge, "{h:?}");
+                }
+            }
+            let planes = at_k.iter().filter(|h| h.normal == [1.0, 0.0]).count();
+            assert_eq!(planes, usize::from(k < beyond), "state {k}");
+        }
+        // West of the last state's plane, beyond the disc: allowed by the tangents only.
+        let west = [-500.0, 1000.0];
+        assert!(walls
+            .iter()
+            .filter(|h| h.point.state >= beyond)
+            .all(|h| h.normal[0] * west[0] + h.normal[1] * west[1] >= h.offset));
+        // A plan flown in inside the disc keeps the planes, as without one.
+        let inside = Plan::brake(&g1, [100.0, 200.0], [0.0, 0.0], u_max).unwrap();
+        assert_eq!(l.bounds_on(&g1, Some(&inside)), l.bounds_on(&g1, None));
     }
 
     /// Out of the rounds: an agent left out stops deciding and keeps no frames of rounds
