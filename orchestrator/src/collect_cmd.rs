@@ -254,6 +254,7 @@ impl Decider for Replay {
                 lost: Vec::new(),
                 blinked: Vec::new(),
                 epoch: (epoch != call.epoch).then_some(epoch),
+                vanished: Vec::new(),
             });
         }
         let missing: Vec<AgentId> = match self.by_round.get(&(call.index, call.epoch)) {
@@ -286,6 +287,36 @@ impl Decider for Replay {
                     lost,
                     blinked: Vec::new(),
                     epoch: None,
+                    vanished: Vec::new(),
+                });
+            }
+        }
+        // The others decided the round with them, but no record holds their decision: their
+        // records end before it (killed before they held it), and no later round has them
+        // (the others dropped them).
+        if let Some(g) = self.by_round.get(&(call.index, call.epoch)) {
+            let ended_before = |id: &AgentId| {
+                let rounds = || self.by_round.iter().map(|((round, _), g)| (*round, g));
+                let earlier = rounds().any(|(round, g)| round < call.index && g.contains_key(id));
+                let since = rounds().any(|(round, g)| {
+                    (round >= call.index && g.contains_key(id))
+                        || (round > call.index && g.values().any(|r| r.members.contains(id)))
+                });
+                earlier && !since
+            };
+            if !missing.is_empty()
+                && missing.len() < live.len()
+                && g.values().all(|r| r.members == live)
+                && missing.iter().all(ended_before)
+            {
+                return Ok(Decisions {
+                    reports: live.iter().filter_map(|id| g.get(id).cloned()).collect(),
+                    wall_ms: 0.0,
+                    late_s: None,
+                    lost: Vec::new(),
+                    blinked: Vec::new(),
+                    epoch: None,
+                    vanished: missing,
                 });
             }
         }

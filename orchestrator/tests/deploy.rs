@@ -981,11 +981,14 @@ fn collected(d: &Deployment) -> serde_json::Value {
     .unwrap()
 }
 
-/// The ground station dies, then an agent process is killed once it decided round 5 on
-/// its own: the others drop it from the rounds they announce themselves (an epoch of their
-/// own, without it), keep clear of what it may be flying, and finish the mission;
-/// `collect` gives a results.json that passes the checks, with the killed agent out of the
-/// rounds from round 6 on (flying, in the record, the plan it last decided).
+/// The ground station dies, then, once the first agent decided round 5 on its own, an
+/// agent process that had not is killed (mid-planning): the others decide round 5 with it,
+/// drop it from the rounds they announce themselves (an epoch of their own, without it),
+/// keep clear of what it may be flying, and finish the mission; `collect` gives a
+/// results.json that passes the checks, the killed agent leaving it at round 5's window
+/// (no record holds what it flew from there). Had every agent decided, the first is
+/// killed: out of the rounds from round 6 on (flying, in the record, the plan it last
+/// decided).
 #[test]
 fn the_agents_drop_a_member_lost_after_their_ground_station_died() {
     a_member_is_lost_alone(false);
@@ -1020,9 +1023,11 @@ fn a_member_is_lost_alone(freeze: bool) {
                 .is_some_and(|a| a.iter().any(|x| x["round"] == round))
         })
     };
-    // The first agent whose record holds round 5 (decided alone) is killed.
+    // Once the first agent's record holds round 5 (decided alone), that agent is frozen;
+    // killed is one whose record does not hold it yet (if any): the others decide the round
+    // with it, and no record holds its decision.
     let t0 = Instant::now();
-    let victim = loop {
+    let first = loop {
         if let Some(id) = (0..8).find(|&id| decided(id, 5)) {
             break id;
         }
@@ -1031,6 +1036,17 @@ fn a_member_is_lost_alone(freeze: bool) {
             "no agent decided round 5"
         );
         std::thread::sleep(Duration::from_millis(5));
+    };
+    let live = |id: u64| {
+        flight_record(&records, id).is_some_and(|r| {
+            r["end"].is_null() && r["reports"].as_array().is_some_and(|a| !a.is_empty())
+        })
+    };
+    let victim = match freeze {
+        true => first,
+        false => (0..8)
+            .find(|&id| live(id) && !decided(id, 5))
+            .unwrap_or(first),
     };
     let pid = agent_pid(d.port, victim);
     if freeze {
@@ -1080,13 +1096,42 @@ fn a_member_is_lost_alone(freeze: bool) {
         lost.iter().any(|e| e["agent"] == victim),
         "no event says agent {victim} was lost: {lost:?}"
     );
+    let track = results["agents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|a| a["id"] == victim)
+        .unwrap();
+    if !decided(victim, 5) {
+        // Its record ends before round 5, which the others had begun planning with it and
+        // decided with it: it leaves the results at that window's start.
+        assert_eq!(
+            track["unrecorded_from"], 100.0,
+            "{}",
+            track["unrecorded_from"]
+        );
+        assert!(results["rounds"][5]["members"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|m| m != victim));
+    } else {
+        assert!(track.get("unrecorded_from").is_none());
+    }
     if freeze {
         // Let go, it flew to t_f and ended its record.
         let r = flight_record(&records, victim).expect("a flight record");
         let end = r["end"].as_str().unwrap_or_default();
         assert!(end.contains("the mission is over"), "agent {victim}: {end}");
     }
-    eprintln!("agent {victim} lost; {survivors} finished without it");
+    eprintln!(
+        "agent {victim} lost (its record {} round 5); {survivors} finished without it",
+        if decided(victim, 5) {
+            "holds"
+        } else {
+            "does not hold"
+        }
+    );
 }
 
 /// Network namespaces and a veth pair of the test's own, removed on drop (the processes in

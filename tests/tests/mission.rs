@@ -653,6 +653,73 @@ fn a_lost_agent_flies_on_is_kept_clear_of_and_rejoins() {
     }
 }
 
+/// Decides like the simulator but, in round `lost_in`, holds no report of `agent`: the
+/// flight records of an agent killed after its ground station died, before its record held
+/// the round the others decided with it (`orchestrator collect`).
+struct Unrecorded {
+    inner: mission_loop::InProcess,
+    agent: u32,
+    lost_in: u32,
+}
+
+impl mission_loop::Decider for Unrecorded {
+    fn decide(
+        &mut self,
+        s: &Scenario,
+        call: &mission_loop::RoundCall,
+    ) -> Result<mission_loop::Decisions, mission_loop::MissionError> {
+        let mut d = self.inner.decide(s, call)?;
+        if call.index == self.lost_in {
+            d.reports.retain(|r| r.agent != self.agent);
+            d.vanished = vec![self.agent];
+        }
+        Ok(d)
+    }
+    fn fail(&mut self, agents: &[u32], t: f64) -> Result<(), mission_loop::MissionError> {
+        self.inner.fail(agents, t)
+    }
+}
+
+/// A member whose decision of a round is in no record leaves the results at that window's
+/// start: its track ends there (`unrecorded_from`), an event says why, and the mission is
+/// assembled from the others' reports (which name it among the round's members) and checked
+/// without it from then on.
+#[test]
+fn a_member_whose_decision_no_record_holds_leaves_the_results_at_its_window() {
+    let s = scenario("small-12.toml");
+    let plain = fly(&s);
+    let x = plain
+        .agents
+        .iter()
+        .find(|a| a.failed_at.is_none() && a.id > 2)
+        .expect("a survivor")
+        .id;
+    let mut d = Unrecorded {
+        inner: mission_loop::InProcess::new(Options::for_scenario(&s)),
+        agent: x,
+        lost_in: 3,
+    };
+    let r = mission_loop::run_with(&s, &mut d, mission_loop::TOLERANCE, &mut |_| {})
+        .unwrap_or_else(|e| panic!("{e}"))
+        .0;
+    let t3 = 3.0 * s.horizon.replan_every;
+    let track = r.agents.iter().find(|a| a.id == x).expect("its track");
+    assert_eq!(track.unrecorded_from, Some(t3));
+    assert_eq!(track.failed_at, None);
+    assert_eq!(track.samples.last().map(|p| p.t), Some(t3));
+    let lost: Vec<_> = r
+        .events
+        .iter()
+        .filter(|e| e.kind == mission_loop::EventKind::Lost)
+        .collect();
+    assert_eq!(lost.len(), 1, "{:?}", r.events);
+    assert_eq!((lost[0].agent, lost[0].t), (Some(x), t3));
+    assert!(r.rounds[2].members.contains(&x));
+    assert!(r.rounds[3..].iter().all(|rd| !rd.members.contains(&x)));
+    assert!(r.outcome.check.holds, "{:?}", r.outcome.check);
+    assert!(r.outcome.parked.iter().all(|p| p.agent != x));
+}
+
 /// A round late in the mission sends no agent to a task it cannot reach by t_f. In
 /// `small-8` an agent cut off in some round is taken back at t = 100, 120 or 140 s; the
 /// round that takes it back re-forms every coalition, and balancing the three radars again

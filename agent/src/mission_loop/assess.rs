@@ -30,6 +30,7 @@ impl Recorder {
                     importance: a.importance(),
                     k_a0: a.k_a,
                     failed_at: None,
+                    unrecorded_from: None,
                     samples: Vec::new(),
                 })
                 .collect(),

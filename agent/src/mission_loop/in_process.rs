@@ -147,6 +147,7 @@ impl Decider for InProcess {
         Ok(Decisions {
             blinked: Vec::new(),
             epoch: None,
+            vanished: Vec::new(),
             reports,
             wall_ms: wall.elapsed().as_secs_f64() * 1e3,
             late_s: None,

@@ -188,6 +188,12 @@ pub struct Decisions {
     /// announced to themselves, the ground station gone, after dropping members themselves
     /// (an epoch of their own, `crate::round::life`).
     pub epoch: Option<u32>,
+    /// Members whose report of the round nobody holds though the others decided it with
+    /// them (flight records only: a process killed after the ground station died, before
+    /// its record held the round; the others dropped it from the next round on). What they
+    /// flew from the window's start is in no record: they leave the airspace and the checks
+    /// there (event `lost`; their tracks' `unrecorded_from`). `reports` holds the others'.
+    pub vanished: Vec<AgentId>,
 }
 
 /// Runs the rounds of a mission: the in-process simulator ([`InProcess`]) or agent
@@ -409,6 +415,29 @@ pub fn run_recorded(
             // One epoch per lost agent.
             epoch += d.lost.len() as u32;
         };
+        // Members whose decision of the round is in no record (flight records only) leave
+        // at the window's start, after its first sample.
+        let mut vanishing = Vec::new();
+        for id in &decisions.vanished {
+            if let Some(i) = fl.iter().position(|f| f.alive && !f.out && f.id == *id) {
+                vanishing.push(i);
+                events.push(Event {
+                    t,
+                    agent: Some(*id),
+                    kind: EventKind::Lost,
+                    detail: format!(
+                        "agent {id} was lost while round {index} was decided: the others decided the round with it, but no record holds its decision (its process died before it wrote it), so what it flew from t = {t} s is in no record: it leaves the airspace and the checks there (the others planned the round against its iterates and dropped it from the next round on)"
+                    ),
+                });
+            }
+        }
+        let live: Vec<LiveAgent> = live
+            .into_iter()
+            .filter(|a| !decisions.vanished.contains(&a.id))
+            .collect();
+        if live.is_empty() {
+            ended!(MissionError::AllLost { round: index, t });
+        }
         let call = RoundCall {
             index,
             epoch: decisions.epoch.unwrap_or(epoch),
@@ -467,6 +496,10 @@ pub fn run_recorded(
             // except at t_f).
             if !at_end || last_window {
                 rec.sample(s, &map, &fl, now, k);
+            }
+            for i in vanishing.drain(..) {
+                fl[i].alive = false;
+                rec.tracks[i].unrecorded_from = Some(now);
             }
             // Failures at or before `now` take effect after its sample.
             while next_failure < failures.len() && failures[next_failure].0 <= now + EPS_T {

@@ -73,6 +73,11 @@ pub struct AgentTrack {
     pub k_a0: f64,
     /// Failure time, if the agent failed.
     pub failed_at: Option<f64>,
+    /// From this time on the agent's flight is in no record, and its samples end here
+    /// (`collect` only: its process died after the ground station had, before its flight
+    /// record held the round the others decided with it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub unrecorded_from: Option<f64>,
     /// Samples every dt_inner from t = 0 until t_f or the failure.
     pub samples: Vec<Sample>,
 }

@@ -45,9 +45,16 @@ pub(super) fn assemble(
             ),
         });
     }
-    let first = &d.reports[0];
+    // The round's members: the live ones, and those no record holds the decision of.
+    let mut members = ids.clone();
+    members.extend(&d.vanished);
+    members.sort_unstable();
+    let first = d
+        .reports
+        .first()
+        .ok_or_else(|| driver("no report".into()))?;
     for (r, a) in d.reports.iter().zip(call.live) {
-        if r.round != index || r.epoch != call.epoch || r.members != ids {
+        if r.round != index || r.epoch != call.epoch || r.members != members {
             return Err(driver(format!(
                 "agent {} reported round {} epoch {} among {:?}",
                 r.agent, r.round, r.epoch, r.members
@@ -69,12 +76,15 @@ pub(super) fn assemble(
             (None, None) => true,
             _ => false,
         };
-        if r.partition.len() != ids.len()
+        if r.partition.len() != members.len()
             || !r.partition.iter().all(task_ok)
             || !position_ok
-            || r.partition
-                .get(ids.iter().position(|&i| i == r.agent).unwrap_or(usize::MAX))
-                != Some(&r.task)
+            || r.partition.get(
+                members
+                    .iter()
+                    .position(|&i| i == r.agent)
+                    .unwrap_or(usize::MAX),
+            ) != Some(&r.task)
             || !r.goal.iter().all(|x| x.is_finite())
         {
             return Err(driver(format!(

@@ -286,6 +286,7 @@ impl Decider for Deployment<'_> {
                 lost: gone,
                 blinked: std::mem::take(&mut self.blinked),
                 epoch: None,
+                vanished: Vec::new(),
             });
         }
         let lost = rt.block_on(async {
@@ -416,6 +417,7 @@ impl Decider for Deployment<'_> {
                 lost,
                 blinked: std::mem::take(&mut self.blinked),
                 epoch: None,
+                vanished: Vec::new(),
             });
         }
         let wall_s = t0.elapsed().as_secs_f64();
@@ -474,6 +476,7 @@ impl Decider for Deployment<'_> {
             lost: Vec::new(),
             blinked: std::mem::take(&mut self.blinked),
             epoch: None,
+            vanished: Vec::new(),
         })
     }
 
