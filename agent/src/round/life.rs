@@ -1204,7 +1204,9 @@ impl AgentLife {
         }
         self.out = false;
         let grid = Arc::new(Grid::for_scenario(&s, o.t));
-        let (walls, far) = self.bounds_on(&grid, self.flight.previous(&s, &grid).as_ref());
+        // Iteration 0 of its planning: the plan it flies now, on this round's grid.
+        let previous = self.flight.previous(&s, &grid);
+        let (walls, far) = self.bounds_on(&grid, previous.as_ref());
         let ctx = Arc::new(Context {
             scenario: s.clone(),
             map: self.map.clone(),
@@ -1224,7 +1226,7 @@ impl AgentLife {
             p: self.flight.p,
             v: self.flight.v,
             k_a: self.flight.k_a,
-            previous: self.flight.previous(&s, &grid),
+            previous,
         };
         let seed = agent_seed(&s, self.me, o.tag);
         let memory = self.flight.memory.clone();
