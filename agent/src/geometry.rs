@@ -47,6 +47,64 @@ pub fn point_segment_distance(c: Vec2, p: Vec2, q: Vec2) -> f64 {
     dist(c, nearest_on_segment(c, p, q))
 }
 
+/// The closed disc segment {y : n·y ≤ h} ∩ disc(c, r) (`n` a unit normal): where an
+/// agent may be that is on one side of a line and within its reach of a point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DiscSegment {
+    pub normal: Vec2,
+    pub h: f64,
+    pub center: Vec2,
+    pub radius: f64,
+}
+
+impl DiscSegment {
+    /// The point of the segment nearest to `x`, or `None` if the segment is empty.
+    pub fn nearest(&self, x: Vec2) -> Option<Vec2> {
+        let (n, c, r) = (self.normal, self.center, self.radius);
+        // Signed distance of the centre beyond the line: the chord is r·cos away from it.
+        let off = dot(n, c) - self.h;
+        if off > r || r < 0.0 {
+            return None;
+        }
+        let inside_h = |y: Vec2| dot(n, y) <= self.h + 1e-12 * (1.0 + self.h.abs());
+        let inside_d = |y: Vec2| dist(y, c) <= r * (1.0 + 1e-12) + 1e-12;
+        if inside_h(x) && inside_d(x) {
+            return Some(x);
+        }
+        // The nearest point of the disc, if it is on the line's side; else of the half-plane,
+        // if it is in the disc; else one of the two corners.
+        let to_disc = {
+            let d = dist(x, c);
+            if d <= r {
+                x
+            } else {
+                add(c, scale(sub(x, c), r / d))
+            }
+        };
+        if inside_h(to_disc) {
+            return Some(to_disc);
+        }
+        let excess = (dot(n, x) - self.h).max(0.0);
+        let to_half = sub(x, scale(n, excess));
+        if inside_d(to_half) {
+            return Some(to_half);
+        }
+        let foot = sub(c, scale(n, off));
+        let half_chord = (r * r - off * off).max(0.0).sqrt();
+        let along = [-n[1], n[0]];
+        let corners = [
+            add(foot, scale(along, half_chord)),
+            add(foot, scale(along, -half_chord)),
+        ];
+        let nearest = if dist(x, corners[0]) <= dist(x, corners[1]) {
+            corners[0]
+        } else {
+            corners[1]
+        };
+        Some(nearest)
+    }
+}
+
 /// A circular obstacle: the open disc of `radius` around `center` may not be entered.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Circle {
@@ -364,6 +422,50 @@ fn dijkstra(
 mod tests {
     use super::*;
     use std::f64::consts::PI;
+
+    /// The nearest point of a disc segment, against a brute-force search over a fine
+    /// grid of its points, for points all round it.
+    #[test]
+    fn the_nearest_point_of_a_disc_segment() {
+        let seg = DiscSegment {
+            normal: [0.6, 0.8],
+            h: 20.0,
+            center: [10.0, -5.0],
+            radius: 50.0,
+        };
+        let mut pts = Vec::new();
+        for i in -200..=200 {
+            for j in -200..=200 {
+                let y = [10.0 + i as f64 * 0.25, -5.0 + j as f64 * 0.25];
+                if dot(seg.normal, y) <= seg.h && dist(y, seg.center) <= seg.radius {
+                    pts.push(y);
+                }
+            }
+        }
+        for k in 0..72 {
+            let a = k as f64 * 5.0 * PI / 180.0;
+            for rho in [10.0, 40.0, 80.0, 200.0] {
+                let x = [10.0 + rho * a.cos(), -5.0 + rho * a.sin()];
+                let q = seg.nearest(x).unwrap();
+                assert!(dot(seg.normal, q) <= seg.h + 1e-9, "{x:?}: {q:?}");
+                assert!(dist(q, seg.center) <= seg.radius + 1e-9, "{x:?}: {q:?}");
+                let best = pts
+                    .iter()
+                    .map(|&y| dist(x, y))
+                    .fold(f64::INFINITY, f64::min);
+                assert!(dist(x, q) <= best + 1e-9, "{x:?}: {q:?}");
+                assert!(dist(x, q) >= best - 0.36, "{x:?}: {q:?} ({best})");
+                // Every point of the segment is on the far side of the plane through q.
+                if dist(x, q) > 1e-9 {
+                    let n = scale(sub(x, q), 1.0 / dist(x, q));
+                    assert!(pts.iter().all(|&y| dot(n, sub(y, q)) <= 1e-9), "{x:?}");
+                }
+            }
+        }
+        // Beyond the disc's far side from the line: empty.
+        let empty = DiscSegment { h: -50.0, ..seg };
+        assert_eq!(empty.nearest([0.0, 0.0]), None);
+    }
 
     fn polyline_len(p: &[Vec2]) -> f64 {
         p.windows(2).map(|w| dist(w[0], w[1])).sum()

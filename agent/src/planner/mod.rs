@@ -170,12 +170,14 @@
 //! iteration m and its last built them, its iteration m + 1 was computed in them. By (b)
 //! any plan of A on its side keeps item 2 with whatever L flies, on every step they are
 //! on; on the other steps the two cannot meet by (f)'s reach. In the rounds after, A keeps
-//! those planes by time (the same moment's plane while L's grid lasts; after it L rests
-//! inside the disc of reach(T_H) round its start, so on each later step A keeps either the
-//! planes of the last state or, where the plan A flies into the round keeps that step
-//! clear of the disc grown by r_col, the disc's tangent plane at that step, with A's bow:
-//! either holds the whole step, and the plan flown in keeps it; where there are no planes
-//! the two could not meet by then, and A keeps out of the disc as an obstacle, (d)); L's
+//! those planes by time (the same moment's plane while L's grid lasts; after it L rests,
+//! for one plane P of the last state, beyond P by r_col and the pair bow and within
+//! reach(T_H) of its start — in a disc segment — so on each later step A keeps, for each P,
+//! either P or, where the plan A flies into the round keeps that step r_col and A's bow
+//! clear of P's segment, the plane supporting the segment at its point nearest the step,
+//! moved out by as much: either holds the whole step, and the plan flown in keeps it;
+//! where there are no planes the two could not meet by then, and A keeps out of the disc
+//! of reach(T_H) round L's start as an obstacle, (d)); L's
 //! exact plan, when known, is an out agent's, (j); an agent that was no
 //! neighbour is inside that disc, and A outside it by (f). A gated round's iteration 1
 //! waits for every neighbour's `Ready` of iteration 0, so when A holds nothing of a

@@ -76,11 +76,11 @@ pub use super::stash::STASH_BYTES;
 use super::tokens::Tokens;
 use super::{agent_seed, Context, Memory, Own, RoundAgent, Settings, Settled};
 use crate::coalition::TableCache;
-use crate::geometry::{dist, nearest_on_segment, Circle, ObstacleMap, Vec2};
+use crate::geometry::{dist, dot, Circle, DiscSegment, ObstacleMap, Vec2};
 use crate::mission::Scenario;
 use crate::node::{secs_us, Micros};
 use crate::planner::agent::Ghost;
-use crate::planner::convex::HalfPlane;
+use crate::planner::convex::{Branch, HalfPlane, Point};
 use crate::planner::grid::{self, Grid};
 use crate::planner::plan::{carry, fly_step, Plan};
 
@@ -284,6 +284,25 @@ impl Bound {
             Bound::Far(_) => "its reach",
         }
     }
+}
+
+/// A point of the segment `a`–`b` nearest to the disc segment `seg` (the distance to a
+/// convex set is convex along a segment: a golden-section search), `None` if it is empty.
+fn nearest_on_segment_to(seg: &DiscSegment, a: Vec2, b: Vec2) -> Option<Vec2> {
+    let at = |t: f64| [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
+    let gap = |t: f64| seg.nearest(at(t)).map(|q| dist(at(t), q));
+    gap(0.0)?;
+    let r = (5f64.sqrt() - 1.0) / 2.0;
+    let (mut lo, mut hi) = (0.0, 1.0);
+    for _ in 0..60 {
+        let (x, y) = (hi - r * (hi - lo), lo + r * (hi - lo));
+        if gap(x)? <= gap(y)? {
+            hi = y;
+        } else {
+            lo = x;
+        }
+    }
+    Some(at(0.5 * (lo + hi)))
 }
 
 /// The round being decided (or decided and still answering its neighbours).
@@ -1085,14 +1104,16 @@ impl AgentLife {
     /// half-planes and the discs ([`Bound`]; exact plans go as out agents' plans). `mine`:
     /// this agent's plan flown into the round (its iteration 0), on `g`.
     ///
-    /// After the horizon of the grid a dropped agent's planes were built on, it is at rest
-    /// inside its reach disc `far`, and on each step there this agent keeps either the
-    /// planes of that grid's last state or, where its plan flown into the round keeps the
-    /// step (both ends, with its bow) clear of the disc, the disc's tangent plane nearest
-    /// that step: either holds the whole step clear of the dropped agent, and the plan
-    /// flown in keeps it, so the round's problems stay feasible. (The planes alone, kept
-    /// for the rest of the mission, are a wall across the plane: measured, two agents held
-    /// up 300 m short of a task behind the planes of one lost near it.)
+    /// After the horizon of the grid a dropped agent's planes were built on, it rests, for
+    /// one of the planes P of that grid's last state, beyond P (by r_col and P's pair bow)
+    /// and within its reach of its start (`far` less r_col): in a disc segment. On each
+    /// step there this agent keeps, for each P, either P or, where its plan flown into the
+    /// round keeps the step (both ends, with its bow) r_col clear of P's segment, the plane
+    /// supporting the segment at its point nearest the step, moved out by r_col and the bow:
+    /// either holds the whole step clear of the dropped agent, and the plan flown in keeps
+    /// it, so the round's problems stay feasible. (P alone, kept for the rest of the
+    /// mission, is a wall across the plane: measured, two agents held 314 m short of a
+    /// task behind the planes of one lost near it.)
     fn bounds_on(&self, g: &Grid, mine: Option<&Plan>) -> (Vec<HalfPlane>, Vec<Circle>) {
         let dt = self.scenario.horizon.dt_inner;
         let margins = self.settings.plan.margins();
@@ -1111,61 +1132,81 @@ impl AgentLife {
                     let shift = ((g.t0 - t0) / dt).round().max(0.0) as usize;
                     let at_last: Vec<&HalfPlane> =
                         planes.iter().filter(|h| h.point.state == *last).collect();
-                    // Step j (states j − 1 and j) wholly after the old horizon: the disc's
-                    // tangent plane, if this agent's plan flown in keeps the step clear.
-                    let tangent = |j: usize| -> Option<(Vec2, f64, f64)> {
+                    // Where the dropped agent rests for each plane P at `last`: beyond P by
+                    // r_col and P's pair bow, within its reach of its start.
+                    let old_dt = Grid::for_scenario(&self.scenario, *t0).dt[last - 1];
+                    let rests: Vec<DiscSegment> = at_last
+                        .iter()
+                        .map(|h| DiscSegment {
+                            normal: h.normal,
+                            h: h.offset - h.tolerance - margins.r_col - margins.pair_bow(old_dt),
+                            center: far.center,
+                            radius: far.radius - margins.r_col,
+                        })
+                        .collect();
+                    // Step j (states j − 1 and j) wholly after the old horizon: the plane
+                    // that supports P's segment nearest the step, if this agent's plan
+                    // flown in keeps the step clear of it by r_col and its bow.
+                    let support = |seg: &DiscSegment, j: usize| -> Option<(Vec2, f64, f64)> {
                         let m = mine?;
-                        if at_last.is_empty() || j == 0 || j > g.inner || j - 1 + shift < *last {
+                        if j == 0 || j > g.inner || j - 1 + shift < *last {
                             return None;
                         }
                         let (a, b) = (m.safe_p(j - 1), m.safe_p(j));
-                        let q = nearest_on_segment(far.center, a, b);
-                        let d = dist(q, far.center);
-                        let need = far.radius + margins.bow(g.dt[j - 1]);
-                        if d.is_nan() || d < need {
+                        let x = nearest_on_segment_to(seg, a, b)?;
+                        let q = seg.nearest(x)?;
+                        let d = dist(x, q);
+                        if d.is_nan() || d <= 0.0 {
                             return None;
                         }
-                        let n = [(q[0] - far.center[0]) / d, (q[1] - far.center[1]) / d];
-                        let slack = (d - need).min(margins.delta);
-                        let base = n[0] * far.center[0] + n[1] * far.center[1] + need;
-                        Some((n, base + slack, slack))
+                        let n = [(x[0] - q[0]) / d, (x[1] - q[1]) / d];
+                        let need = dot(n, q) + margins.r_col + margins.bow(g.dt[j - 1]);
+                        let clear = dot(n, a).min(dot(n, b)) - need;
+                        if clear.is_nan() || clear < 0.0 {
+                            return None;
+                        }
+                        let slack = clear.min(margins.delta);
+                        Some((n, need + slack, slack))
                     };
-                    let tangents: Vec<Option<(Vec2, f64, f64)>> =
-                        (0..=g.inner + 1).map(tangent).collect();
+                    let supports: Vec<Vec<Option<(Vec2, f64, f64)>>> = rests
+                        .iter()
+                        .map(|seg| (0..=g.inner + 1).map(|j| support(seg, j)).collect())
+                        .collect();
                     let mut beyond = false;
                     for k in 1..=g.inner {
                         let at = (k + shift).min(*last);
-                        // The planes at state `last` after the old horizon, unless both
-                        // steps at this state keep the tangent instead (the last state's
-                        // hover has no step after it).
-                        let tangent_only = k + shift > *last
-                            && tangents[k].is_some()
-                            && (k == g.inner || tangents[k + 1].is_some());
-                        let here: Vec<HalfPlane> = planes
-                            .iter()
-                            .filter(|h| h.point.state == at && !tangent_only)
-                            .map(|h| {
+                        if k + shift <= *last {
+                            walls.extend(planes.iter().filter(|h| h.point.state == at).map(|h| {
                                 let mut h = *h;
                                 h.point.state = k;
                                 h
-                            })
-                            .collect();
-                        if k + shift > *last && at_last.is_empty() {
+                            }));
+                            continue;
+                        }
+                        if at_last.is_empty() {
                             beyond = true;
                         }
-                        walls.extend(here);
-                        for (j, state) in [(k, k), (k + 1, k)] {
-                            if let Some((normal, offset, tolerance)) = tangents[j] {
-                                walls.push(HalfPlane {
-                                    point: crate::planner::convex::Point {
-                                        branch: crate::planner::convex::Branch::Safe,
-                                        state,
-                                        mid: false,
-                                    },
-                                    normal,
-                                    offset,
-                                    tolerance,
-                                });
+                        for (h, sup) in at_last.iter().zip(&supports) {
+                            // P itself, unless both steps at this state keep its segment's
+                            // supports instead (the last state's hover has no step after it).
+                            if !(sup[k].is_some() && (k == g.inner || sup[k + 1].is_some())) {
+                                let mut h = **h;
+                                h.point.state = k;
+                                walls.push(h);
+                            }
+                            for j in [k, k + 1] {
+                                if let Some((normal, offset, tolerance)) = sup[j] {
+                                    walls.push(HalfPlane {
+                                        point: Point {
+                                            branch: Branch::Safe,
+                                            state: k,
+                                            mid: false,
+                                        },
+                                        normal,
+                                        offset,
+                                        tolerance,
+                                    });
+                                }
                             }
                         }
                     }
@@ -2480,15 +2521,26 @@ mod tests {
         // On its own grid the steps without planes are those the two cannot meet at.
         let (walls, discs) = l.bounds_on(&g0, None);
         assert_eq!((walls.len(), discs), (10, Vec::new()));
-        // After the old horizon, where this agent's plan flown in keeps clear of the disc:
-        // the disc's tangent plane instead of the planes of the last state (x ≥ last), which
-        // would keep it from everything west of them for the rest of the mission.
+        // After the old horizon the dropped agent rests beyond the last state's plane
+        // (x ≥ last, r_col and the pair bow on) and within its reach: the disc segment
+        // x ≤ last − r_col − bow inside the reach disc. Where this agent's plan flown in keeps
+        // clear of it, the plane supporting the segment nearest each step, instead of the
+        // plane itself, which would keep it east of x = last for the rest of the mission.
         l.dropped[0].1 = Bound::Planes {
             t0: 0.0,
             planes: (1..=last).map(plane).collect(),
             last,
             far,
         };
+        let m = s.margins();
+        let rest = |y: Vec2| {
+            y[0] <= last as f64 - m.r_col - m.pair_bow(g0.dt[last - 1])
+                && dist(y, far.center) <= far.radius - m.r_col
+        };
+        let segment: Vec<Vec2> = (-300..=300)
+            .flat_map(|i| (-300..=300).map(move |j| [f64::from(i), f64::from(j)]))
+            .filter(|&y| rest(y))
+            .collect();
         let u_max = s.dynamics.u_max;
         let outside = Plan::brake(&g1, [100.0, 1000.0], [0.0, 0.0], u_max).unwrap();
         let (walls, discs) = l.bounds_on(&g1, Some(&outside));
@@ -2498,26 +2550,26 @@ mod tests {
             let at_k: Vec<&HalfPlane> = walls.iter().filter(|h| h.point.state == k).collect();
             assert!(!at_k.is_empty(), "state {k}");
             for h in &at_k {
-                // Every plane holds the plan flown in, and the disc's tangents the disc.
+                // Every plane holds the plan flown in, and the supports keep r_col and a
+                // step's bow from every point of the segment.
                 assert!(h.holds(&g1, &outside), "state {k}: {h:?}");
                 if h.normal != [1.0, 0.0] {
-                    assert!(k + 1 >= beyond, "a tangent at state {k}");
-                    let n = h.normal;
-                    let edge = n[0] * far.center[0] + n[1] * far.center[1] + far.radius;
-                    assert!(h.offset - h.tolerance >= edge, "{h:?}");
+                    assert!(k + 1 >= beyond, "a support at state {k}");
+                    let room = h.offset - h.tolerance - m.r_col - m.bow(g1.dt[k - 1]);
+                    assert!(segment.iter().all(|&y| dot(h.normal, y) <= room + 1e-9));
                 }
             }
             let planes = at_k.iter().filter(|h| h.normal == [1.0, 0.0]).count();
             assert_eq!(planes, usize::from(k < beyond), "state {k}");
         }
-        // West of the last state's plane, beyond the disc: allowed by the tangents only.
+        // West of the last state's plane, beyond the segment: allowed by the supports.
         let west = [-500.0, 1000.0];
         assert!(walls
             .iter()
             .filter(|h| h.point.state >= beyond)
-            .all(|h| h.normal[0] * west[0] + h.normal[1] * west[1] >= h.offset));
-        // A plan flown in inside the disc keeps the planes, as without one.
-        let inside = Plan::brake(&g1, [100.0, 200.0], [0.0, 0.0], u_max).unwrap();
+            .all(|h| dot(h.normal, west) >= h.offset));
+        // A plan flown in that the planes do not hold (never: they held it) keeps them.
+        let inside = Plan::brake(&g1, [0.0, 200.0], [0.0, 0.0], u_max).unwrap();
         assert_eq!(l.bounds_on(&g1, Some(&inside)), l.bounds_on(&g1, None));
     }
 
