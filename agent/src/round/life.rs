@@ -2337,6 +2337,7 @@ mod tests {
         let d = &s.dynamics;
         let m = s.margins();
         let mut walls = 0;
+        let mut supported = 0;
         for l in &ls {
             let c = l.current.as_ref().expect("round 3");
             let g3 = Grid::for_scenario(&s, c.order.t);
@@ -2363,6 +2364,20 @@ mod tests {
                         assert!(gap >= need - 1e-9, "state {k}: {gap} < {need}");
                     }
                     walls += hs.len();
+                    // With the plan it flies into the round: after the old horizon, where
+                    // that plan is clear, the planes supporting where the dropped agent
+                    // rests; it rests beyond them by r_col and a step's bow, and the plan
+                    // flown in keeps them all.
+                    let mine = l.flight.previous(&s, &g3).expect("its plan flown in");
+                    let (hs, _) = l.bounds_on(&g3, Some(&mine));
+                    for h in &hs {
+                        let k = h.point.state;
+                        assert!(h.holds(&g3, &mine), "state {k}: {h:?}");
+                        let gap = h.offset - h.tolerance - dot(h.normal, theirs.safe_p(k));
+                        let need = m.r_col + m.bow(g3.dt[k - 1]);
+                        assert!(gap >= need - 1e-9, "state {k}: {gap} < {need}");
+                    }
+                    supported += usize::from(hs != l.bounds_on(&g3, None).0);
                 }
                 Bound::Far(disc) => {
                     for k in 0..=g3.inner {
@@ -2372,6 +2387,7 @@ mod tests {
             }
         }
         assert!(walls > 0, "no case with half-planes");
+        assert!(supported > 0, "no case with supports after the old horizon");
         let round_3 = decide(&mut ls, &s);
         let rest: Vec<AgentId> = all.iter().copied().filter(|&a| a != gone).collect();
         let g3 = Grid::for_scenario(&s, 3.0 * s.horizon.replan_every);
