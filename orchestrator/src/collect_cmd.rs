@@ -107,6 +107,9 @@ pub fn run(a: Args) -> Result<(), String> {
             }
             replay.add(rep.clone());
         }
+        if r.end.is_none() {
+            replay.unfinished.insert(r.agent);
+        }
         let alone = r
             .on_its_own_from
             .map(|t| format!("; ran the schedule itself from t = {t} s"))
@@ -195,6 +198,8 @@ fn as_injected(s: &mut Scenario, records: &[&FlightRecord]) -> usize {
 #[derive(Default)]
 struct Replay {
     by_round: BTreeMap<(u32, u32), BTreeMap<AgentId, RoundReport>>,
+    /// Agents whose records do not say how they ended (their processes were killed).
+    unfinished: std::collections::BTreeSet<AgentId>,
 }
 
 impl Replay {
@@ -292,8 +297,8 @@ impl Decider for Replay {
             }
         }
         // The others decided the round with them, but no record holds their decision: their
-        // records end before it (killed before they held it), and no later round has them
-        // (the others dropped them).
+        // records end before it without saying how they ended (killed before they held
+        // it), and no later round has them (the others dropped them).
         if let Some(g) = self.by_round.get(&(call.index, call.epoch)) {
             let ended_before = |id: &AgentId| {
                 let rounds = || self.by_round.iter().map(|((round, _), g)| (*round, g));
@@ -302,7 +307,7 @@ impl Decider for Replay {
                     (round >= call.index && g.contains_key(id))
                         || (round > call.index && g.values().any(|r| r.members.contains(id)))
                 });
-                earlier && !since
+                earlier && !since && self.unfinished.contains(id)
             };
             if !missing.is_empty()
                 && missing.len() < live.len()

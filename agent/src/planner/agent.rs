@@ -391,6 +391,13 @@ impl PlannerAgent {
         })
     }
 
+    /// Member neighbour `of`'s last plan (the one it stopped with), once received: its
+    /// positions and velocities at the safe states.
+    pub fn final_plan(&self, of: AgentId) -> Option<(Vec<Vec2>, Vec<Vec2>)> {
+        let l = self.near.get(&of).filter(|n| n.member)?.latest.as_ref()?;
+        l.last.then(|| (l.p.clone(), l.v.clone()))
+    }
+
     /// Member neighbour `of`'s iteration 0 — the plan it flew into the round, continued onto
     /// its grid — once received: its positions and velocities at the safe states.
     pub fn start_plan(&self, of: AgentId) -> Option<(Vec<Vec2>, Vec<Vec2>)> {

@@ -167,6 +167,12 @@ impl RoundAgent {
         self.planner.as_ref()?.ghost(id)
     }
 
+    /// Member `id`'s last plan of this round, once received
+    /// ([`crate::planner::agent::PlannerAgent::final_plan`]).
+    pub fn final_plan(&self, id: AgentId) -> Option<(Vec<Vec2>, Vec<Vec2>)> {
+        self.planner.as_ref()?.final_plan(id)
+    }
+
     /// Member `id`'s iteration 0 of this round's planning, once received
     /// ([`PlannerAgent::start_plan`]).
     pub fn start_plan(&self, id: AgentId) -> Option<(Vec<Vec2>, Vec<Vec2>)> {

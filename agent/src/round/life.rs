@@ -352,6 +352,11 @@ pub struct AgentLife {
     autonomous: Option<f64>,
     /// Going on alone: the round of the clock's last order, whose plan it does not fly.
     unordered: Option<u32>,
+    /// The members' last plans (exact bounds) of the latest round the clock ordered and
+    /// this agent left: what each flies into the next round, and so, if the clock dies
+    /// then, through its window (its iteration 0 there) — the bound on a member lost in
+    /// that window whose iteration 0 this agent does not hold.
+    finals: BTreeMap<AgentId, Bound>,
     /// Members whose tokens went and stayed away.
     gone: BTreeSet<AgentId>,
     /// Running the schedule alone: the members of the clock's last order, of which it must
@@ -413,6 +418,7 @@ impl AgentLife {
             last: None,
             autonomous: None,
             unordered: None,
+            finals: BTreeMap::new(),
             gone: BTreeSet::new(),
             quorum_of: Vec::new(),
             fresh_loss: false,
@@ -985,13 +991,18 @@ impl AgentLife {
         for &id in c.order.members.iter().filter(|&&m| m != self.me) {
             // Where it started this round: as coalition formation heard, or on the exact
             // plan this agent holds of it.
-            let p0 = c.node.start_of(id).or_else(|| match self.basis.get(&id)? {
+            let exact = |b: Option<&Bound>| match b? {
                 Bound::Exact { t0: since, plan } => {
                     let k = ((t0 - since) / dt).round().max(0.0) as usize;
                     plan.p.get(k).or(plan.p.last()).copied()
                 }
                 _ => None,
-            });
+            };
+            let p0 = c
+                .node
+                .start_of(id)
+                .or_else(|| exact(self.basis.get(&id)))
+                .or_else(|| exact(self.finals.get(&id).filter(|_| unordered)));
             // Whether it neighbours this agent in this round: the planner's word, or (before
             // planning) the start states, as the planner would judge them.
             let near = c
@@ -1015,12 +1026,15 @@ impl AgentLife {
             let b = if !near {
                 Bound::Far(far)
             } else if unordered {
-                match c.node.start_plan(id) {
-                    Some((p, v)) => Bound::Exact {
+                // Its iteration 0 here: the plan it flew into the round, which is its last
+                // of the round before.
+                match (c.node.start_plan(id), self.finals.get(&id)) {
+                    (Some((p, v)), _) => Bound::Exact {
                         t0,
                         plan: OutPlan { agent: id, p, v },
                     },
-                    None => {
+                    (None, Some(b)) => b.clone(),
+                    (None, None) => {
                         unknown.push(id);
                         continue;
                     }
@@ -1134,22 +1148,25 @@ impl AgentLife {
                         planes.iter().filter(|h| h.point.state == *last).collect();
                     // Where the dropped agent rests for each plane P at `last`: beyond P by
                     // r_col and P's pair bow, within its reach of its start.
-                    let old_dt = Grid::for_scenario(&self.scenario, *t0).dt[last - 1];
+                    let old = Grid::for_scenario(&self.scenario, *t0);
+                    let old_dt = last.checked_sub(1).and_then(|k| old.dt.get(k)).copied();
                     let rests: Vec<DiscSegment> = at_last
                         .iter()
-                        .map(|h| DiscSegment {
+                        .filter_map(|h| Some((h, old_dt?)))
+                        .map(|(h, old_dt)| DiscSegment {
                             normal: h.normal,
                             h: h.offset - h.tolerance - margins.r_col - margins.pair_bow(old_dt),
                             center: far.center,
                             radius: far.radius - margins.r_col,
                         })
                         .collect();
-                    // Step j (states j − 1 and j) wholly after the old horizon: the plane
-                    // that supports P's segment nearest the step, if this agent's plan
-                    // flown in keeps the step clear of it by r_col and its bow.
+                    // Step j (states j − 1 and j) wholly after the old horizon (both states
+                    // beyond `last`: a step from `last` keeps P at both ends): the plane that
+                    // supports P's segment nearest the step, if this agent's plan flown in
+                    // keeps the step clear of it by r_col and its bow.
                     let support = |seg: &DiscSegment, j: usize| -> Option<(Vec2, f64, f64)> {
                         let m = mine?;
-                        if j == 0 || j > g.inner || j - 1 + shift < *last {
+                        if j == 0 || j > g.inner || j - 1 + shift <= *last {
                             return None;
                         }
                         let (a, b) = (m.safe_p(j - 1), m.safe_p(j));
@@ -1162,11 +1179,13 @@ impl AgentLife {
                         let n = [(x[0] - q[0]) / d, (x[1] - q[1]) / d];
                         let need = dot(n, q) + margins.r_col + margins.bow(g.dt[j - 1]);
                         let clear = dot(n, a).min(dot(n, b)) - need;
-                        if clear.is_nan() || clear < 0.0 {
+                        // A plan that met a support to the solver's rounding last round
+                        // meets it again: held where it is, as the corridor's planes are.
+                        if clear.is_nan() || clear < -1e-9 {
                             return None;
                         }
-                        let slack = clear.min(margins.delta);
-                        Some((n, need + slack, slack))
+                        let slack = clear.clamp(0.0, margins.delta);
+                        Some((n, need + clear.min(slack), slack))
                     };
                     let supports: Vec<Vec<Option<(Vec2, f64, f64)>>> = rests
                         .iter()
@@ -1295,6 +1314,19 @@ impl AgentLife {
     fn leave_round(&mut self) {
         if let Some(c) = self.current.take() {
             self.refused = self.refused.plus(&c.node.refused());
+            if self.autonomous.is_none() && c.decided {
+                let t0 = c.order.t;
+                self.finals = c
+                    .order
+                    .members
+                    .iter()
+                    .filter_map(|&id| {
+                        let (p, v) = c.node.final_plan(id)?;
+                        let plan = OutPlan { agent: id, p, v };
+                        Some((id, Bound::Exact { t0, plan }))
+                    })
+                    .collect();
+            }
         }
     }
 
@@ -2485,6 +2517,87 @@ mod tests {
         }
     }
 
+    /// The ground station dies before the round of its last order is planned, and a member
+    /// with it: nobody holds that member's iteration 0 of the round, but it is its last
+    /// plan of the round before (which it flies into the round and, the round's plan being
+    /// flown by nobody, through its window): with that as its bound the others drop it at
+    /// the next window, its plan carried on as an out agent's, and decide without it.
+    #[test]
+    fn a_member_lost_before_the_first_window_alone_was_planned_is_dropped_with_its_last_plan() {
+        let s = scenario();
+        let all = ids(&s);
+        let window = s.horizon.replan_every / SCALE;
+        let mut ls = lives(&s);
+        for l in &mut ls {
+            l.settings.outlives_orchestrator = true;
+        }
+        tell(&mut ls, order(&s, 0, 0, &all));
+        let round_0 = decide(&mut ls, &s);
+        let gone = all[3];
+        let report = round_0
+            .iter()
+            .find(|r| r.agent == gone)
+            .expect("its report");
+        let in_force = report
+            .plan
+            .as_ref()
+            .and_then(Plan::from_wire)
+            .expect("its plan of round 0");
+        // Its last frame of round 0, which the simulator (done once every agent decided)
+        // has not delivered: the others hold its last plan.
+        let (p, v) = in_force.safe_states(&Grid::for_scenario(&s, 0.0));
+        let last = Body::Nominal(Arc::new(protocol::Nominal {
+            tag: RoundTag { round: 0, epoch: 0 },
+            iter: report.planning.iters,
+            last: true,
+            quiet: true,
+            goal: report.goal,
+            p,
+            v,
+        }));
+        let bytes = protocol::encode(s.mission_id(), gone, &last);
+        for l in &mut ls[..3] {
+            let sender = Some(gone);
+            l.handle(
+                T0,
+                Input::Frame {
+                    sender,
+                    bytes: &bytes,
+                },
+            );
+        }
+        tell(
+            &mut ls,
+            on_clock(order(&s, 1, 0, &all), window, Some(SCALE)),
+        );
+        ls.pop();
+        let g2 = Grid::for_scenario(&s, 2.0 * s.horizon.replan_every);
+        let want = carry(&s, &in_force, &g2).expect("carried").safe_states(&g2);
+        for l in &mut ls {
+            l.handle(wall(1.0), Input::OrchestratorGone);
+            l.handle(wall(1.0), Input::TokenGone(gone));
+            assert!(l
+                .current
+                .as_ref()
+                .is_some_and(|c| c.node.start_plan(gone).is_none()));
+            // Round 1, which cannot be decided, is given up half a window after its start.
+            l.handle(wall(1.5 * window), Input::Timeout);
+            let c = l.current.as_ref().expect("round 2");
+            assert_eq!(c.order.tag.round, 2);
+            assert_ne!(c.order.tag.epoch, 0, "announced without it");
+            let kept = c
+                .order
+                .out
+                .iter()
+                .find(|p| p.agent == gone)
+                .expect("its plan");
+            assert_eq!((&kept.p, &kept.v), (&want.0, &want.1));
+        }
+        for r in decide(&mut ls, &s) {
+            assert_eq!((r.round, r.members.len()), (2, 3));
+        }
+    }
+
     /// A dropped agent's half-planes, built on the grid of the round it was lost in, land
     /// on a later round's states by time: the same moment's plane while that grid lasts,
     /// then those of its last state (both at rest); with none there, its disc.
@@ -2575,14 +2688,27 @@ mod tests {
                     assert!(segment.iter().all(|&y| dot(h.normal, y) <= room + 1e-9));
                 }
             }
+            // P up to the first state beyond the old horizon: the step from the last state
+            // within it keeps P at both ends.
             let planes = at_k.iter().filter(|h| h.normal == [1.0, 0.0]).count();
-            assert_eq!(planes, usize::from(k < beyond), "state {k}");
+            assert_eq!(planes, usize::from(k <= beyond), "state {k}");
+        }
+        // Every step after the old horizon has one plane at both its ends (so the bow
+        // argument covers it in continuous time): the last state's or a support.
+        for j in beyond..=g1.inner {
+            let at = |k: usize| walls.iter().filter(move |h| h.point.state == k);
+            assert!(
+                at(j).any(|h| at(j - 1).any(
+                    |e| (e.normal, e.offset, e.tolerance) == (h.normal, h.offset, h.tolerance)
+                )),
+                "step {j}: no plane at both ends"
+            );
         }
         // West of the last state's plane, beyond the segment: allowed by the supports.
         let west = [-500.0, 1000.0];
         assert!(walls
             .iter()
-            .filter(|h| h.point.state >= beyond)
+            .filter(|h| h.point.state > beyond)
             .all(|h| dot(h.normal, west) >= h.offset));
         // A plan flown in that the planes do not hold (never: they held it) keeps them.
         let inside = Plan::brake(&g1, [0.0, 200.0], [0.0, 0.0], u_max).unwrap();
