@@ -401,7 +401,11 @@ fn plan(path: &std::path::Path, repeat: usize, agents: &[usize]) -> Result<(), S
     // to where the agent ended (survivors only).
     let map = ObstacleMap::new(&s.circles());
     let mut ratios = Vec::new();
-    for tr in res.agents.iter().filter(|a| a.failed_at.is_none()) {
+    for tr in res
+        .agents
+        .iter()
+        .filter(|a| a.failed_at.is_none() && a.unrecorded_from.is_none())
+    {
         let p: Vec<[f64; 2]> = tr.samples.iter().map(|x| x.p).collect();
         let flown: f64 = p.windows(2).map(|w| dist(w[0], w[1])).sum();
         let best = map

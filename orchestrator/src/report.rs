@@ -86,11 +86,7 @@ pub fn draw(dir: &Path) -> Result<(), String> {
     let t_f = f(&r, "t_f")?;
     let mut made = Vec::new();
     let mut times: Vec<f64> = SNAPSHOTS.iter().copied().filter(|&t| t < t_f).collect();
-    times.extend(
-        arr(&r, "agents")?
-            .iter()
-            .filter_map(|a| a["failed_at"].as_f64()),
-    );
+    times.extend(arr(&r, "agents")?.iter().filter_map(gone_at));
     times.push(t_f);
     times.sort_by(f64::total_cmp);
     times.dedup_by(|a, b| (*a - *b).abs() < 0.5);
@@ -105,6 +101,14 @@ pub fn draw(dir: &Path) -> Result<(), String> {
     made.push("rsi.svg".into());
     let md = summary(&r, timings.as_ref(), &made)?;
     std::fs::write(dir.join("summary.md"), md).map_err(|e| format!("cannot write summary.md: {e}"))
+}
+
+/// When an agent left the airspace of the results: its failure, or where its flight
+/// record ends (`unrecorded_from`); drawn alike, as gone.
+fn gone_at(a: &serde_json::Value) -> Option<f64> {
+    a["failed_at"]
+        .as_f64()
+        .or_else(|| a["unrecorded_from"].as_f64())
 }
 
 fn snapshot(r: &Value, t: f64, path: &Path) -> Result<(), String> {
@@ -205,7 +209,7 @@ fn snapshot(r: &Value, t: f64, path: &Path) -> Result<(), String> {
         if samples.is_empty() {
             continue;
         }
-        let failed = a["failed_at"].as_f64();
+        let failed = gone_at(a);
         let upto = samples.len().min(k_now + 1);
         let trail: Vec<(f64, f64)> = samples[..upto]
             .iter()
