@@ -352,11 +352,12 @@ pub struct AgentLife {
     autonomous: Option<f64>,
     /// Going on alone: the round of the clock's last order, whose plan it does not fly.
     unordered: Option<u32>,
-    /// The members' last plans (exact bounds) of the latest round the clock ordered and
-    /// this agent left: what each flies into the next round, and so, if the clock dies
-    /// then, through its window (its iteration 0 there) — the bound on a member lost in
-    /// that window whose iteration 0 this agent does not hold.
-    finals: BTreeMap<AgentId, Bound>,
+    /// The members' last plans (exact bounds) of the latest epoch this agent left of each
+    /// of the last two rounds the clock ordered, by round: what each member flies into the
+    /// next round, and so, if the clock dies then, through that round's window (its
+    /// iteration 0 there) — the bound on a member lost in that window whose iteration 0
+    /// this agent does not hold.
+    finals: BTreeMap<u32, (u32, BTreeMap<AgentId, Bound>)>,
     /// Members whose tokens went and stayed away.
     gone: BTreeSet<AgentId>,
     /// Running the schedule alone: the members of the clock's last order, of which it must
@@ -672,6 +673,9 @@ impl AgentLife {
                     }
                     self.out = true;
                     self.leave_round();
+                    // It saw not the round's last epoch: what it held of the round is not
+                    // what the members fly on from it.
+                    self.finals.remove(&round);
                 }
             }
             Control::Stop { .. } => self.end(Event::Exit("stopped by the orchestrator".into())),
@@ -998,11 +1002,7 @@ impl AgentLife {
                 }
                 _ => None,
             };
-            let p0 = c
-                .node
-                .start_of(id)
-                .or_else(|| exact(self.basis.get(&id)))
-                .or_else(|| exact(self.finals.get(&id).filter(|_| unordered)));
+            let p0 = c.node.start_of(id).or_else(|| exact(self.basis.get(&id)));
             // Whether it neighbours this agent in this round: the planner's word, or (before
             // planning) the start states, as the planner would judge them.
             let near = c
@@ -1026,9 +1026,18 @@ impl AgentLife {
             let b = if !near {
                 Bound::Far(far)
             } else if unordered {
-                // Its iteration 0 here: the plan it flew into the round, which is its last
-                // of the round before.
-                match (c.node.start_plan(id), self.finals.get(&id)) {
+                // Its iteration 0 here: the plan it flew into the round — which, if it took
+                // part in the round's coalition formation (so it had the round's order and
+                // took up its plan of the round before) and was no agent taken back, is its
+                // last plan of the round before, if this agent left it in the clock's last
+                // epoch of that round (each epoch's order reaches every member).
+                let before = c.order.tag.round.checked_sub(1);
+                let last_before = before
+                    .and_then(|r| self.finals.get(&r))
+                    .and_then(|(_, held)| held.get(&id))
+                    .filter(|_| c.node.start_of(id).is_some())
+                    .filter(|_| c.order.rejoined.iter().all(|r| r.agent != id));
+                match (c.node.start_plan(id), last_before) {
                     (Some((p, v)), _) => Bound::Exact {
                         t0,
                         plan: OutPlan { agent: id, p, v },
@@ -1150,14 +1159,18 @@ impl AgentLife {
                     // r_col and P's pair bow, within its reach of its start.
                     let old = Grid::for_scenario(&self.scenario, *t0);
                     let old_dt = last.checked_sub(1).and_then(|k| old.dt.get(k)).copied();
-                    let rests: Vec<DiscSegment> = at_last
+                    let rests: Vec<Option<DiscSegment>> = at_last
                         .iter()
-                        .filter_map(|h| Some((h, old_dt?)))
-                        .map(|(h, old_dt)| DiscSegment {
-                            normal: h.normal,
-                            h: h.offset - h.tolerance - margins.r_col - margins.pair_bow(old_dt),
-                            center: far.center,
-                            radius: far.radius - margins.r_col,
+                        .map(|h| {
+                            Some(DiscSegment {
+                                normal: h.normal,
+                                h: h.offset
+                                    - h.tolerance
+                                    - margins.r_col
+                                    - margins.pair_bow(old_dt?),
+                                center: far.center,
+                                radius: far.radius - margins.r_col,
+                            })
                         })
                         .collect();
                     // Step j (states j − 1 and j) wholly after the old horizon (both states
@@ -1189,7 +1202,11 @@ impl AgentLife {
                     };
                     let supports: Vec<Vec<Option<(Vec2, f64, f64)>>> = rests
                         .iter()
-                        .map(|seg| (0..=g.inner + 1).map(|j| support(seg, j)).collect())
+                        .map(|seg| {
+                            (0..=g.inner + 1)
+                                .map(|j| support(seg.as_ref()?, j))
+                                .collect()
+                        })
                         .collect();
                     let mut beyond = false;
                     for k in 1..=g.inner {
@@ -1314,9 +1331,9 @@ impl AgentLife {
     fn leave_round(&mut self) {
         if let Some(c) = self.current.take() {
             self.refused = self.refused.plus(&c.node.refused());
-            if self.autonomous.is_none() && c.decided {
-                let t0 = c.order.t;
-                self.finals = c
+            if self.autonomous.is_none() {
+                let (t0, tag) = (c.order.t, c.order.tag);
+                let held: BTreeMap<AgentId, Bound> = c
                     .order
                     .members
                     .iter()
@@ -1326,6 +1343,16 @@ impl AgentLife {
                         Some((id, Bound::Exact { t0, plan }))
                     })
                     .collect();
+                if self
+                    .finals
+                    .get(&tag.round)
+                    .is_none_or(|(epoch, _)| *epoch <= tag.epoch)
+                {
+                    self.finals.insert(tag.round, (tag.epoch, held));
+                }
+                while self.finals.len() > 2 {
+                    self.finals.pop_first();
+                }
             }
         }
     }
@@ -2527,61 +2554,115 @@ mod tests {
         let s = scenario();
         let all = ids(&s);
         let window = s.horizon.replan_every / SCALE;
-        let mut ls = lives(&s);
-        for l in &mut ls {
-            l.settings.outlives_orchestrator = true;
-        }
-        tell(&mut ls, order(&s, 0, 0, &all));
-        let round_0 = decide(&mut ls, &s);
         let gone = all[3];
-        let report = round_0
-            .iter()
-            .find(|r| r.agent == gone)
-            .expect("its report");
-        let in_force = report
-            .plan
-            .as_ref()
-            .and_then(Plan::from_wire)
-            .expect("its plan of round 0");
-        // Its last frame of round 0, which the simulator (done once every agent decided)
-        // has not delivered: the others hold its last plan.
-        let (p, v) = in_force.safe_states(&Grid::for_scenario(&s, 0.0));
-        let last = Body::Nominal(Arc::new(protocol::Nominal {
-            tag: RoundTag { round: 0, epoch: 0 },
-            iter: report.planning.iters,
-            last: true,
-            quiet: true,
-            goal: report.goal,
-            p,
-            v,
-        }));
-        let bytes = protocol::encode(s.mission_id(), gone, &last);
-        for l in &mut ls[..3] {
-            let sender = Some(gone);
-            l.handle(
-                T0,
-                Input::Frame {
-                    sender,
-                    bytes: &bytes,
-                },
+        // Round 0 decided; round 1 ordered on the real-time clock; what the lost member sent
+        // in round 1 (its coalition state: it had the order and took up its plan of round
+        // 0), to deliver or not before it goes.
+        let prepare = || {
+            let mut ls = lives(&s);
+            for l in &mut ls {
+                l.settings.outlives_orchestrator = true;
+            }
+            tell(&mut ls, order(&s, 0, 0, &all));
+            let round_0 = decide(&mut ls, &s);
+            let report = round_0
+                .iter()
+                .find(|r| r.agent == gone)
+                .expect("its report")
+                .clone();
+            let in_force = report
+                .plan
+                .as_ref()
+                .and_then(Plan::from_wire)
+                .expect("its plan of round 0");
+            // Its last frame of round 0, which the simulator (done once every agent
+            // decided) has not delivered: the others hold its last plan.
+            let (p, v) = in_force.safe_states(&Grid::for_scenario(&s, 0.0));
+            let last = Body::Nominal(Arc::new(protocol::Nominal {
+                tag: RoundTag { round: 0, epoch: 0 },
+                iter: report.planning.iters,
+                last: true,
+                quiet: true,
+                goal: report.goal,
+                p,
+                v,
+            }));
+            let bytes = protocol::encode(s.mission_id(), gone, &last);
+            for l in &mut ls[..3] {
+                let sender = Some(gone);
+                l.handle(
+                    T0,
+                    Input::Frame {
+                        sender,
+                        bytes: &bytes,
+                    },
+                );
+            }
+            tell(
+                &mut ls,
+                on_clock(order(&s, 1, 0, &all), window, Some(SCALE)),
             );
+            // The survivors' first frames of round 1 reach one another; the lost member's
+            // are kept apart.
+            let mut sent = Vec::new();
+            while let Some(b) = ls[3].poll_transmit(T0) {
+                sent.push(protocol::encode(s.mission_id(), gone, &b));
+            }
+            assert!(!sent.is_empty());
+            ls.pop();
+            let mut theirs = Vec::new();
+            for (k, l) in ls.iter_mut().enumerate() {
+                while let Some(b) = l.poll_transmit(T0) {
+                    theirs.push((k, protocol::encode(s.mission_id(), all[k], &b)));
+                }
+            }
+            for (k, bytes) in &theirs {
+                for (q, l) in ls.iter_mut().enumerate() {
+                    if q != *k {
+                        let sender = Some(all[*k]);
+                        l.handle(T0, Input::Frame { sender, bytes });
+                    }
+                }
+            }
+            (ls, sent, in_force)
+        };
+        let lose = |ls: &mut [AgentLife]| {
+            for l in ls.iter_mut() {
+                l.handle(wall(1.0), Input::OrchestratorGone);
+                l.handle(wall(1.0), Input::TokenGone(gone));
+                assert!(l
+                    .current
+                    .as_ref()
+                    .is_some_and(|c| c.node.start_plan(gone).is_none()));
+                // Round 1, which cannot be decided, is given up half a window after its
+                // start.
+                l.handle(wall(1.5 * window), Input::Timeout);
+            }
+        };
+        // Nothing of it heard in round 1: it may have missed the order (and fly its plan of
+        // the round before round 0's): no bound, nobody drops it.
+        let (mut unheard, _, _) = prepare();
+        lose(&mut unheard);
+        for l in &unheard {
+            assert_eq!(l.round(), Some(RoundTag { round: 2, epoch: 0 }));
         }
-        tell(
-            &mut ls,
-            on_clock(order(&s, 1, 0, &all), window, Some(SCALE)),
-        );
-        ls.pop();
+        // Its coalition state heard: dropped with its last plan of round 0, carried on.
+        let (mut ls, sent, in_force) = prepare();
+        for bytes in &sent {
+            for l in &mut ls {
+                l.handle(
+                    T0,
+                    Input::Frame {
+                        sender: Some(gone),
+                        bytes,
+                    },
+                );
+            }
+        }
+        lose(&mut ls);
         let g2 = Grid::for_scenario(&s, 2.0 * s.horizon.replan_every);
         let want = carry(&s, &in_force, &g2).expect("carried").safe_states(&g2);
         for l in &mut ls {
-            l.handle(wall(1.0), Input::OrchestratorGone);
-            l.handle(wall(1.0), Input::TokenGone(gone));
-            assert!(l
-                .current
-                .as_ref()
-                .is_some_and(|c| c.node.start_plan(gone).is_none()));
-            // Round 1, which cannot be decided, is given up half a window after its start.
-            l.handle(wall(1.5 * window), Input::Timeout);
             let c = l.current.as_ref().expect("round 2");
             assert_eq!(c.order.tag.round, 2);
             assert_ne!(c.order.tag.epoch, 0, "announced without it");
