@@ -38,7 +38,8 @@ def bound(results_path, scenario_path):
     r = json.load(open(results_path))
     model = tomllib.load(open(scenario_path, "rb"))["model"]
     g, loss, d_min = model["g_side"], model["k_a_loss_per_km"], model["d_min"]
-    survivors = [a for a in r["agents"] if a["failed_at"] is None]
+    # Agents that failed, or whose flight records end early (`unrecorded_from`), are no survivors.
+    survivors = [a for a in r["agents"] if a["failed_at"] is None and a.get("unrecorded_from") is None]
     tasks = r["tasks"]
     req = [t["requirement"] for t in tasks]
 

@@ -61,7 +61,8 @@ impl DiscSegment {
     /// The point of the segment nearest to `x`, or `None` if the segment is empty.
     pub fn nearest(&self, x: Vec2) -> Option<Vec2> {
         let (n, c, r) = (self.normal, self.center, self.radius);
-        // Signed distance of the centre beyond the line: the chord is r·cos away from it.
+        // How far the centre is beyond the line (negative: on the segment's side); beyond r
+        // the disc misses the half-plane.
         let off = dot(n, c) - self.h;
         if off > r || r < 0.0 {
             return None;

@@ -1,6 +1,8 @@
 //! `orchestrator collect DIR…`: a mission's results assembled from its agents' flight
 //! records (`agent --record DIR`), for a real-time mission whose ground station died
-//! before the end. Each record holds every round its agent decided; the mission loop
+//! before the end. Each record holds every round its agent decided (a killed agent's
+//! ends with the last it wrote: the others may have decided a round with it that it
+//! never recorded, `Decisions::vanished`); the mission loop
 //! (`agent::mission_loop`) flies the mission again from those decisions — the same code
 //! that flies a mission the orchestrator sees to the end, with the records in place of the
 //! agent processes — and writes the same files: results.json, timings.json, the figures and
@@ -118,7 +120,9 @@ pub fn run(a: Args) -> Result<(), String> {
             agent = r.agent,
             rounds = r.reports.len(),
             "record read{alone}; ended: {}",
-            r.end.as_deref().unwrap_or("(still flying when written)")
+            r.end
+                .as_deref()
+                .unwrap_or("(not said: still flying when written, or killed)")
         );
     }
     let mut s = s;
@@ -299,20 +303,28 @@ impl Decider for Replay {
         // The others decided the round with them, but no record holds their decision: their
         // records end before it without saying how they ended (killed before they held
         // it), and no later round has them (the others dropped them).
-        if let Some(g) = self.by_round.get(&(call.index, call.epoch)) {
-            let ended_before = |id: &AgentId| {
-                let rounds = || self.by_round.iter().map(|((round, _), g)| (*round, g));
-                let earlier = rounds().any(|(round, g)| round < call.index && g.contains_key(id));
-                let since = rounds().any(|(round, g)| {
-                    (round >= call.index && g.contains_key(id))
-                        || (round > call.index && g.values().any(|r| r.members.contains(id)))
-                });
-                earlier && !since && self.unfinished.contains(id)
-            };
-            if !missing.is_empty()
-                && missing.len() < live.len()
+        let ended_before = |id: &AgentId| {
+            let rounds = || self.by_round.iter().map(|((round, _), g)| (*round, g));
+            let earlier = rounds().any(|(round, g)| round < call.index && g.contains_key(id));
+            let since = rounds().any(|(round, g)| {
+                (round >= call.index && g.contains_key(id))
+                    || (round > call.index && g.values().any(|r| r.members.contains(id)))
+            });
+            earlier && !since && self.unfinished.contains(id)
+        };
+        // In the call's epoch, or a later one of the round (agents alone that dropped
+        // members decide in an epoch of their own).
+        let epochs = (call.index, call.epoch)..(call.index + 1, 0);
+        for ((_, epoch), g) in self.by_round.range(epochs) {
+            let unreported: Vec<AgentId> = live
+                .iter()
+                .copied()
+                .filter(|id| !g.contains_key(id))
+                .collect();
+            if !unreported.is_empty()
+                && unreported.len() < live.len()
                 && g.values().all(|r| r.members == live)
-                && missing.iter().all(ended_before)
+                && unreported.iter().all(ended_before)
             {
                 return Ok(Decisions {
                     reports: live.iter().filter_map(|id| g.get(id).cloned()).collect(),
@@ -320,8 +332,8 @@ impl Decider for Replay {
                     late_s: None,
                     lost: Vec::new(),
                     blinked: Vec::new(),
-                    epoch: None,
-                    vanished: missing,
+                    epoch: (*epoch != call.epoch).then_some(*epoch),
+                    vanished: unreported,
                 });
             }
         }

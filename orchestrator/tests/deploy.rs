@@ -1044,9 +1044,21 @@ fn a_member_is_lost_alone(freeze: bool) {
     };
     let victim = match freeze {
         true => first,
+        // The others decide over a second or more: one has not yet. It is stopped before it
+        // is looked at again (its record is replaced whole, never seen half written), so
+        // that it cannot decide before the kill.
         false => (0..8)
-            .find(|&id| live(id) && !decided(id, 5))
-            .unwrap_or(first),
+            .filter(|&id| live(id) && !decided(id, 5))
+            .find(|&id| {
+                let pid = agent_pid(d.port, id);
+                signal(pid, "-STOP");
+                let undecided = !decided(id, 5);
+                if !undecided {
+                    signal(pid, "-CONT");
+                }
+                undecided
+            })
+            .expect("an agent that has not decided round 5 when the first did"),
     };
     let pid = agent_pid(d.port, victim);
     if freeze {
@@ -1102,7 +1114,8 @@ fn a_member_is_lost_alone(freeze: bool) {
         .iter()
         .find(|a| a["id"] == victim)
         .unwrap();
-    if !decided(victim, 5) {
+    if !freeze {
+        assert!(!decided(victim, 5), "killed before it decided round 5");
         // Its record ends before round 5, which the others had begun planning with it and
         // decided with it: it leaves the results at that window's start.
         assert_eq!(

@@ -20,7 +20,10 @@
 //! **out**: the round restarts without it (epoch + 1 per lost agent), but it stays in the
 //! airspace and in every check, flying its plan in force continued at every window's start
 //! (its safe part, then hovering), and every later round's order carries that plan so that
-//! members keep clear of it ([`crate::planner`], case (j)). When the driver has its process
+//! members keep clear of it ([`crate::planner`], case (j)). (From flight records only, a
+//! member whose decision of a round no record holds, though the others decided it with
+//! it, leaves the airspace and the checks at that window instead: [`Decisions::vanished`].)
+//! When the driver has its process
 //! again ([`Decider::back`]) it is a member from the next round on, from where that plan
 //! took it (event `rejoined`); still out at t_f, it is listed in the outcome's `out`. With a real-time
 //! clock an agent whose plan has not settled when its window begins flies its latest iterate

@@ -78,7 +78,7 @@ pub struct AgentTrack {
     /// record held the round the others decided with it).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub unrecorded_from: Option<f64>,
-    /// Samples every dt_inner from t = 0 until t_f or the failure.
+    /// Samples every dt_inner from t = 0 until t_f, the failure or `unrecorded_from`.
     pub samples: Vec<Sample>,
 }
 

@@ -188,7 +188,8 @@
 //! whose agent's process died in the middle of a round and which keeps flying the plan in
 //! force instead is not covered (the round of the clock's last order,
 //! which is not gated, is flown by nobody: through its window every agent flies its
-//! iteration 0 of it, an exact bound). Feasibility: every kept plane holds
+//! iteration 0 of it, an exact bound: A holds it, or L's last plan of the round before,
+//! which it is when L had that round's order). Feasibility: every kept plane holds
 //! A's current plan, by induction from the plan that built it, so (e) holds as before.
 //!
 //! The test `tests/tests/planner_invariant.rs` checks items 1–3 and the continuous-time

@@ -263,8 +263,9 @@ enum Bound {
     /// as an out agent's plan, which the planner keeps clear of.
     Exact { t0: f64, plan: OutPlan },
     /// Beyond this agent's side of these half-planes (on the safe states of the grid from
-    /// `t0`, whose last is `last`); after that grid's horizon at rest inside `far` (its
-    /// reach disc) and beyond those at state `last`, if any.
+    /// `t0`, whose last is `last`); after that grid's horizon at rest within its reach of
+    /// its start (`far` is that disc grown by r_col) and beyond those at state `last`, if
+    /// any.
     Planes {
         t0: f64,
         planes: Vec<HalfPlane>,
@@ -974,7 +975,10 @@ impl AgentLife {
     ///
     /// The round of the clock's last order is not gated, but its plan is flown by nobody:
     /// through its window every member flies the plan it flew into it, its iteration 0,
-    /// which is then its exact bound where this agent holds it.
+    /// which is then its exact bound where this agent holds it — or else, for a member
+    /// this agent heard in the round's coalition formation (it had the order, so it took up
+    /// its plan of the round before) and that was not taken back in it, its last plan of
+    /// the clock's last epoch of the round before, which is that iteration 0 (`finals`).
     fn note_bases(&mut self) {
         let Some(c) = &self.current else {
             return;
