@@ -2562,7 +2562,10 @@ mod tests {
         // Round 0 decided; round 1 ordered on the real-time clock; what the lost member sent
         // in round 1 (its coalition state: it had the order and took up its plan of round
         // 0), to deliver or not before it goes.
-        let prepare = || {
+        // `restart`: round 1 is decided, and the clock restarts it (epoch 1) before it dies:
+        // the lost member then flies round 0's plan through round 1's window, not its last
+        // plan of round 1's first epoch, which the others hold too.
+        let prepare = |restart: bool| {
             let mut ls = lives(&s);
             for l in &mut ls {
                 l.settings.outlives_orchestrator = true;
@@ -2602,9 +2605,46 @@ mod tests {
                     },
                 );
             }
+            let mut wrong = None;
+            if restart {
+                tell(
+                    &mut ls,
+                    on_clock(order(&s, 1, 0, &all), window, Some(SCALE)),
+                );
+                let round_1 = decide(&mut ls, &s);
+                let r1 = round_1
+                    .iter()
+                    .find(|r| r.agent == gone)
+                    .expect("its report");
+                let plan = r1.plan.as_ref().and_then(Plan::from_wire).expect("a plan");
+                let g1 = Grid::for_scenario(&s, s.horizon.replan_every);
+                let (p, v) = plan.safe_states(&g1);
+                let last = Body::Nominal(Arc::new(protocol::Nominal {
+                    tag: RoundTag { round: 1, epoch: 0 },
+                    iter: r1.planning.iters,
+                    last: true,
+                    quiet: true,
+                    goal: r1.goal,
+                    p,
+                    v,
+                }));
+                let bytes = protocol::encode(s.mission_id(), gone, &last);
+                for l in &mut ls[..3] {
+                    let sender = Some(gone);
+                    l.handle(
+                        T0,
+                        Input::Frame {
+                            sender,
+                            bytes: &bytes,
+                        },
+                    );
+                }
+                wrong = Some(plan);
+            }
+            let epoch = u32::from(restart);
             tell(
                 &mut ls,
-                on_clock(order(&s, 1, 0, &all), window, Some(SCALE)),
+                on_clock(order(&s, 1, epoch, &all), window, Some(SCALE)),
             );
             // The survivors' first frames of round 1 reach one another; the lost member's
             // are kept apart.
@@ -2628,11 +2668,14 @@ mod tests {
                     }
                 }
             }
-            (ls, sent, in_force)
+            (ls, sent, in_force, wrong)
         };
         let lose = |ls: &mut [AgentLife]| {
             for l in ls.iter_mut() {
                 l.handle(wall(1.0), Input::OrchestratorGone);
+                // (A decided round of the clock's last order is dropped: the driver takes
+                // the event.)
+                while l.poll_event().is_some() {}
                 l.handle(wall(1.0), Input::TokenGone(gone));
                 assert!(l
                     .current
@@ -2645,39 +2688,52 @@ mod tests {
         };
         // Nothing of it heard in round 1: it may have missed the order (and fly its plan of
         // the round before round 0's): no bound, nobody drops it.
-        let (mut unheard, _, _) = prepare();
+        let (mut unheard, _, _, _) = prepare(false);
         lose(&mut unheard);
         for l in &unheard {
             assert_eq!(l.round(), Some(RoundTag { round: 2, epoch: 0 }));
         }
-        // Its coalition state heard: dropped with its last plan of round 0, carried on.
-        let (mut ls, sent, in_force) = prepare();
-        for bytes in &sent {
-            for l in &mut ls {
-                l.handle(
-                    T0,
-                    Input::Frame {
-                        sender: Some(gone),
-                        bytes,
-                    },
-                );
-            }
-        }
-        lose(&mut ls);
+        // Its coalition state heard: dropped with its last plan of round 0, carried on — also
+        // when round 1 was decided and restarted (not with its plan of round 1's epoch 0).
         let g2 = Grid::for_scenario(&s, 2.0 * s.horizon.replan_every);
-        let want = carry(&s, &in_force, &g2).expect("carried").safe_states(&g2);
-        for l in &mut ls {
-            let c = l.current.as_ref().expect("round 2");
-            assert_eq!(c.order.tag.round, 2);
-            assert_ne!(c.order.tag.epoch, 0, "announced without it");
-            let kept = c
-                .order
-                .out
-                .iter()
-                .find(|p| p.agent == gone)
-                .expect("its plan");
-            assert_eq!((&kept.p, &kept.v), (&want.0, &want.1));
+        let mut decided_alone = Vec::new();
+        for restart in [false, true] {
+            let (mut ls, sent, in_force, wrong) = prepare(restart);
+            for bytes in &sent {
+                for l in &mut ls {
+                    l.handle(
+                        T0,
+                        Input::Frame {
+                            sender: Some(gone),
+                            bytes,
+                        },
+                    );
+                }
+            }
+            lose(&mut ls);
+            let want = carry(&s, &in_force, &g2).expect("carried").safe_states(&g2);
+            if let Some(w) = &wrong {
+                let w = carry(&s, w, &g2).expect("carried").safe_states(&g2);
+                assert_ne!(w, want, "the test needs two plans that differ");
+            }
+            for l in &mut ls {
+                let c = l.current.as_ref().expect("round 2");
+                assert_eq!(c.order.tag.round, 2, "restart {restart}");
+                assert_ne!(
+                    c.order.tag.epoch, 0,
+                    "announced without it (restart {restart})"
+                );
+                let kept = c
+                    .order
+                    .out
+                    .iter()
+                    .find(|p| p.agent == gone)
+                    .expect("its plan");
+                assert_eq!((&kept.p, &kept.v), (&want.0, &want.1), "restart {restart}");
+            }
+            decided_alone.push(ls);
         }
+        let mut ls = decided_alone.remove(0);
         for r in decide(&mut ls, &s) {
             assert_eq!((r.round, r.members.len()), (2, 3));
         }
