@@ -39,6 +39,23 @@ fn fly(s: &Scenario) -> mission_loop::Results {
 }
 
 /// The paper's mission as it is, flown once for every test that looks at it.
+/// The whole mission with its rounds decided by `d`.
+fn fly_with(s: &Scenario, d: &mut dyn mission_loop::Decider) -> mission_loop::Results {
+    mission_loop::run_with(s, d, mission_loop::TOLERANCE, &mut |_| {})
+        .unwrap_or_else(|e| panic!("{e}"))
+        .0
+}
+
+/// An agent (not among the first three) that the scenario's scheduled failure spares.
+fn spared(s: &Scenario) -> u32 {
+    fly(s)
+        .agents
+        .iter()
+        .find(|a| a.failed_at.is_none() && a.id > 2)
+        .expect("a survivor")
+        .id
+}
+
 fn jamming_50() -> &'static (Scenario, mission_loop::Results) {
     static FLOWN: OnceLock<(Scenario, mission_loop::Results)> = OnceLock::new();
     FLOWN.get_or_init(|| {
@@ -589,14 +606,7 @@ impl mission_loop::Decider for CutOff {
 #[test]
 fn a_lost_agent_flies_on_is_kept_clear_of_and_rejoins() {
     let s = scenario("small-12.toml");
-    // One that the scheduled failure spares.
-    let plain = fly(&s);
-    let x = plain
-        .agents
-        .iter()
-        .find(|a| a.failed_at.is_none() && a.id > 2)
-        .expect("a survivor")
-        .id;
+    let x = spared(&s);
     let run = |back_at: Option<f64>| {
         let mut d = CutOff {
             inner: mission_loop::InProcess::new(Options::for_scenario(&s)),
@@ -605,9 +615,7 @@ fn a_lost_agent_flies_on_is_kept_clear_of_and_rejoins() {
             back_at,
             lost: false,
         };
-        mission_loop::run_with(&s, &mut d, mission_loop::TOLERANCE, &mut |_| {})
-            .unwrap_or_else(|e| panic!("{e}"))
-            .0
+        fly_with(&s, &mut d)
     };
     for back_at in [Some(80.0), None] {
         let r = run(back_at);
@@ -687,21 +695,13 @@ impl mission_loop::Decider for Unrecorded {
 #[test]
 fn a_member_whose_decision_no_record_holds_leaves_the_results_at_its_window() {
     let s = scenario("small-12.toml");
-    let plain = fly(&s);
-    let x = plain
-        .agents
-        .iter()
-        .find(|a| a.failed_at.is_none() && a.id > 2)
-        .expect("a survivor")
-        .id;
+    let x = spared(&s);
     let mut d = Unrecorded {
         inner: mission_loop::InProcess::new(Options::for_scenario(&s)),
         agent: x,
         lost_in: 3,
     };
-    let r = mission_loop::run_with(&s, &mut d, mission_loop::TOLERANCE, &mut |_| {})
-        .unwrap_or_else(|e| panic!("{e}"))
-        .0;
+    let r = fly_with(&s, &mut d);
     let t3 = 3.0 * s.horizon.replan_every;
     let track = r.agents.iter().find(|a| a.id == x).expect("its track");
     assert_eq!(track.unrecorded_from, Some(t3));
@@ -745,9 +745,7 @@ fn a_late_round_sends_no_agent_beyond_its_reach() {
             back_at: Some(back_at),
             lost: false,
         };
-        let r = mission_loop::run_with(&s, &mut d, mission_loop::TOLERANCE, &mut |_| {})
-            .unwrap_or_else(|e| panic!("{e}"))
-            .0;
+        let r = fly_with(&s, &mut d);
         let o = &r.outcome;
         assert!(o.check.holds, "back at {back_at}: {:?}", o.check);
         assert!(o.every_task_satisfied, "back at {back_at}: {:?}", o.rsi);

@@ -999,14 +999,13 @@ impl AgentLife {
         for &id in c.order.members.iter().filter(|&&m| m != self.me) {
             // Where it started this round: as coalition formation heard, or on the exact
             // plan this agent holds of it.
-            let exact = |b: Option<&Bound>| match b? {
+            let p0 = c.node.start_of(id).or_else(|| match self.basis.get(&id)? {
                 Bound::Exact { t0: since, plan } => {
                     let k = ((t0 - since) / dt).round().max(0.0) as usize;
                     plan.p.get(k).or(plan.p.last()).copied()
                 }
                 _ => None,
-            };
-            let p0 = c.node.start_of(id).or_else(|| exact(self.basis.get(&id)));
+            });
             // Whether it neighbours this agent in this round: the planner's word, or (before
             // planning) the start states, as the planner would judge them.
             let near = c
@@ -1335,7 +1334,8 @@ impl AgentLife {
     fn leave_round(&mut self) {
         if let Some(c) = self.current.take() {
             self.refused = self.refused.plus(&c.node.refused());
-            if self.autonomous.is_none() {
+            // Only an agent that can go on alone ever uses them.
+            if self.autonomous.is_none() && self.settings.outlives_orchestrator {
                 let (t0, tag) = (c.order.t, c.order.tag);
                 let held: BTreeMap<AgentId, Bound> = c
                     .order
@@ -2548,6 +2548,41 @@ mod tests {
         }
     }
 
+    /// The plan of `report`, as its agent's last frame of that round (which the simulator,
+    /// done once every agent decided, has not delivered), handed to `to`.
+    fn hand_last_plan(s: &Scenario, report: &RoundReport, to: &mut [AgentLife]) -> Plan {
+        let plan = report
+            .plan
+            .as_ref()
+            .and_then(Plan::from_wire)
+            .expect("its plan");
+        let (p, v) = plan.safe_states(&Grid::for_scenario(s, report.t));
+        let last = Body::Nominal(Arc::new(protocol::Nominal {
+            tag: RoundTag {
+                round: report.round,
+                epoch: report.epoch,
+            },
+            iter: report.planning.iters,
+            last: true,
+            quiet: true,
+            goal: report.goal,
+            p,
+            v,
+        }));
+        let bytes = protocol::encode(s.mission_id(), report.agent, &last);
+        for l in to {
+            let sender = Some(report.agent);
+            l.handle(
+                T0,
+                Input::Frame {
+                    sender,
+                    bytes: &bytes,
+                },
+            );
+        }
+        plan
+    }
+
     /// The ground station dies before the round of its last order is planned, and a member
     /// with it: nobody holds that member's iteration 0 of the round, but it is its last
     /// plan of the round before (which it flies into the round and, the round's plan being
@@ -2575,36 +2610,8 @@ mod tests {
             let report = round_0
                 .iter()
                 .find(|r| r.agent == gone)
-                .expect("its report")
-                .clone();
-            let in_force = report
-                .plan
-                .as_ref()
-                .and_then(Plan::from_wire)
-                .expect("its plan of round 0");
-            // Its last frame of round 0, which the simulator (done once every agent
-            // decided) has not delivered: the others hold its last plan.
-            let (p, v) = in_force.safe_states(&Grid::for_scenario(&s, 0.0));
-            let last = Body::Nominal(Arc::new(protocol::Nominal {
-                tag: RoundTag { round: 0, epoch: 0 },
-                iter: report.planning.iters,
-                last: true,
-                quiet: true,
-                goal: report.goal,
-                p,
-                v,
-            }));
-            let bytes = protocol::encode(s.mission_id(), gone, &last);
-            for l in &mut ls[..3] {
-                let sender = Some(gone);
-                l.handle(
-                    T0,
-                    Input::Frame {
-                        sender,
-                        bytes: &bytes,
-                    },
-                );
-            }
+                .expect("its report");
+            let in_force = hand_last_plan(&s, report, &mut ls[..3]);
             let mut wrong = None;
             if restart {
                 tell(
@@ -2616,30 +2623,7 @@ mod tests {
                     .iter()
                     .find(|r| r.agent == gone)
                     .expect("its report");
-                let plan = r1.plan.as_ref().and_then(Plan::from_wire).expect("a plan");
-                let g1 = Grid::for_scenario(&s, s.horizon.replan_every);
-                let (p, v) = plan.safe_states(&g1);
-                let last = Body::Nominal(Arc::new(protocol::Nominal {
-                    tag: RoundTag { round: 1, epoch: 0 },
-                    iter: r1.planning.iters,
-                    last: true,
-                    quiet: true,
-                    goal: r1.goal,
-                    p,
-                    v,
-                }));
-                let bytes = protocol::encode(s.mission_id(), gone, &last);
-                for l in &mut ls[..3] {
-                    let sender = Some(gone);
-                    l.handle(
-                        T0,
-                        Input::Frame {
-                            sender,
-                            bytes: &bytes,
-                        },
-                    );
-                }
-                wrong = Some(plan);
+                wrong = Some(hand_last_plan(&s, r1, &mut ls[..3]));
             }
             let epoch = u32::from(restart);
             tell(
