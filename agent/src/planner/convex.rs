@@ -1,12 +1,9 @@
 //! One convexified Problem 6 for one agent, as a second-order cone program solved with
 //! Clarabel.
 //!
-//! Variables: the main branch's states x_k = (p_k, v_k), k = 0..K; the braking branch's
-//! states β_1..β_n (from main state b, [`super::plan`]); the path-length epigraph variables
-//! τ_k and the goal distances. A step's control is no variable of its own: it is
-//! u_k = (v_{k+1} − v_k)/h_k, and the exact step of Eq. 51 is then p_{k+1} = p_k +
-//! (h_k/2)(v_k + v_{k+1}) — the same problem with two variables and two equality rows
-//! fewer per step (a solve about a sixth faster: docs/planner.md, Speed).
+//! Variables: the main branch's states x_k = (p_k, v_k), k = 0..K, and controls u_k; the
+//! braking branch's states β_1..β_n and controls (from main state b, [`super::plan`]); the
+//! path-length epigraph variables τ_k and the goal distance s.
 //!
 //! min Σ τ_k + W·s + ½ρ Σ‖u‖² (+ ½μ Σ‖p_k − p̄_k‖², + Σ cᵀ·point) subject to
 //! - x_0 given (52); exact double-integrator steps (51, [`super::grid`]) on both branches;
@@ -75,8 +72,8 @@ pub enum SolveError {
 }
 
 /// Solves one convexified Problem 6. The plan returned is re-integrated exactly from the
-/// controls of the solver's velocities (the dynamics hold to the last bit, the rests
-/// exactly: [`integrate`]); the caller checks it against the half-planes and limits.
+/// solver's controls (the dynamics hold to the last bit, the rests exactly: [`integrate`]);
+/// the caller checks it against the half-planes and limits.
 pub fn solve(pb: &Problem) -> Result<Plan, SolveError> {
     let (grid, frame) = (pb.grid, pb.frame);
     let var = frame.layout;
@@ -137,35 +134,25 @@ pub fn solve(pb: &Problem) -> Result<Plan, SolveError> {
             }
         }
     }
-    // ½ρ∫‖u‖²: each step's control weighted by its duration, ½(ρ/h)‖v' − v‖² with
-    // u = (v' − v)/h (upper triangle).
-    let (mut rows, mut cols, mut weights) = (Vec::new(), Vec::new(), Vec::new());
+    // ½ρ∫‖u‖²: each step's control weighted by its duration.
+    let mut diag: Vec<usize> = (var.base_u()..var.base_t()).collect();
     // The braking branch is only a contingency: its controls weigh next to nothing (they
     // must not hold the main branch back from speed), enough to make them unique.
-    for (branch, k) in var.steps() {
-        let (v, w) = var.step_velocities(branch, k);
-        let rho = match branch {
-            Branch::Main => pb.rho,
-            Branch::Safe => 1e-3 * pb.rho,
-        };
-        let c = rho / grid.dt[k];
-        for d in 0..2 {
-            rows.extend([v[d], w[d], v[d].min(w[d])]);
-            cols.extend([v[d], w[d], v[d].max(w[d])]);
-            weights.extend([c, c, -c]);
-        }
-    }
+    let mut weights: Vec<f64> = (0..var.k)
+        .map(|k| pb.rho * grid.dt[k])
+        .chain((var.b..var.b + var.n).map(|k| 1e-3 * pb.rho * grid.dt[k]))
+        .flat_map(|w| [w; 2])
+        .collect();
     if let Some((nominal, mu)) = pb.proximal {
         for (k, pk) in nominal.iter().enumerate().take(var.k + 1).skip(1) {
             for d in 0..2 {
-                rows.push(var.pos(k, d));
-                cols.push(var.pos(k, d));
+                diag.push(var.pos(k, d));
                 weights.push(mu);
                 q[var.pos(k, d)] -= mu * pk[d];
             }
         }
     }
-    let p_mat = CscMatrix::new_from_triplets(n, n, rows, cols, weights);
+    let p_mat = CscMatrix::new_from_triplets(n, n, diag.clone(), diag, weights);
     let mut cones = vec![SupportedConeT::ZeroConeT(n_zero)];
     if n_hp + n_soft > 0 {
         cones.push(SupportedConeT::NonnegativeConeT(n_hp + n_soft));
@@ -196,16 +183,12 @@ pub fn solve(pb: &Problem) -> Result<Plan, SolveError> {
         other => return Err(SolveError::Solver(format!("{other:?}"))),
     };
     let x = &solver.solution.x;
-    let (mut u, mut bu): (Vec<Vec2>, Vec<Vec2>) = (Vec::new(), Vec::new());
-    for (branch, k) in var.steps() {
-        let (v, w) = var.step_velocities(branch, k);
-        let h = grid.dt[k];
-        let uk = [(x[w[0]] - x[v[0]]) / h, (x[w[1]] - x[v[1]]) / h];
-        match branch {
-            Branch::Main => u.push(uk),
-            Branch::Safe => bu.push(uk),
-        }
-    }
+    let u: Vec<Vec2> = (0..var.k)
+        .map(|k| [x[var.ctl(k, 0)], x[var.ctl(k, 1)]])
+        .collect();
+    let bu: Vec<Vec2> = (0..var.n)
+        .map(|j| [x[var.bctl(j, 0)], x[var.bctl(j, 1)]])
+        .collect();
     let mut plan = integrate(grid, pb.p0, pb.v0, u, bu, false);
     plan.iterations = solver.solution.iterations;
     plan.reduced_accuracy = reduced_accuracy;

@@ -117,20 +117,18 @@ impl Layout {
     pub(super) fn bvel(self, j: usize, d: usize) -> usize {
         self.base_branch() + 4 * (j - 1) + 2 + d
     }
-    /// Every step of both branches, as (branch, index of the state it leaves): the main
-    /// branch's 0..K, then the braking branch's b..b + n.
-    pub(super) fn steps(self) -> impl Iterator<Item = (Branch, usize)> {
-        (0..self.k)
-            .map(|k| (Branch::Main, k))
-            .chain((self.b..self.b + self.n).map(|k| (Branch::Safe, k)))
+    pub(super) fn base_u(self) -> usize {
+        self.base_branch() + 4 * self.n
     }
-    /// The velocity variables at both ends of a step of [`Layout::steps`]: its control is
-    /// (v' − v)/h.
-    pub(super) fn step_velocities(self, branch: Branch, k: usize) -> ([usize; 2], [usize; 2]) {
-        (self.state(branch, k).1, self.state(branch, k + 1).1)
+    pub(super) fn ctl(self, k: usize, d: usize) -> usize {
+        self.base_u() + 2 * k + d
+    }
+    /// Braking control j (0..n).
+    pub(super) fn bctl(self, j: usize, d: usize) -> usize {
+        self.base_u() + 2 * self.k + 2 * j + d
     }
     pub(super) fn base_t(self) -> usize {
-        self.base_branch() + 4 * self.n
+        self.base_u() + 2 * (self.k + self.n)
     }
     pub(super) fn tau(self, k: usize) -> usize {
         self.base_t() + k
@@ -199,19 +197,19 @@ impl Frame {
             rows.push(&[(var.pos(0, d), 1.0)]);
             rows.push(&[(var.vel(0, d), 1.0)]);
         }
-        // Eq. 51 with the control of a step eliminated, u = (v' − v)/h: the position moves by
-        // the step's mean velocity, p' = p + (h/2)(v + v').
         let dynamics = |rows: &mut Rows,
                         from: ([usize; 2], [usize; 2]),
                         to: ([usize; 2], [usize; 2]),
+                        u: [usize; 2],
                         h: f64| {
-            for d in 0..2 {
+            for (d, &ud) in u.iter().enumerate() {
                 rows.push(&[
                     (to.0[d], 1.0),
                     (from.0[d], -1.0),
-                    (from.1[d], -0.5 * h),
-                    (to.1[d], -0.5 * h),
+                    (from.1[d], -h),
+                    (ud, -0.5 * h * h),
                 ]);
+                rows.push(&[(to.1[d], 1.0), (from.1[d], -1.0), (ud, -h)]);
             }
         };
         for (k, &h) in dt.iter().enumerate() {
@@ -219,6 +217,7 @@ impl Frame {
                 &mut rows,
                 var.state(Branch::Main, k),
                 var.state(Branch::Main, k + 1),
+                [var.ctl(k, 0), var.ctl(k, 1)],
                 h,
             );
         }
@@ -228,6 +227,7 @@ impl Frame {
                 &mut rows,
                 var.state(Branch::Safe, k),
                 var.state(Branch::Safe, k + 1),
+                [var.bctl(j, 0), var.bctl(j, 1)],
                 dt[k],
             );
         }
@@ -248,17 +248,18 @@ impl Frame {
             rows.push(y[0]);
             rows.push(y[1]);
         };
-        // ‖u‖ of each step, u = (v' − v)/h.
-        for (branch, k) in var.steps() {
-            let (v, w) = var.step_velocities(branch, k);
-            let h = dt[k];
+        for k in 0..var.k {
             cone(
                 &mut rows,
                 None,
-                [
-                    &[(w[0], -1.0 / h), (v[0], 1.0 / h)],
-                    &[(w[1], -1.0 / h), (v[1], 1.0 / h)],
-                ],
+                [&[(var.ctl(k, 0), -1.0)], &[(var.ctl(k, 1), -1.0)]],
+            );
+        }
+        for j in 0..var.n {
+            cone(
+                &mut rows,
+                None,
+                [&[(var.bctl(j, 0), -1.0)], &[(var.bctl(j, 1), -1.0)]],
             );
         }
         for k in 0..var.k {

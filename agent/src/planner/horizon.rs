@@ -663,13 +663,7 @@ pub(crate) mod tests {
         for seed in 1..=24u64 {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
             let lost = rng.random_range(0..8usize);
-            // Half of the cuts come at the end, when some agents have stopped (their
-            // neighbours then hold their very plans).
-            let at = if seed % 2 == 1 {
-                rng.random_range(end - 400..end)
-            } else {
-                rng.random_range(0..end)
-            };
+            let at = rng.random_range(0..end);
             let deaf = seed % 3 == 0;
             let mut nodes = agents(true, lost, at, deaf);
             run(&mut nodes, seed);
@@ -718,7 +712,7 @@ pub(crate) mod tests {
             }
         }
         assert!(
-            exact >= 10 && bounded >= 20 && ahead >= 3,
+            exact >= 20 && bounded >= 20 && ahead >= 3,
             "too few cases: {exact} exact, {bounded} bounded, {ahead} ahead of their bound"
         );
     }
