@@ -575,6 +575,16 @@ pub(crate) mod tests {
         inner: PlannerAgent,
         at: u64,
         deaf: bool,
+        /// When it had its outcome (µs), once it has.
+        done_at: Option<u64>,
+    }
+
+    impl Severed {
+        fn note_done(&mut self, now: Micros) {
+            if self.done_at.is_none() && self.inner.outcome().is_some() {
+                self.done_at = Some(now.as_us());
+            }
+        }
     }
 
     impl Node for Severed {
@@ -585,14 +595,17 @@ pub(crate) mod tests {
             if !(self.deaf && now.as_us() >= self.at) {
                 self.inner.handle_message(now, from, msg)
             }
+            self.note_done(now);
         }
         fn handle_bytes(&mut self, now: Micros, bytes: &[u8]) {
             if !(self.deaf && now.as_us() >= self.at) {
                 self.inner.handle_bytes(now, bytes)
             }
+            self.note_done(now);
         }
         fn handle_timeout(&mut self, now: Micros) {
-            self.inner.handle_timeout(now)
+            self.inner.handle_timeout(now);
+            self.note_done(now);
         }
         fn poll_transmit(&mut self, now: Micros) -> Option<Body> {
             loop {
@@ -613,7 +626,11 @@ pub(crate) mod tests {
     /// Eight agents of a ring crossing at its centre in a gated round, over a network with
     /// random delays; one of them loses its link at a random moment (only what it sends, or
     /// both ways) and goes on with what it hears, the others stall waiting for it, then every
-    /// deadline comes. For every neighbour, what it may be flying
+    /// deadline comes. In a third of the draws a second agent loses its link before it: a
+    /// neighbour may then hold the later one's plan without ever announcing it, and that
+    /// plan is then exactly what the later one flies (it cannot plan on without the
+    /// announcement); a link that goes after its agent's last plan went out loses nothing,
+    /// and such exact cases are counted apart. For every neighbour, what it may be flying
     /// ([`PlannerAgent::ghost`]) bounds what the lost agent flies: the very plan, or
     /// half-planes that the neighbour's own plan keeps and that keep any plan keeping them
     /// r_col + the step's pair bow from the lost agent's plan on every step. Without the
@@ -628,15 +645,17 @@ pub(crate) mod tests {
         let s = settings(ASAP);
         // The grid of `crossing_ring`'s round.
         let grid = grid_at(0.0);
-        let agents = |gated: bool, lost: usize, at: u64, deaf: bool| -> Vec<Severed> {
+        // `cuts`: (agent, when its link goes).
+        let agents = |gated: bool, cuts: &[(usize, u64)], deaf: bool| -> Vec<Severed> {
             let (_, planners) = crossing_ring(&s, gated);
             planners
                 .into_iter()
                 .enumerate()
                 .map(|(i, inner)| Severed {
                     inner,
-                    at: if i == lost { at } else { u64::MAX },
+                    at: cuts.iter().find(|c| c.0 == i).map_or(u64::MAX, |c| c.1),
                     deaf,
+                    done_at: None,
                 })
                 .collect()
         };
@@ -650,9 +669,9 @@ pub(crate) mod tests {
             )
         };
         // Gated, the plans do not depend on the delivery order either.
-        let mut whole = agents(true, 0, u64::MAX, false);
+        let mut whole = agents(true, &[], false);
         let end = run(&mut whole, 0).end_us;
-        let mut other = agents(true, 0, u64::MAX, false);
+        let mut other = agents(true, &[], false);
         run(&mut other, 99);
         for (x, y) in whole.iter().zip(&other) {
             let (x, y) = (x.inner.outcome().unwrap(), y.inner.outcome().unwrap());
@@ -660,60 +679,81 @@ pub(crate) mod tests {
         }
         let m = s.margins();
         let (mut exact, mut bounded, mut ahead) = (0, 0, 0);
-        for seed in 1..=24u64 {
+        // Exact cases in which the cut mattered: the lost agent had no outcome when the
+        // first link went (a link cut after it loses nothing; in this ring one lost agent
+        // alone never leaves a neighbour in such a case: it always announces in the end).
+        let mut exact_cut = 0;
+        // Seeds 1–24: one agent loses its link; 25–36: a second one loses it first, so
+        // that a neighbour may hold the later one's plan without ever having announced it.
+        for seed in 1..=36u64 {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
             let lost = rng.random_range(0..8usize);
             let at = rng.random_range(0..end);
             let deaf = seed % 3 == 0;
-            let mut nodes = agents(true, lost, at, deaf);
+            let mut cuts = vec![(lost, at)];
+            if seed > 24 {
+                let first = (lost + rng.random_range(1..8usize)) % 8;
+                cuts.push((first, rng.random_range(0..at)));
+            }
+            let first_cut = cuts.iter().map(|c| c.1).min().unwrap_or(at);
+            let mut nodes = agents(true, &cuts, deaf);
             run(&mut nodes, seed);
             for n in &mut nodes {
                 n.inner.cut();
             }
-            let flown = &nodes[lost].inner.outcome().unwrap().plan;
-            let (fp, _) = flown.safe_states(&grid);
-            let their = nodes[lost].inner.outcome().unwrap().iters;
-            for (j, n) in nodes.iter().enumerate().filter(|(j, _)| *j != lost) {
-                let id = lost as u32;
-                let own = &n.inner.outcome().unwrap().plan;
-                let what = format!("seed {seed}: agent {j} about {lost} (lost at {at} µs)");
-                match n.inner.ghost(id) {
-                    None => assert_eq!(their, 0, "{what}: no bound, but it planned"),
-                    Some(Ghost::Plan { p, .. }) => {
-                        exact += 1;
-                        assert_eq!(p, fp, "{what}: not the plan it flies");
-                    }
-                    Some(Ghost::Planes { pair, fixed }) => {
-                        bounded += 1;
-                        if Some(their) > n.inner.held(id) {
-                            ahead += 1;
+            for &(lost, at) in &cuts {
+                let flown = &nodes[lost].inner.outcome().unwrap().plan;
+                let (fp, _) = flown.safe_states(&grid);
+                let their = nodes[lost].inner.outcome().unwrap().iters;
+                let mattered = nodes[lost].done_at.is_none_or(|d| d >= first_cut);
+                let others = nodes
+                    .iter()
+                    .enumerate()
+                    .filter(|(j, _)| cuts.iter().all(|c| c.0 != *j));
+                for (j, n) in others {
+                    let id = lost as u32;
+                    let own = &n.inner.outcome().unwrap().plan;
+                    let what = format!("seed {seed}: agent {j} about {lost} (lost at {at} µs)");
+                    match n.inner.ghost(id) {
+                        None => assert_eq!(their, 0, "{what}: no bound, but it planned"),
+                        Some(Ghost::Plan { p, .. }) => {
+                            exact += 1;
+                            exact_cut += usize::from(mattered);
+                            assert_eq!(p, fp, "{what}: not the plan it flies");
                         }
-                        // Its own plan keeps every plane; the lost agent's plan is beyond
-                        // every plane of one of the two sets (the one it was computed in).
-                        for h in pair.iter().chain(&fixed) {
-                            assert!(h.holds(&grid, own), "{what}: its own plan breaks {h:?}");
+                        Some(Ghost::Planes { pair, fixed }) => {
+                            bounded += 1;
+                            if Some(their) > n.inner.held(id) {
+                                ahead += 1;
+                            }
+                            // Its own plan keeps every plane; the lost agent's plan is beyond
+                            // every plane of one of the two sets (the one it was computed in).
+                            for h in pair.iter().chain(&fixed) {
+                                assert!(h.holds(&grid, own), "{what}: its own plan breaks {h:?}");
+                            }
+                            let beyond = |hs: &[crate::planner::convex::HalfPlane]| {
+                                !hs.is_empty()
+                                    && hs.iter().all(|h| {
+                                        let k = h.point.state;
+                                        let gap = h.offset
+                                            - h.tolerance
+                                            - crate::geometry::dot(h.normal, flown.safe_p(k));
+                                        gap >= m.r_col + m.pair_bow(grid.dt[k - 1]) - 1e-9
+                                    })
+                            };
+                            assert!(
+                                beyond(&pair) || beyond(&fixed),
+                                "{what}: the plan it flies is beyond neither set"
+                            );
                         }
-                        let beyond = |hs: &[crate::planner::convex::HalfPlane]| {
-                            !hs.is_empty()
-                                && hs.iter().all(|h| {
-                                    let k = h.point.state;
-                                    let gap = h.offset
-                                        - h.tolerance
-                                        - crate::geometry::dot(h.normal, flown.safe_p(k));
-                                    gap >= m.r_col + m.pair_bow(grid.dt[k - 1]) - 1e-9
-                                })
-                        };
-                        assert!(
-                            beyond(&pair) || beyond(&fixed),
-                            "{what}: the plan it flies is beyond neither set"
-                        );
                     }
                 }
             }
         }
         assert!(
-            exact >= 20 && bounded >= 20 && ahead >= 3,
-            "too few cases: {exact} exact, {bounded} bounded, {ahead} ahead of their bound"
+            exact >= 20 && exact_cut >= 10 && bounded >= 20 && ahead >= 3,
+            "too few cases: {exact} exact ({exact_cut} of them with a cut that mattered), \
+             {bounded} bounded, {ahead} ahead of their bound"
         );
     }
 }
