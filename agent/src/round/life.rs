@@ -2336,16 +2336,7 @@ mod tests {
         let want = carry(&s, &in_force, &g2).expect("carried").safe_states(&g2);
         for l in &mut first {
             l.handle(at(window), Input::TokenGone(gone));
-            let c = l.current.as_ref().expect("round 2");
-            assert_eq!(c.order.tag.round, 2);
-            assert_ne!(c.order.tag.epoch, 0, "restarted without it");
-            let kept = c
-                .order
-                .out
-                .iter()
-                .find(|p| p.agent == gone)
-                .expect("its plan");
-            assert_eq!((&kept.p, &kept.v), (&want.0, &want.1));
+            assert_round_2_without(l, gone, &want, "restarted without it");
         }
         for r in decide(&mut first, &s) {
             assert_eq!((r.round, r.members.len()), (2, 3));
@@ -2408,14 +2399,7 @@ mod tests {
             assert_eq!(l.dropped.len(), 1);
             match &l.dropped[0].1 {
                 Bound::Exact { .. } => {
-                    let kept = c
-                        .order
-                        .out
-                        .iter()
-                        .find(|p| p.agent == gone)
-                        .expect("its plan");
-                    let want = theirs.safe_states(&g3);
-                    assert_eq!((&kept.p, &kept.v), (&want.0, &want.1));
+                    assert_out_plan(&c.order, gone, &theirs.safe_states(&g3), "round 3");
                 }
                 Bound::Planes { .. } => {
                     let (hs, _) = l.bounds_on(&g3, None);
@@ -2570,17 +2554,40 @@ mod tests {
             v,
         }));
         let bytes = protocol::encode(s.mission_id(), report.agent, &last);
-        for l in to {
-            let sender = Some(report.agent);
-            l.handle(
-                T0,
-                Input::Frame {
-                    sender,
-                    bytes: &bytes,
-                },
-            );
-        }
+        hand(&bytes, report.agent, to);
         plan
+    }
+
+    /// A frame of `from`'s, handed to every one of `to`.
+    fn hand(bytes: &[u8], from: AgentId, to: &mut [AgentLife]) {
+        for l in to {
+            let sender = Some(from);
+            l.handle(T0, Input::Frame { sender, bytes });
+        }
+    }
+
+    /// `order` carries `gone`'s plan as an out agent's, on the states `want`.
+    fn assert_out_plan(order: &Order, gone: AgentId, want: &(Vec<Vec2>, Vec<Vec2>), what: &str) {
+        let kept = order
+            .out
+            .iter()
+            .find(|p| p.agent == gone)
+            .expect("its plan");
+        assert_eq!((&kept.p, &kept.v), (&want.0, &want.1), "{what}");
+    }
+
+    /// `l` is in round 2, announced without `gone` (a later epoch), and carries `gone`'s
+    /// plan as an out agent's, on the states `want`.
+    fn assert_round_2_without(
+        l: &AgentLife,
+        gone: AgentId,
+        want: &(Vec<Vec2>, Vec<Vec2>),
+        what: &str,
+    ) {
+        let c = l.current.as_ref().expect("round 2");
+        assert_eq!(c.order.tag.round, 2, "{what}");
+        assert_ne!(c.order.tag.epoch, 0, "announced without it ({what})");
+        assert_out_plan(&c.order, gone, want, what);
     }
 
     /// The ground station dies before the round of its last order is planned, and a member
@@ -2684,15 +2691,7 @@ mod tests {
         for restart in [false, true] {
             let (mut ls, sent, in_force, wrong) = prepare(restart);
             for bytes in &sent {
-                for l in &mut ls {
-                    l.handle(
-                        T0,
-                        Input::Frame {
-                            sender: Some(gone),
-                            bytes,
-                        },
-                    );
-                }
+                hand(bytes, gone, &mut ls);
             }
             lose(&mut ls);
             let want = carry(&s, &in_force, &g2).expect("carried").safe_states(&g2);
@@ -2700,20 +2699,8 @@ mod tests {
                 let w = carry(&s, w, &g2).expect("carried").safe_states(&g2);
                 assert_ne!(w, want, "the test needs two plans that differ");
             }
-            for l in &mut ls {
-                let c = l.current.as_ref().expect("round 2");
-                assert_eq!(c.order.tag.round, 2, "restart {restart}");
-                assert_ne!(
-                    c.order.tag.epoch, 0,
-                    "announced without it (restart {restart})"
-                );
-                let kept = c
-                    .order
-                    .out
-                    .iter()
-                    .find(|p| p.agent == gone)
-                    .expect("its plan");
-                assert_eq!((&kept.p, &kept.v), (&want.0, &want.1), "restart {restart}");
+            for l in &ls {
+                assert_round_2_without(l, gone, &want, &format!("restart {restart}"));
             }
             decided_alone.push(ls);
         }
