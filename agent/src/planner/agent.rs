@@ -483,7 +483,8 @@ impl PlannerAgent {
                 &peers,
                 &self.settings,
             );
-            let quiet = u.change < self.settings.eps;
+            let after = u.plan.as_ref().unwrap_or(&self.out.plan);
+            let quiet = swarm::quiet(&self.grid, after, self.input.goal, u.change, &self.settings);
             let all_quiet = theirs
                 .iter()
                 .filter(|(id, _)| u.close.contains(id))

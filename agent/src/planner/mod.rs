@@ -232,6 +232,8 @@
 //! - The stopping test (line 15's ε_SCP) looks only at the close neighbours, and an agent
 //!   that no neighbour presses judges its own move on the window flown before the next
 //!   round ([`swarm`]): the rest of its plan is refined by the next round's iterations.
+//!   In the last horizon, an agent whose plan does not end on its goal takes a tenth of
+//!   ε_SCP ([`swarm::quiet`]).
 //!
 //! What these choices measure to, against a planner of the paper's design, is in
 //! `docs/planner.md`.

@@ -6,7 +6,7 @@
 use super::corridor::Peer;
 use super::grid::Grid;
 use super::plan::Plan;
-use super::swarm::{iterate, neighbours, stopping, AgentInput, AgentOutcome, Settings};
+use super::swarm::{self, iterate, neighbours, stopping, AgentInput, AgentOutcome, Settings};
 use crate::geometry::{ObstacleMap, Vec2};
 
 /// The sequential reference's result.
@@ -83,7 +83,8 @@ pub fn plan_swarm(
         let mut stop_now = vec![false; n];
         for (i, u) in updates.into_iter().enumerate() {
             let Some((u, all_quiet)) = u else { continue };
-            let q = u.change < s.eps;
+            let after = u.plan.as_ref().unwrap_or(&out[i].plan);
+            let q = swarm::quiet(grid, after, agents[i].goal, u.change, &s);
             let stop = stopping(grid, k, &u, q, all_quiet, &s);
             out[i].apply(k, u);
             quiet[i] = q;

@@ -22,7 +22,11 @@
 //! [`Settings::band`] of r_col), of a state inside the window flown before the next round
 //! ([`Settings::quiet_window`]) only, unless the horizon reaches t_f: the rest of such an
 //! agent's plan is the next round's iteration 0, and its iterations refine it from there.
-//! Agents in contention, and every agent in the last horizon, judge the whole horizon.
+//! Agents in contention, and every agent in the last horizon, judge the whole horizon. In
+//! the last horizon an agent whose plan does not end on its goal moves "less" only below
+//! [`SHORT_EPS`]·ε_SCP ([`quiet`]): that round decides who arrives, and an agent going round
+//! its neighbours to its goal may move less than ε_SCP an iteration and still be metres
+//! short when it stops.
 //! With [`Settings::stop_unpressed`] (the scenario's `algorithm.stop_unpressed`), an agent
 //! that no neighbour presses does not wait for its close neighbours, except in the last
 //! horizon, which reaches t_f ([`free`]; when an agent stops never matters to safety: (g) of
@@ -557,9 +561,27 @@ fn objective_terms(
     linear
 }
 
+/// In the last horizon, an agent whose plan does not end on its goal is quiet only when its
+/// move is under this share of ε_SCP: the last round decides arrival, and ε_SCP (2.5 m in
+/// the paper's mission) would stop an agent that still closes on its goal, or goes round its
+/// neighbours towards it, by two metres an iteration.
+pub const SHORT_EPS: f64 = 0.1;
+
+/// Whether an iteration whose largest move was `change` and that left the agent with `plan`
+/// is quiet (see the module docs): its move is under ε_SCP — in the last horizon, when
+/// `plan` does not end on `goal`, under [`SHORT_EPS`]·ε_SCP.
+pub fn quiet(grid: &Grid, plan: &Plan, goal: Vec2, change: f64, s: &Settings) -> bool {
+    let short =
+        grid.stop_from().is_none() && plan.p.last().is_some_and(|&end| dist(end, goal) > ARRIVED);
+    change < if short { SHORT_EPS * s.eps } else { s.eps }
+}
+
+/// How near its goal a plan's end at t_f counts as on it, for [`quiet`], m.
+const ARRIVED: f64 = 1e-3;
+
 /// Whether an agent stops after its iteration `k`, whose update is `u` (see the module
 /// docs): `None` to go on, `Some(converged)` to stop — converged when it settled (`quiet`:
-/// its own move was less than ε_SCP, and `neighbours_quiet`: so was every close neighbour's
+/// its own iteration was [`quiet()`], and `neighbours_quiet`: so was every close neighbour's
 /// previous iteration, or it had stopped; or it is [`free`]), not when the iteration bound
 /// stopped it.
 pub fn stopping(
@@ -639,6 +661,39 @@ pub fn neighbours(a: Vec2, b: Vec2, r_comm: f64) -> bool {
 mod tests {
     use super::*;
     use crate::planner::convex::integrate;
+
+    #[test]
+    fn in_the_last_horizon_an_agent_short_of_its_goal_is_quiet_only_when_nearly_still() {
+        let s = crate::planner::horizon::tests::settings(0.0);
+        // A plan at rest at the origin all along.
+        let at_rest = |g: &Grid| {
+            let braking = g.stop_from().map_or(0, |b| g.inner - b);
+            let u = vec![[0.0, 0.0]; g.steps()];
+            integrate(
+                g,
+                [0.0, 0.0],
+                [0.0, 0.0],
+                u,
+                vec![[0.0, 0.0]; braking],
+                false,
+            )
+        };
+        let last = Grid::new(160.0, 180.0, 30.0, 1.0, 10.0).with_stop(4);
+        assert_eq!(last.stop_from(), None);
+        let plan = at_rest(&last);
+        // On its goal: ε_SCP.
+        assert!(quiet(&last, &plan, [0.0, 0.0], 2.0, &s));
+        assert!(!quiet(&last, &plan, [0.0, 0.0], 2.6, &s));
+        // A metre short: a tenth of it (0.25 m).
+        assert!(!quiet(&last, &plan, [1.0, 0.0], 2.0, &s));
+        assert!(!quiet(&last, &plan, [1.0, 0.0], 0.3, &s));
+        assert!(quiet(&last, &plan, [1.0, 0.0], 0.2, &s));
+        // Before the last horizon, short or not: ε_SCP.
+        let early = Grid::new(0.0, 120.0, 30.0, 1.0, 10.0).with_stop(4);
+        let plan = at_rest(&early);
+        assert!(quiet(&early, &plan, [1.0, 0.0], 2.0, &s));
+        assert!(!quiet(&early, &plan, [1.0, 0.0], 2.6, &s));
+    }
 
     #[test]
     fn the_change_looks_only_as_far_as_its_window() {
