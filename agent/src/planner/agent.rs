@@ -483,13 +483,12 @@ impl PlannerAgent {
                 &peers,
                 &self.settings,
             );
-            let after = u.plan.as_ref().unwrap_or(&self.out.plan);
-            let quiet = swarm::quiet(&self.grid, after, self.input.goal, u.change, &self.settings);
+            let quiet = u.quiet;
             let all_quiet = theirs
                 .iter()
                 .filter(|(id, _)| u.close.contains(id))
                 .all(|(_, m)| m.last || m.quiet);
-            let stop = swarm::stopping(&self.grid, k, &u, quiet, all_quiet, &self.settings);
+            let stop = swarm::stopping(&self.grid, k, &u, all_quiet, &self.settings);
             self.out.apply(k, u);
             if let Some(converged) = stop {
                 self.done = true;

@@ -6,7 +6,7 @@
 use super::corridor::Peer;
 use super::grid::Grid;
 use super::plan::Plan;
-use super::swarm::{self, iterate, neighbours, stopping, AgentInput, AgentOutcome, Settings};
+use super::swarm::{iterate, neighbours, stopping, AgentInput, AgentOutcome, Settings};
 use crate::geometry::{ObstacleMap, Vec2};
 
 /// The sequential reference's result.
@@ -83,11 +83,9 @@ pub fn plan_swarm(
         let mut stop_now = vec![false; n];
         for (i, u) in updates.into_iter().enumerate() {
             let Some((u, all_quiet)) = u else { continue };
-            let after = u.plan.as_ref().unwrap_or(&out[i].plan);
-            let q = swarm::quiet(grid, after, agents[i].goal, u.change, &s);
-            let stop = stopping(grid, k, &u, q, all_quiet, &s);
+            let stop = stopping(grid, k, &u, all_quiet, &s);
+            quiet[i] = u.quiet;
             out[i].apply(k, u);
-            quiet[i] = q;
             if let Some(converged) = stop {
                 stop_now[i] = true;
                 out[i].converged = converged;

@@ -281,6 +281,8 @@ pub struct Update {
     /// Largest move of a state the stopping test looks at (0 when the plan was kept): the
     /// horizon's, or the quiet window's when no neighbour presses the agent.
     pub change: f64,
+    /// Whether the iteration was [`quiet()`] (always, when the plan was kept).
+    pub quiet: bool,
     pub error: Option<SolveError>,
     /// Neighbours pressing the agent at the end (the relative step within the band).
     pub pressed_by: Vec<AgentId>,
@@ -383,6 +385,7 @@ pub fn iterate(
     let reject = |e: SolveError, pressed_by: Vec<AgentId>, close: Vec<AgentId>, n: usize| Update {
         plan: None,
         change: 0.0,
+        quiet: true,
         error: Some(e),
         pressed_by,
         close,
@@ -457,8 +460,10 @@ pub fn iterate(
             } else {
                 plan
             };
+            let change = change(grid, &plan, own, window);
             return Update {
-                change: change(grid, &plan, own, window),
+                change,
+                quiet: quiet(grid, &plan, a.goal, change, s),
                 plan: Some(plan),
                 error: None,
                 pressed_by,
@@ -580,19 +585,18 @@ pub fn quiet(grid: &Grid, plan: &Plan, goal: Vec2, change: f64, s: &Settings) ->
 const ARRIVED: f64 = 1e-3;
 
 /// Whether an agent stops after its iteration `k`, whose update is `u` (see the module
-/// docs): `None` to go on, `Some(converged)` to stop — converged when it settled (`quiet`:
-/// its own iteration was [`quiet()`], and `neighbours_quiet`: so was every close neighbour's
+/// docs): `None` to go on, `Some(converged)` to stop — converged when it settled (its own
+/// iteration was [`Update::quiet`], and `neighbours_quiet`: so was every close neighbour's
 /// previous iteration, or it had stopped; or it is [`free`]), not when the iteration bound
 /// stopped it.
 pub fn stopping(
     grid: &Grid,
     k: u32,
     u: &Update,
-    quiet: bool,
     neighbours_quiet: bool,
     s: &Settings,
 ) -> Option<bool> {
-    let settled = quiet && (neighbours_quiet || free(grid, u, s));
+    let settled = u.quiet && (neighbours_quiet || free(grid, u, s));
     (settled || k >= s.max_iters).then_some(settled)
 }
 
